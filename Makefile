@@ -1,0 +1,43 @@
+# The two commands of the README: `make run` and `make test`. Both build the
+# virtual environment from scratch when it is missing or pyproject.toml changed.
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+GNET := $(VENV)/bin/gnet
+GNET_STORE ?= store
+export GNET_STORE
+
+.PHONY: install run test lint typecheck unit clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch is pinned (==2.13.0, the CPU build) in the train extra
+	$(PY) -m pip install --quiet -e ".[train,serve,dev]"
+	touch $@
+
+install: $(VENV)/.installed
+
+# Train a MANIAC model when the store holds none; serving arrives with the service.
+run: install
+	@if [ -f "$(GNET_STORE)/maniac/checkpoint/model.safetensors" ]; then \
+		echo "store $(GNET_STORE) already holds a MANIAC model"; \
+	else \
+		$(GNET) train --dataset maniac --out "$(GNET_STORE)/maniac"; \
+	fi
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: install
+	$(VENV)/bin/mypy
+
+unit: install
+	$(PY) -m pytest
+
+test: lint typecheck unit
+
+clean:
+	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache

@@ -1,0 +1,35 @@
+"""The ``gnet`` command: one entry point, a subcommand per job.
+
+Each side registers its own subcommands and imports its heavy stack only when
+one of them runs, so ``gnet serve`` never loads torch and ``gnet train`` never
+loads the web stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from training.commands import register as register_training
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gnet",
+        description="GNet: manipulation action recognition and prediction from scene graphs.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    register_training(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.handler(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return code

@@ -1,0 +1,5 @@
+import sys
+
+from gnet_cli import main
+
+sys.exit(main())

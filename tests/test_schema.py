@@ -1,0 +1,129 @@
+"""The pydantic scene-graph schema: what a keyframe and a sequence accept and reject."""
+
+import pytest
+from pydantic import ValidationError
+
+from scene_graph import Edge, Keyframe, Node, Sequence
+
+
+def _keyframe() -> Keyframe:
+    return Keyframe(
+        nodes=[Node(id=0, label="Hand"), Node(id=7, label="Knife"), Node(id=3, label="Cucumber")],
+        edges=[
+            Edge(source=0, target=7, relation="touching"),
+            Edge(source=7, target=3, relation="no_connection"),
+        ],
+    )
+
+
+def test_keyframe_round_trips_through_json():
+    keyframe = _keyframe()
+    again = Keyframe.model_validate_json(keyframe.model_dump_json())
+    assert again == keyframe
+    assert [node.id for node in again.nodes] == [0, 7, 3]
+    assert again.edges[1].relation == "no_connection"
+
+
+def test_sequence_round_trips_through_json():
+    sequence = Sequence(keyframes=[_keyframe(), Keyframe(nodes=[Node(id=1, label="Bowl")])])
+    again = Sequence.model_validate_json(sequence.model_dump_json())
+    assert again == sequence
+    assert len(again.keyframes) == 2
+    assert again.keyframes[1].edges == []
+
+
+def test_keyframe_from_plain_json_text():
+    text = (
+        '{"nodes": [{"id": 1, "label": "Hand"}, {"id": 2, "label": "Knife"}],'
+        ' "edges": [{"source": 1, "target": 2, "relation": "touching"}]}'
+    )
+    keyframe = Keyframe.model_validate_json(text)
+    assert keyframe.nodes[1] == Node(id=2, label="Knife")
+    assert keyframe.edges == [Edge(source=1, target=2, relation="touching")]
+
+
+def test_duplicate_node_id_is_rejected_naming_it():
+    with pytest.raises(ValidationError, match="duplicate node id 42"):
+        Keyframe(nodes=[Node(id=42, label="Hand"), Node(id=42, label="Knife")])
+
+
+def test_edge_to_missing_node_is_rejected_naming_edge_index_and_id():
+    with pytest.raises(ValidationError) as caught:
+        Keyframe(
+            nodes=[Node(id=1, label="Hand"), Node(id=2, label="Knife")],
+            edges=[
+                Edge(source=1, target=2, relation="touching"),
+                Edge(source=2, target=9, relation="touching"),
+            ],
+        )
+    message = str(caught.value)
+    assert "edges[1].target" in message
+    assert "9" in message
+    assert "names no node" in message
+
+
+def test_edge_from_missing_node_is_rejected_naming_source():
+    with pytest.raises(ValidationError, match=r"edges\[0\]\.source = 5"):
+        Keyframe(
+            nodes=[Node(id=1, label="Hand")],
+            edges=[Edge(source=5, target=1, relation="touching")],
+        )
+
+
+def test_self_loop_is_rejected():
+    with pytest.raises(ValidationError, match=r"edges\[0\] is a self-loop on node 1"):
+        Keyframe(
+            nodes=[Node(id=1, label="Hand"), Node(id=2, label="Knife")],
+            edges=[Edge(source=1, target=1, relation="touching")],
+        )
+
+
+def test_empty_keyframe_list_is_rejected():
+    with pytest.raises(ValidationError, match="keyframes"):
+        Sequence(keyframes=[])
+    with pytest.raises(ValidationError):
+        Sequence.model_validate_json('{"keyframes": []}')
+
+
+def test_missing_keyframes_field_is_rejected():
+    with pytest.raises(ValidationError):
+        Sequence.model_validate({})
+
+
+@pytest.mark.parametrize(
+    ("model", "data"),
+    [
+        (Node, {"id": 1, "label": "Hand", "colour": "red"}),
+        (Edge, {"source": 1, "target": 2, "relation": "touching", "weight": 1.0}),
+        (Keyframe, {"nodes": [], "edges": [], "timestamp": 3}),
+        (Sequence, {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}]}], "scene": "x"}),
+        (Keyframe, {"nodes": [{"id": 1, "label": "Hand", "pos_X": 0.5}]}),
+    ],
+)
+def test_extra_fields_are_rejected(model, data):
+    with pytest.raises(ValidationError, match=r"[Ee]xtra"):
+        model.model_validate(data)
+
+
+@pytest.mark.parametrize(
+    ("model", "data"),
+    [
+        (Node, {"id": -1, "label": "Hand"}),
+        (Edge, {"source": -3, "target": 2, "relation": "touching"}),
+        (Edge, {"source": 1, "target": -2, "relation": "touching"}),
+    ],
+)
+def test_negative_ids_are_rejected(model, data):
+    with pytest.raises(ValidationError, match="greater than or equal to 0"):
+        model.model_validate(data)
+
+
+def test_zero_id_and_empty_keyframe_are_accepted():
+    assert Node(id=0, label="Hand").id == 0
+    assert Keyframe().nodes == []
+    assert Sequence(keyframes=[Keyframe()]).keyframes[0].edges == []
+
+
+def test_empty_label_is_rejected():
+    with pytest.raises(ValidationError):
+        Node(id=1, label="")

@@ -1,0 +1,160 @@
+"""``gnet train``, ``gnet reproduce`` and ``gnet export-demo``.
+
+Handlers import the training stack when they run, not when the parser is
+built, so that ``gnet --help`` and the serving commands stay light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from training.paths import data_dir
+from training.recipe import DATASETS, PRESETS
+
+
+def _add_data_dir(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=None,
+        help="dataset root (default: $GNET_DATA_DIR, else ../shared/datasets)",
+    )
+
+
+def _recipe(args: argparse.Namespace) -> Any:
+    from training.recipe import recipe_for
+
+    return recipe_for(args.dataset, args.preset).with_overrides(
+        epochs=args.epochs,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        kl_weight=args.kl_weight,
+        typed_edges=False if args.untyped_edges else None,
+        temporal_edges=False if args.no_temporal_edges else None,
+    )
+
+
+def _train(args: argparse.Namespace) -> int:
+    from training.experiment import prepare, run
+
+    recipe = _recipe(args)
+    root = args.data_dir or data_dir()
+    data = prepare(args.dataset, root, recipe, args.seed)
+    out = args.out or Path("runs") / f"{args.dataset}-{args.preset}-seed{args.seed}"
+    result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
+    print((out / "report.md").read_text())
+    print(f"report and checkpoint: {out}")
+    del result
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from training.reproduce import reproduce
+
+    reproduce(
+        dataset=args.dataset,
+        seeds=list(range(args.seeds)),
+        out=args.out,
+        preset=args.preset,
+        data_root=args.data_dir or data_dir(),
+        folds=args.folds,
+        progress=not args.no_progress,
+    )
+    print((args.out / "results.md").read_text())
+    return 0
+
+
+def _export_demo(args: argparse.Namespace) -> int:
+    from training.data.maniac import load_maniac
+
+    demos = [d for split in load_maniac(args.data_dir or data_dir()).values() for d in split]
+    by_name = {d.name.lower(): d for d in demos}
+    if args.all:
+        chosen = demos
+    else:
+        missing = [n for n in args.names if n.lower() not in by_name]
+        if missing or not args.names:
+            print(
+                f"unknown demo(s) {missing}; choose from e.g. {sorted(by_name)[:4]} …"
+                if missing
+                else "name at least one demo, or pass --all",
+                file=sys.stderr,
+            )
+            return 2
+        chosen = [by_name[n.lower()] for n in args.names]
+    several = len(chosen) > 1 or args.all
+    if several:
+        args.out.mkdir(parents=True, exist_ok=True)
+    for demo in chosen:
+        body = demo.sequence.model_dump(mode="json")
+        text = json.dumps(body, indent=2 if args.pretty else None) + "\n"
+        target = args.out / f"{demo.name}.json" if several else args.out
+        if str(target) == "-":
+            sys.stdout.write(text)
+        else:
+            target.write_text(text)
+            print(f"{target}: {demo.label}, {len(body['keyframes'])} keyframes ({demo.split})")
+    return 0
+
+
+def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", choices=DATASETS, default="maniac")
+    parser.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default="default",
+        help="'paper' reproduces the published settings",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_data_dir(parser)
+
+
+def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    train = commands.add_parser("train", help="train one model and write its report folder")
+    _add_recipe_options(train)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="report folder (default runs/<dataset>-<preset>-seed<seed>)",
+    )
+    train.add_argument("--epochs", type=int)
+    train.add_argument("--lr", type=float)
+    train.add_argument("--batch-size", type=int)
+    train.add_argument("--kl-weight", type=float, help="weight of the VGAE KL term (0 = off)")
+    train.add_argument(
+        "--untyped-edges", action="store_true", help="one weight for all edge types, as the paper"
+    )
+    train.add_argument("--no-temporal-edges", action="store_true")
+    train.set_defaults(handler=_train)
+
+    reproduce = commands.add_parser(
+        "reproduce", help="train over several seeds and tabulate against the paper"
+    )
+    _add_recipe_options(reproduce)
+    reproduce.add_argument("--seeds", type=int, default=5, help="seeds 0 … N-1")
+    reproduce.add_argument("--out", type=Path, required=True)
+    reproduce.add_argument(
+        "--folds", type=int, default=10, help="MSRC-9 cross-validation folds (0 = skip)"
+    )
+    reproduce.set_defaults(handler=_reproduce)
+
+    export = commands.add_parser(
+        "export-demo", help="write MANIAC demos as request JSON for the service"
+    )
+    export.add_argument("names", nargs="*", help="demo names, e.g. Chopping_01")
+    export.add_argument("--all", action="store_true", help="every demo, one file each")
+    export.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="file (or '-' for stdout); a folder with several demos",
+    )
+    export.add_argument("--pretty", action="store_true")
+    _add_data_dir(export)
+    export.set_defaults(handler=_export_demo)

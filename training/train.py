@@ -1,0 +1,169 @@
+"""Train GNet: read top to bottom.
+
+1. seed everything, so a seed gives the same run twice;
+2. build the network from the recipe and the data's spec;
+3. for each epoch: one shuffled pass of Adam over the training windows
+   (L = L_R + L_P, optionally + β·KL), then score the validation split;
+4. keep the weights of the epoch with the best validation score.
+
+The validation score is the mean, over heads, of window accuracy and
+class-balanced accuracy: window accuracy alone is dominated by the long demos
+and jumps by whole demos on 24 of them.
+"""
+
+from __future__ import annotations
+
+import copy
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from scene_graph import InputSpec
+from training.batching import iterate_batches
+from training.data.windows import Window
+from training.evaluate import predict
+from training.model import GNet, GNetConfig
+from training.model.gnet import kl_divergence
+from training.recipe import Recipe
+
+
+@dataclass
+class TrainedModel:
+    model: GNet
+    config: GNetConfig
+    spec: InputSpec
+    classes: list[str]
+    recipe: Recipe
+    seed: int
+    history: list[dict[str, Any]]
+    best_epoch: int
+    seconds: float
+    seconds_to_best: float
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True)
+    return np.random.default_rng(seed)
+
+
+def build_model(recipe: Recipe, spec: InputSpec, classes: list[str], heads: int) -> GNet:
+    config = GNetConfig(
+        in_channels=spec.num_node_features,
+        num_recognition_classes=len(classes),
+        num_prediction_classes=len(classes) if heads == 2 else 0,
+        num_edge_types=spec.num_edge_types if recipe.typed_edges else 1,
+        **recipe.model,
+    )
+    return GNet(config)
+
+
+def class_weights(windows: Sequence[Window], num_classes: int, attribute: str) -> torch.Tensor:
+    """Inverse class frequency, scaled to mean 1 over the classes present."""
+    counts = np.bincount([getattr(w, attribute) for w in windows], minlength=num_classes)
+    weights = np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / (counts > 0).sum(), 0.0)
+    return torch.tensor(weights, dtype=torch.float32)
+
+
+def validation_score(metrics: dict[str, Any]) -> float:
+    return float(np.mean([(m.window + m.balanced) / 2 for m in metrics.values()]))
+
+
+def train(
+    recipe: Recipe,
+    spec: InputSpec,
+    classes: list[str],
+    train_windows: Sequence[Window],
+    val_windows: Sequence[Window],
+    seed: int,
+    heads: int = 2,
+    progress: bool = True,
+    on_epoch: Callable[[dict[str, Any]], None] | None = None,
+) -> TrainedModel:
+    """Train one model and return it at its best validation epoch."""
+    rng = seed_everything(seed)
+    model = build_model(recipe, spec, classes, heads)
+    optimizer = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    steps_per_epoch = -(-len(train_windows) // recipe.batch_size)
+    scheduler = None
+    if recipe.lr_schedule == "cosine":
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+            optimizer, T_max=recipe.epochs * steps_per_epoch
+        )
+    weights: dict[str, torch.Tensor | None] = {"recognition": None, "prediction": None}
+    if recipe.class_weighted:
+        for head in weights:
+            weights[head] = class_weights(train_windows, len(classes), head)
+
+    history: list[dict[str, Any]] = []
+    best_score, best_epoch, best_state = -1.0, -1, copy.deepcopy(model.state_dict())
+    started = time.perf_counter()
+    seconds_to_best = 0.0
+    epochs = tqdm(range(recipe.epochs), desc="train", unit="epoch", disable=not progress)
+    for epoch in epochs:
+        model.train()
+        total, count = 0.0, 0
+        for batch in iterate_batches(train_windows, recipe.batch_size, rng):
+            out = model(batch.x, batch.edge_index, batch.edge_type, batch.batch, batch.num_graphs)
+            loss = F.nll_loss(out.recognition, batch.recognition, weight=weights["recognition"])
+            if out.prediction is not None:
+                loss = loss + F.nll_loss(
+                    out.prediction, batch.prediction, weight=weights["prediction"]
+                )
+            if recipe.kl_weight:
+                loss = loss + recipe.kl_weight * kl_divergence(out.mu, out.logstd)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            if scheduler is not None:
+                scheduler.step()
+            total += loss.item() * batch.num_graphs
+            count += batch.num_graphs
+
+        val = predict(model, val_windows)
+        val_metrics = val.metrics(len(classes))
+        score = validation_score(val_metrics)
+        record = {
+            "epoch": epoch,
+            "train_loss": total / count,
+            "val_loss": val.loss,
+            "val_score": score,
+            "seconds": time.perf_counter() - started,
+            **{
+                f"val_{h}_{k}": getattr(m, k)
+                for h, m in val_metrics.items()
+                for k in ("window", "balanced", "demo")
+            },
+        }
+        history.append(record)
+        if score > best_score:
+            best_score, best_epoch = score, epoch
+            best_state = copy.deepcopy(model.state_dict())
+            seconds_to_best = record["seconds"]
+        epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best_epoch)
+        if on_epoch is not None:
+            on_epoch(record)
+
+    model.load_state_dict(best_state)
+    model.eval()
+    return TrainedModel(
+        model=model,
+        config=model.config,
+        spec=spec,
+        classes=list(classes),
+        recipe=recipe,
+        seed=seed,
+        history=history,
+        best_epoch=best_epoch,
+        seconds=time.perf_counter() - started,
+        seconds_to_best=seconds_to_best,
+    )
