@@ -11,6 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from model_store.cli import register as register_store
 from training.commands import register as register_training
 
 
@@ -21,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_training(commands)
+    register_store(commands)
     return parser
 
 

@@ -22,6 +22,7 @@ class TensorBatch:
     num_graphs: int
     recognition: Tensor
     prediction: Tensor
+    index: Tensor  # positions of the batch's windows in the list they came from
 
 
 def to_tensors(graph: GraphArrays) -> tuple[Tensor, Tensor, Tensor, Tensor, int]:
@@ -37,7 +38,7 @@ def to_tensors(graph: GraphArrays) -> tuple[Tensor, Tensor, Tensor, Tensor, int]
     )
 
 
-def collate(windows: Sequence[Window]) -> TensorBatch:
+def collate(windows: Sequence[Window], index: Sequence[int] | None = None) -> TensorBatch:
     x, edge_index, edge_type, batch, num_graphs = to_tensors(
         batch_graphs([w.graph for w in windows])
     )
@@ -49,6 +50,7 @@ def collate(windows: Sequence[Window]) -> TensorBatch:
         num_graphs,
         recognition=torch.tensor([w.recognition for w in windows]),
         prediction=torch.tensor([w.prediction for w in windows]),
+        index=torch.as_tensor(range(len(windows)) if index is None else index),
     )
 
 
@@ -58,4 +60,5 @@ def iterate_batches(
     """Batches in order, or shuffled by ``generator`` (seeded, so runs repeat)."""
     order = np.arange(len(windows)) if generator is None else generator.permutation(len(windows))
     for start in range(0, len(order), batch_size):
-        yield collate([windows[i] for i in order[start : start + batch_size]])
+        chosen = order[start : start + batch_size]
+        yield collate([windows[i] for i in chosen], chosen.tolist())

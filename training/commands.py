@@ -45,10 +45,9 @@ def _train(args: argparse.Namespace) -> int:
     root = args.data_dir or data_dir()
     data = prepare(args.dataset, root, recipe, args.seed)
     out = args.out or Path("runs") / f"{args.dataset}-{args.preset}-seed{args.seed}"
-    result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
+    run(data, recipe, args.seed, out=out, progress=not args.no_progress)
     print((out / "report.md").read_text())
     print(f"report and checkpoint: {out}")
-    del result
     return 0
 
 

@@ -25,7 +25,8 @@ class Recipe:
     typed_edges: bool = True  # one GraphConv weight per relation type (else all edges alike)
     temporal_edges: bool = True
     position_features: bool = False  # one-hot keyframe slot appended to node features
-    class_weighted: bool = False  # weigh the NLL by inverse class frequency
+    weighting: str = "none"  # per-window loss weights: none, class or demo (see train.py)
+    edge_dropout: float = 0.0  # share of edges hidden in each training batch (augmentation)
     horizon: int = 1  # the prediction head's target: the window this many steps ahead
     lr_schedule: str = "constant"  # or "cosine"
     model: dict[str, Any] = field(default_factory=dict)  # GNetConfig overrides
@@ -58,7 +59,7 @@ _DEFAULT_MANIAC = Recipe(
     lr=2e-3,
     weight_decay=1e-4,
     typed_edges=True,
-    class_weighted=True,
+    weighting="class",
     lr_schedule="cosine",
     model={
         "hidden_channels": (128, 64),

@@ -67,11 +67,31 @@ def build_model(recipe: Recipe, spec: InputSpec, classes: list[str], heads: int)
     return GNet(config)
 
 
-def class_weights(windows: Sequence[Window], num_classes: int, attribute: str) -> torch.Tensor:
-    """Inverse class frequency, scaled to mean 1 over the classes present."""
-    counts = np.bincount([getattr(w, attribute) for w in windows], minlength=num_classes)
-    weights = np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / (counts > 0).sum(), 0.0)
-    return torch.tensor(weights, dtype=torch.float32)
+def sample_weights(windows: Sequence[Window], mode: str, head: str) -> torch.Tensor:
+    """Per-window loss weights, mean 1.
+
+    ``class``: inverse frequency of the head's target class, so every class
+    weighs the same. ``demo``: inverse window count of the source sequence, so
+    every training demo weighs the same (and, with equally many demos per
+    class, every class too) however long it is. ``none``: all 1.
+    """
+    if mode == "none":
+        return torch.ones(len(windows))
+    if mode == "class":
+        keys = np.array([getattr(w, head) for w in windows])
+    elif mode == "demo":
+        keys = np.array([w.sequence_index for w in windows])
+    else:
+        raise ValueError(f"unknown weighting {mode!r}; choose none, class or demo")
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    weights = 1.0 / counts[inverse]
+    return torch.tensor(weights / weights.mean(), dtype=torch.float32)
+
+
+def weighted_nll(
+    log_probs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor
+) -> torch.Tensor:
+    return (F.nll_loss(log_probs, target, reduction="none") * weight).sum() / weight.sum()
 
 
 def validation_score(metrics: dict[str, Any]) -> float:
@@ -99,10 +119,10 @@ def train(
         scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
             optimizer, T_max=recipe.epochs * steps_per_epoch
         )
-    weights: dict[str, torch.Tensor | None] = {"recognition": None, "prediction": None}
-    if recipe.class_weighted:
-        for head in weights:
-            weights[head] = class_weights(train_windows, len(classes), head)
+    weights = {
+        head: sample_weights(train_windows, recipe.weighting, head)
+        for head in ("recognition", "prediction")
+    }
 
     history: list[dict[str, Any]] = []
     best_score, best_epoch, best_state = -1.0, -1, copy.deepcopy(model.state_dict())
@@ -113,11 +133,17 @@ def train(
         model.train()
         total, count = 0.0, 0
         for batch in iterate_batches(train_windows, recipe.batch_size, rng):
-            out = model(batch.x, batch.edge_index, batch.edge_type, batch.batch, batch.num_graphs)
-            loss = F.nll_loss(out.recognition, batch.recognition, weight=weights["recognition"])
+            edge_index, edge_type = batch.edge_index, batch.edge_type
+            if recipe.edge_dropout:
+                keep = torch.rand(edge_type.numel()) >= recipe.edge_dropout
+                edge_index, edge_type = edge_index[:, keep], edge_type[keep]
+            out = model(batch.x, edge_index, edge_type, batch.batch, batch.num_graphs)
+            loss = weighted_nll(
+                out.recognition, batch.recognition, weights["recognition"][batch.index]
+            )
             if out.prediction is not None:
-                loss = loss + F.nll_loss(
-                    out.prediction, batch.prediction, weight=weights["prediction"]
+                loss = loss + weighted_nll(
+                    out.prediction, batch.prediction, weights["prediction"][batch.index]
                 )
             if recipe.kl_weight:
                 loss = loss + recipe.kl_weight * kl_divergence(out.mu, out.logstd)

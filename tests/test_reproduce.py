@@ -1,0 +1,60 @@
+"""``gnet reproduce`` on shortened recipes: the files, their schema, and sane baselines."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from training.recipe import recipe_for
+from training.reproduce import reproduce, summary
+
+pytestmark = pytest.mark.slow
+
+
+def test_summary_is_percent_mean_and_sample_std() -> None:
+    s = summary([0.5, 0.7])
+    assert s["runs"] == pytest.approx([50.0, 70.0])
+    assert s["mean"] == pytest.approx(60.0)
+    assert s["std"] == pytest.approx(14.1421356)
+    assert summary([0.9])["std"] == 0.0
+
+
+def _check_head(entry: dict) -> None:
+    assert {"mean", "std", "runs", "balanced", "demo"} <= set(entry)
+    for figure in (entry, entry["balanced"], entry["demo"]):
+        assert 0.0 <= figure["mean"] <= 100.0
+
+
+def test_maniac_results_files(tmp_path: Path, data_root: Path) -> None:
+    recipe = recipe_for("maniac").with_overrides(epochs=1)
+    results = reproduce(
+        "maniac", [0, 1], tmp_path, data_root=data_root, recipe=recipe, progress=False
+    )
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert on_disk["dataset"] == "maniac" and on_disk["seeds"] == [0, 1]
+    for split in ("val", "test"):
+        for head in ("recognition", "prediction"):
+            _check_head(on_disk[split][head])
+            assert len(on_disk[split][head]["runs"]) == 2
+    wl = on_disk["baseline_wl"]["test"]["recognition"]
+    _check_head(wl)
+    assert wl["mean"] > 50.0  # far above the 12.5 % of chance: the baseline really ran
+    assert len(on_disk["early_prediction"]["recognition"]) == 10
+    assert results["paper"]["recognition"]["test"] == 77.56
+    table = (tmp_path / "results.md").read_text()
+    assert "WL subtree + SVM" in table and "77.56" in table
+    assert (tmp_path / "seed1" / "metrics.json").is_file()
+
+
+def test_msrc9_results_with_cross_validation(tmp_path: Path, data_root: Path) -> None:
+    recipe = recipe_for("msrc9").with_overrides(epochs=2)
+    reproduce("msrc9", [0], tmp_path, data_root=data_root, folds=3, recipe=recipe, progress=False)
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["test"]) == {"recognition"}
+    cv = results["cross_validation"]
+    assert cv["folds"] == 3 and cv["repeats"] == 1
+    assert len(cv["gnet"]["runs"]) == 3 and len(cv["baseline_wl"]["runs"]) == 3
+    assert cv["baseline_wl"]["mean"] > 60.0
+    assert "cross-validation" in (tmp_path / "results.md").read_text()
