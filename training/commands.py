@@ -39,15 +39,40 @@ def _recipe(args: argparse.Namespace) -> Any:
 
 
 def _train(args: argparse.Namespace) -> int:
+    if args.alias and not args.publish:
+        print("--alias needs --publish NAME", file=sys.stderr)
+        return 2
     from training.experiment import prepare, run
 
     recipe = _recipe(args)
     root = args.data_dir or data_dir()
     data = prepare(args.dataset, root, recipe, args.seed)
     out = args.out or Path("runs") / f"{args.dataset}-{args.preset}-seed{args.seed}"
-    run(data, recipe, args.seed, out=out, progress=not args.no_progress)
+    result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
     print((out / "report.md").read_text())
     print(f"report and checkpoint: {out}")
+    if args.publish:
+        from model_store import ModelStore
+        from training.publish import publish_run
+
+        store = ModelStore(args.store)
+        manifest, parity = publish_run(
+            store,
+            args.publish,
+            data,
+            result,
+            recipe,
+            args.seed,
+            root,
+            report_dir=out,
+            alias=args.alias,
+        )
+        where = f" as {args.alias}" if args.alias else ""
+        print(
+            f"published {manifest.name}:{manifest.version}{where} to {store.root} "
+            f"(ONNX parity on {parity.windows} test windows: max |Δp| {parity.max_abs_diff:.1e}, "
+            f"argmax agreement {100 * parity.argmax_agreement:.1f} %)"
+        )
     return 0
 
 
@@ -130,6 +155,11 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "--untyped-edges", action="store_true", help="one weight for all edge types, as the paper"
     )
     train.add_argument("--no-temporal-edges", action="store_true")
+    train.add_argument(
+        "--publish", metavar="NAME", help="export to ONNX and publish to the store as NAME"
+    )
+    train.add_argument("--alias", help="point this alias (e.g. production) at the new version")
+    train.add_argument("--store", type=Path, default=None, help="store root (default $GNET_STORE)")
     train.set_defaults(handler=_train)
 
     reproduce = commands.add_parser(

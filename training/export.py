@@ -42,8 +42,13 @@ def _batch_vector(graph_sizes: Tensor) -> tuple[Tensor, int]:
     return torch.repeat_interleave(torch.arange(num_graphs), graph_sizes), num_graphs
 
 
+def output_names(model: GNet) -> list[str]:
+    """The heads a model has: a recognition-only model (MSRC-9) has one output."""
+    return MODEL_OUTPUTS if model.config.num_prediction_classes else MODEL_OUTPUTS[:1]
+
+
 class ProbabilitiesGraph(nn.Module):
-    """GNet as the service runs it: class probabilities of both heads."""
+    """GNet as the service runs it: class probabilities of each head."""
 
     def __init__(self, model: GNet) -> None:
         super().__init__()
@@ -51,11 +56,11 @@ class ProbabilitiesGraph(nn.Module):
 
     def forward(
         self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    ) -> tuple[Tensor, ...]:
         batch, num_graphs = _batch_vector(graph_sizes)
         out = self.model(x, edge_index, edge_type, batch, num_graphs)
         if out.prediction is None:
-            raise ValueError("the service graph needs a model with both heads")
+            return (out.recognition.exp(),)
         return out.recognition.exp(), out.prediction.exp()
 
 
@@ -159,7 +164,7 @@ def check_parity(
             "edge_type": batch.edge_type,
             "graph_sizes": batch.graph_sizes,
         }
-        got = session.run(MODEL_OUTPUTS, feeds)
+        got = session.run(output_names(model), feeds)
         for want, have in zip(expected, got, strict=True):
             worst = max(worst, float(np.max(np.abs(want - have))))
             agree += int(np.sum(want.argmax(axis=1) == have.argmax(axis=1)))
