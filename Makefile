@@ -19,12 +19,14 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train a MANIAC model when the store holds none; serving arrives with the service.
+# Train and publish a MANIAC model when the store holds none (then serve, once
+# the service exists).
 run: install
-	@if [ -f "$(GNET_STORE)/maniac/checkpoint/model.safetensors" ]; then \
-		echo "store $(GNET_STORE) already holds a MANIAC model"; \
+	@if [ -n "$$(ls -A "$(GNET_STORE)/maniac/versions" 2>/dev/null)" ]; then \
+		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
+		$(GNET) store list maniac; \
 	else \
-		$(GNET) train --dataset maniac --out "$(GNET_STORE)/maniac"; \
+		$(GNET) train --dataset maniac --out runs/maniac --publish maniac --alias production; \
 	fi
 
 lint: install

@@ -9,7 +9,9 @@ scene graphs). Every keyframe contributes a copy of its nodes, so a track seen
 in four keyframes is four nodes; node features are the one-hot object class.
 Spatial edges keep their relation type; ``null_relations`` (such as MANIAC's
 ``NoConnection``) are accepted but are not edges. Temporal edges join the copies
-of one track id in consecutive keyframes, typed by direction.
+of one track id in consecutive keyframes, typed by direction. With
+``relation_changes``, a relation that starts or ends between two tracks from
+one keyframe to the next adds a typed edge between them in the later keyframe.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ def featurize_window(
     relation_index = {relation: i for i, relation in enumerate(spec.relations)}
     null_relations = set(spec.null_relations)
     temporal_next = len(spec.relations)
+    change_base = temporal_next + (2 if spec.temporal_edges else 0)
 
     classes: list[int] = []
     slots: list[int] = []
@@ -76,10 +79,12 @@ def featurize_window(
     targets: list[int] = []
     types: list[int] = []
     previous: dict[int, int] = {}  # track id -> node index in the previous keyframe
+    previous_pairs: set[tuple[int, int, int]] = set()  # (track, track, relation) there
     first_slot = spec.window - len(keyframes)
     for k, keyframe in enumerate(keyframes):
         where = f"keyframes[{first_index + k}]"
         current: dict[int, int] = {}
+        pairs: set[tuple[int, int, int]] = set()
         for j, node in enumerate(keyframe.nodes):
             if node.label not in label_index:
                 raise FeaturizationError(
@@ -105,13 +110,27 @@ def featurize_window(
             sources.append(current[edge.source])
             targets.append(current[edge.target])
             types.append(relation_index[edge.relation])
+            a, b = edge.source, edge.target
+            if spec.symmetric and a > b:
+                a, b = b, a
+            pairs.add((a, b, relation_index[edge.relation]))
         if spec.temporal_edges:
             for track, here in current.items():
                 if track in previous:
                     sources += [previous[track], here]
                     targets += [here, previous[track]]
                     types += [temporal_next, temporal_next + 1]
-        previous = current
+        if spec.relation_changes and k > 0:
+            # What a semantic event chain records: a relation that begins or ends
+            # between two tracks seen in both keyframes, as an edge in this one.
+            for ended, changed in ((0, pairs - previous_pairs), (1, previous_pairs - pairs)):
+                for a, b, relation in sorted(changed):
+                    if a in current and b in current and a in previous and b in previous:
+                        kind = change_base + 2 * relation + ended
+                        sources += [current[a], current[b]] if spec.symmetric else [current[a]]
+                        targets += [current[b], current[a]] if spec.symmetric else [current[b]]
+                        types += [kind, kind] if spec.symmetric else [kind]
+        previous, previous_pairs = current, pairs
 
     if not classes:
         raise FeaturizationError("keyframes", "the window holds no nodes")

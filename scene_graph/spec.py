@@ -33,7 +33,9 @@ class InputSpec(BaseModel):
     (a short window fills the last slots). Edge
     types are numbered: the spatial ``relations`` first (0 … R-1), then, when
     ``temporal_edges`` is on, ``R`` for an edge from a node to the same track in
-    the next keyframe and ``R + 1`` for the way back.
+    the next keyframe and ``R + 1`` for the way back; then, when
+    ``relation_changes`` is on, ``<relation>_started`` and ``<relation>_ended``
+    for each relation in turn.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -48,6 +50,10 @@ class InputSpec(BaseModel):
     temporal_edges: bool = True
     symmetric: bool = Field(
         default=True, description="Spatial relations hold both ways: add the reverse edge."
+    )
+    relation_changes: bool = Field(
+        default=False,
+        description="Add '<relation>_started' / '_ended' edges where a relation changes.",
     )
     position_features: bool = Field(
         default=False,
@@ -70,11 +76,13 @@ class InputSpec(BaseModel):
 
     @property
     def num_edge_types(self) -> int:
-        return len(self.relations) + (2 if self.temporal_edges else 0)
+        return len(self.edge_type_names)
 
     @property
     def edge_type_names(self) -> list[str]:
         names = list(self.relations)
         if self.temporal_edges:
             names += ["temporal_next", "temporal_prev"]
+        if self.relation_changes:
+            names += [f"{r}_{change}" for r in self.relations for change in ("started", "ended")]
         return names

@@ -353,3 +353,43 @@ def test_featurize_last_window_errors_index_the_full_sequence(spec):
     with pytest.raises(FeaturizationError) as caught:
         featurize_last_window(Sequence(keyframes=frames), spec)
     assert caught.value.field == "keyframes[5].edges[0].relation"
+
+
+STARTED, ENDED = 3, 4  # after touching (0) and the two temporal types
+
+
+def test_relation_change_edges_mark_onsets_and_offsets() -> None:
+    spec = InputSpec(object_labels=LABELS, relations=["touching"], window=3, relation_changes=True)
+    assert spec.edge_type_names == [
+        "touching",
+        "temporal_next",
+        "temporal_prev",
+        "touching_started",
+        "touching_ended",
+    ]
+    frames = [
+        _kf([(1, "Hand"), (2, "Knife"), (3, "Cucumber")], [(1, 2, "touching")]),
+        # 1-2 ends, 2-3 starts
+        _kf([(1, "Hand"), (2, "Knife"), (3, "Cucumber")], [(3, 2, "touching")]),
+        # 2-3 holds; track 1 leaves, so nothing can be said about 1-x
+        _kf([(2, "Knife"), (3, "Cucumber")], [(2, 3, "touching")]),
+    ]
+    graph = featurize_window(frames, spec)
+    changes = {t for t in _triples(graph) if t[2] >= STARTED}
+    # Rows: kf0 -> 0,1,2; kf1 -> 3,4,5; kf2 -> 6,7.
+    assert changes == {(4, 5, STARTED), (5, 4, STARTED), (3, 4, ENDED), (4, 3, ENDED)}
+
+
+def test_relation_changes_off_by_default(spec, keyframes) -> None:
+    graph = featurize_window(keyframes, spec)
+    assert int(graph.edge_type.max()) <= PREV
+
+
+def test_position_features_count_slots_from_the_newest_keyframe() -> None:
+    spec = InputSpec(object_labels=LABELS, relations=["touching"], window=3, position_features=True)
+    assert spec.num_node_features == len(LABELS) + 3
+    frames = [_kf([(1, "Hand")]), _kf([(1, "Hand"), (2, "Knife")])]  # two of three slots
+    graph = featurize_window(frames, spec)
+    slots = graph.x[:, len(LABELS) :].argmax(axis=1)
+    assert slots.tolist() == [1, 2, 2]
+    assert graph.x[:, : len(LABELS)].argmax(axis=1).tolist() == [HAND, HAND, KNIFE]

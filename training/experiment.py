@@ -55,7 +55,9 @@ def _prepare(
 
 def prepare_maniac(data_root: Path, recipe: Recipe) -> Prepared:
     spec = maniac_spec(
-        temporal_edges=recipe.temporal_edges, position_features=recipe.position_features
+        temporal_edges=recipe.temporal_edges,
+        position_features=recipe.position_features,
+        relation_changes=recipe.relation_changes,
     )
     return _prepare("maniac", spec, list(ACTIONS), 2, load_maniac(data_root), recipe.horizon)
 

@@ -25,10 +25,12 @@ class Recipe:
     typed_edges: bool = True  # one GraphConv weight per relation type (else all edges alike)
     temporal_edges: bool = True
     position_features: bool = False  # one-hot keyframe slot appended to node features
+    relation_changes: bool = False  # typed edges where a relation starts or ends
     weighting: str = "none"  # per-window loss weights: none, class or demo (see train.py)
     edge_dropout: float = 0.0  # share of edges hidden in each training batch (augmentation)
     horizon: int = 1  # the prediction head's target: the window this many steps ahead
     lr_schedule: str = "constant"  # or "cosine"
+    ema_decay: float = 0.0  # > 0: score and keep a moving average of the weights (per step)
     model: dict[str, Any] = field(default_factory=dict)  # GNetConfig overrides
 
     def to_dict(self) -> dict[str, Any]:

@@ -8,7 +8,8 @@
 
 The validation score is the mean, over heads, of window accuracy and
 class-balanced accuracy: window accuracy alone is dominated by the long demos
-and jumps by whole demos on 24 of them.
+and jumps by whole demos on 24 of them. Ties (frequent on MSRC-9's 22
+validation graphs) go to the epoch with the lower validation loss.
 """
 
 from __future__ import annotations
@@ -94,6 +95,18 @@ def weighted_nll(
     return (F.nll_loss(log_probs, target, reduction="none") * weight).sum() / weight.sum()
 
 
+@torch.no_grad()
+def update_ema(average: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """``average ← decay · average + (1 − decay) · model``, parameters and buffers alike."""
+    for mine, theirs in zip(
+        average.state_dict().values(), model.state_dict().values(), strict=True
+    ):
+        if mine.dtype.is_floating_point:
+            mine.mul_(decay).add_(theirs, alpha=1 - decay)
+        else:
+            mine.copy_(theirs)
+
+
 def validation_score(metrics: dict[str, Any]) -> float:
     return float(np.mean([(m.window + m.balanced) / 2 for m in metrics.values()]))
 
@@ -124,8 +137,12 @@ def train(
         for head in ("recognition", "prediction")
     }
 
+    # With ema_decay > 0 the weights that are scored and kept are an exponential
+    # moving average of the trained ones: it damps the epoch-to-epoch jitter
+    # that a 24-demo validation split otherwise turns into a lottery.
+    scored = copy.deepcopy(model) if recipe.ema_decay else model
     history: list[dict[str, Any]] = []
-    best_score, best_epoch, best_state = -1.0, -1, copy.deepcopy(model.state_dict())
+    best_key, best_epoch, best_state = (-1.0, 0.0), -1, copy.deepcopy(model.state_dict())
     started = time.perf_counter()
     seconds_to_best = 0.0
     epochs = tqdm(range(recipe.epochs), desc="train", unit="epoch", disable=not progress)
@@ -152,10 +169,12 @@ def train(
             optimizer.step()
             if scheduler is not None:
                 scheduler.step()
+            if recipe.ema_decay:
+                update_ema(scored, model, recipe.ema_decay)
             total += loss.item() * batch.num_graphs
             count += batch.num_graphs
 
-        val = predict(model, val_windows)
+        val = predict(scored, val_windows)
         val_metrics = val.metrics(len(classes))
         score = validation_score(val_metrics)
         record = {
@@ -171,9 +190,10 @@ def train(
             },
         }
         history.append(record)
-        if score > best_score:
-            best_score, best_epoch = score, epoch
-            best_state = copy.deepcopy(model.state_dict())
+        # On a small validation split scores tie often; the lower loss breaks the tie.
+        if (score, -val.loss) > best_key:
+            best_key, best_epoch = (score, -val.loss), epoch
+            best_state = copy.deepcopy(scored.state_dict())
             seconds_to_best = record["seconds"]
         epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best_epoch)
         if on_epoch is not None:

@@ -59,7 +59,10 @@ WINDOW = 4
 
 
 def maniac_spec(
-    window: int = WINDOW, temporal_edges: bool = True, position_features: bool = False
+    window: int = WINDOW,
+    temporal_edges: bool = True,
+    position_features: bool = False,
+    relation_changes: bool = False,
 ) -> InputSpec:
     """The input spec of a MANIAC model."""
     return InputSpec(
@@ -70,6 +73,7 @@ def maniac_spec(
         temporal_edges=temporal_edges,
         symmetric=True,
         position_features=position_features,
+        relation_changes=relation_changes,
     )
 
 
