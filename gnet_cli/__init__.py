@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from model_store.cli import register as register_store
+from service.cli import register as register_service
 from training.commands import register as register_training
 
 
@@ -23,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_training(commands)
     register_store(commands)
+    register_service(commands)
     return parser
 
 

@@ -1,4 +1,9 @@
-"""The inference service (FastAPI + onnxruntime) — not built yet: see issue 4.
+"""The inference service: FastAPI + onnxruntime over the versioned model store.
 
-It will import ``scene_graph`` and ``model_store`` only, never torch or ``training``.
+``gnet serve`` runs :func:`service.app.create_app` under uvicorn. The service
+imports ``scene_graph`` (the schema and the one numpy featurization that
+training uses too), ``model_store`` (resolve, verify, load) and the web and
+onnxruntime stack — never torch, torch_geometric or ``training``, and it
+loads only ONNX and JSON. This package's ``__init__`` imports nothing, so
+registering ``gnet serve`` in the CLI costs nothing. See ``service/README.md``.
 """

@@ -1,0 +1,77 @@
+"""The FastAPI app: routers, error handlers, middleware, and the lifespan that loads models.
+
+Nothing is loaded at import: :func:`create_app` only wires things, and the
+lifespan opens the store and starts the watcher, whose first tick loads the
+default models in the background. So ``/healthz`` answers from the first
+moment, ``/readyz`` once the models are warm, and importing this module costs
+no model load (tests and ``gnet --help`` stay fast).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+
+from model_store import ModelStore
+from service.deps import AppState
+from service.errors import install_error_handlers
+from service.metrics import Metrics
+from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from service.openapi import build_openapi
+from service.registry import ModelRegistry
+from service.reload import watch_store
+from service.routes import health, models, predictions, v2
+from service.settings import Settings
+
+DESCRIPTION = """\
+Recognition of the current manipulation action and prediction of the next one, from a
+window of scene graphs (GNet). Models come from the versioned model store and are
+reloaded when an alias moves. Every error answers
+`{"error": "<message>", "detail": {"status", "code", "message", "field", "allowed",
+"request_id"}}` (`error` is a string, as the v2 protocol requires).
+"""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A self-contained app for ``settings`` (default: from the environment)."""
+    settings = settings or Settings()
+    metrics = Metrics()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = ModelStore(settings.store)
+        registry = ModelRegistry(store, settings, metrics)
+        app.state.gnet = AppState(settings, store, registry, metrics)
+        watcher = asyncio.create_task(watch_store(registry, settings.reload_interval_s))
+        try:
+            yield
+        finally:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
+
+    app = FastAPI(
+        title="GNet inference service",
+        version="1",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    install_error_handlers(app)
+    for router in (health.router, models.router, predictions.router, v2.router):
+        app.include_router(router)
+    # Added innermost first: the request context wraps the body limit, so a 413 has an id.
+    app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
+    app.add_middleware(RequestContextMiddleware, metrics=metrics)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = build_openapi(app)
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

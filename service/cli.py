@@ -1,0 +1,92 @@
+"""``gnet serve``: the inference service under uvicorn.
+
+The handler imports uvicorn and the app only when it runs, so the ``gnet``
+parser (and ``gnet train``) never loads the web stack. The listening socket
+is bound here, before uvicorn starts, so that ``--port 0`` can log the port
+actually chosen as a structured ``listening`` line — the line a supervisor,
+or a test, waits for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import socket
+import sys
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger("gnet.service")
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    family, kind, proto, _, address = socket.getaddrinfo(
+        host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+    )[0]
+    sock = socket.socket(family, kind, proto)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind(address)
+    sock.set_inheritable(True)
+    return sock
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from service.app import create_app
+    from service.logs import configure_logging
+    from service.settings import Settings
+
+    given: dict[str, Any] = {
+        "store": args.store,
+        "host": args.host,
+        "port": args.port,
+        "models": args.models,
+        "log_level": args.log_level,
+    }
+    try:
+        settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    except ValidationError as error:
+        print(f"gnet serve: invalid settings: {error}", file=sys.stderr)
+        return 2
+    configure_logging(settings.log_level)
+    try:
+        sock = _bind(settings.host, settings.port)
+    except OSError as error:
+        print(
+            f"gnet serve: cannot listen on {settings.host}:{settings.port}: {error}",
+            file=sys.stderr,
+        )
+        return 1
+    host, port = sock.getsockname()[:2]
+    log.info(
+        "listening on %s:%s, store %s",
+        host,
+        port,
+        settings.store,
+        extra={"fields": {"event": "listening", "host": host, "port": port}},
+    )
+    config = uvicorn.Config(
+        create_app(settings),
+        host=host,
+        port=port,
+        log_config=None,
+        access_log=False,
+        log_level=settings.log_level,
+        timeout_graceful_shutdown=10,
+    )
+    uvicorn.Server(config).run(sockets=[sock])
+    return 0
+
+
+def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    serve = commands.add_parser(
+        "serve", help="serve the store's models over HTTP (settings: GNET_* variables)"
+    )
+    serve.add_argument("--store", type=Path, help="store root (default $GNET_STORE, else store/)")
+    serve.add_argument("--host", help="address to listen on (default $GNET_HOST, else 127.0.0.1)")
+    serve.add_argument("--port", type=int, help="port (default $GNET_PORT, else 8000; 0: any)")
+    serve.add_argument("--models", help="comma-separated models to serve (default: all)")
+    serve.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
+    serve.set_defaults(handler=_serve)

@@ -1,0 +1,97 @@
+"""``Annotated`` dependencies the routes declare: app state, the model asked for, admin.
+
+Everything a route needs arrives through these, never through globals, so an
+app built by :func:`service.app.create_app` is self-contained (tests build
+several in one process).
+"""
+
+from __future__ import annotations
+
+import hmac
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Path, Query, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from model_store import ModelStore
+from service.errors import ApiError
+from service.metrics import Metrics
+from service.middleware import note_model
+from service.registry import ModelRegistry
+from service.runtime import LoadedModel
+from service.settings import Settings
+
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
+
+
+@dataclass(frozen=True)
+class AppState:
+    """What ``lifespan`` builds and every request shares."""
+
+    settings: Settings
+    store: ModelStore
+    registry: ModelRegistry
+    metrics: Metrics
+
+
+def get_state(request: Request) -> AppState:
+    state: AppState = request.app.state.gnet
+    return state
+
+
+StateDep = Annotated[AppState, Depends(get_state)]
+
+ModelName = Annotated[
+    str, Path(pattern=NAME_PATTERN, max_length=128, description="Model name, e.g. maniac.")
+]
+VersionQuery = Annotated[
+    int | None, Query(ge=1, le=2**31 - 1, description="A version number (not with alias).")
+]
+AliasQuery = Annotated[
+    str | None,
+    Query(
+        pattern=NAME_PATTERN,
+        max_length=128,
+        description="An alias, or latest. Default: production if set, else latest.",
+    ),
+]
+
+
+async def selected_model(
+    state: StateDep, name: ModelName, version: VersionQuery = None, alias: AliasQuery = None
+) -> LoadedModel:
+    """Resolve ``?version=`` / ``?alias=`` to a loaded version, held for the request."""
+    model = await state.registry.get(name, version, alias)
+    note_model(model.name, model.version)
+    return model
+
+
+ModelDep = Annotated[LoadedModel, Depends(selected_model)]
+
+_bearer = HTTPBearer(
+    auto_error=False, description="The admin token (GNET_ADMIN_TOKEN) as a bearer token."
+)
+
+
+async def require_admin(
+    state: StateDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """403 when no token is configured, 401 when the caller's is missing or wrong."""
+    token = state.settings.admin_token
+    if token is None:
+        raise ApiError(
+            403, "admin_disabled", "admin endpoints are disabled: GNET_ADMIN_TOKEN is not set"
+        )
+    challenge = {"WWW-Authenticate": "Bearer"}
+    if credentials is None:
+        raise ApiError(
+            401, "unauthorized", "Authorization: Bearer <token> is required", headers=challenge
+        )
+    given = credentials.credentials.encode("utf-8", "surrogateescape")
+    if not hmac.compare_digest(given, token.get_secret_value().encode()):
+        raise ApiError(401, "unauthorized", "invalid admin token", headers=challenge)
+
+
+AdminDep = Depends(require_admin)

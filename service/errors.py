@@ -1,0 +1,196 @@
+"""One error shape for every failure, whoever raises it.
+
+Every non-2xx answer is ``{"error": "<message>", "detail": {"status", "code",
+"message", "field", "allowed", "request_id"}}``. ``error`` is a plain string
+because the Open Inference Protocol (KServe v2) defines it so and Triton's
+client fails on anything else; the structure lives in ``detail``. Our own
+:class:`ApiError`, FastAPI's request
+validation, Starlette's 404/405, the body limit's 413, a featurization error
+from ``scene_graph`` and store errors all go through :func:`error_response`,
+so a client needs one parser. An unexpected exception still answers in that
+shape (500), after being logged with its traceback.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException
+
+from scene_graph import FeaturizationError
+from service.logs import current_request_id
+
+log = logging.getLogger("gnet.service")
+
+_CODES = {
+    400: "bad_request",
+    401: "unauthorized",
+    403: "forbidden",
+    404: "not_found",
+    405: "method_not_allowed",
+    409: "conflict",
+    413: "body_too_large",
+    415: "unsupported_media_type",
+    422: "invalid_request",
+    500: "internal_error",
+    503: "unavailable",
+}
+
+
+class ErrorDetail(BaseModel):
+    status: int
+    code: str
+    message: str
+    field: str | None = None
+    allowed: list[str] | None = None
+    request_id: str | None = None
+
+
+class ErrorBody(BaseModel):
+    """The body of every error response."""
+
+    error: str = Field(description="The message (a string, as the v2 protocol requires).")
+    detail: ErrorDetail
+
+
+class ApiError(Exception):
+    """An answer other than 2xx, raised anywhere below a route."""
+
+    def __init__(
+        self,
+        status: int,
+        code: str,
+        message: str,
+        *,
+        field: str | None = None,
+        allowed: Sequence[str] | None = None,
+        headers: Mapping[str, str] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.status = status
+        self.code = code
+        self.message = message
+        self.field = field
+        self.allowed = list(allowed) if allowed is not None else None
+        self.headers = dict(headers or {})
+
+
+class BodyTooLarge(HTTPException):
+    """Raised while the body streams in; an ``HTTPException`` so FastAPI passes it on."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"request body exceeds the limit of {limit} bytes")
+
+
+def error_response(error: ApiError) -> JSONResponse:
+    detail = ErrorDetail(
+        status=error.status,
+        code=error.code,
+        message=error.message,
+        field=error.field,
+        allowed=error.allowed,
+        request_id=current_request_id(),
+    )
+    return JSONResponse(
+        ErrorBody(error=error.message, detail=detail).model_dump(mode="json"),
+        status_code=error.status,
+        headers=error.headers,
+    )
+
+
+def field_from_loc(loc: Sequence[int | str]) -> str:
+    """``("body", "keyframes", 0, "nodes", 1, "label")`` → ``keyframes[0].nodes[1].label``."""
+    parts = list(loc)
+    if parts and parts[0] in ("body", "query", "path", "header", "cookie") and len(parts) > 1:
+        parts = parts[1:]
+    text = ""
+    for part in parts:
+        if isinstance(part, int):
+            text += f"[{part}]"
+        else:
+            text += f".{part}" if text else str(part)
+    return text or "body"
+
+
+_SUBFIELD = re.compile(r"^(edges\[\d+\](?:\.(?:source|target))?)")
+
+
+def _validation_error(exc: RequestValidationError) -> ApiError:
+    errors = exc.errors()
+    first: dict[str, Any] = dict(errors[0]) if errors else {"loc": ("body",), "msg": "invalid"}
+    field = field_from_loc(first.get("loc", ("body",)))
+    message = str(first.get("msg", "invalid request")).removeprefix("Value error, ")
+    # The schema's keyframe checks report at the keyframe; point at the edge or the nodes.
+    if (sub := _SUBFIELD.match(message)) is not None:
+        field = f"{field}.{sub.group(1)}"
+    elif message.startswith("duplicate node id"):
+        field = f"{field}.nodes"
+    if first.get("type") == "json_invalid":
+        context = first.get("ctx") or {}
+        field, message = "body", f"body is not valid JSON: {context.get('error', message)}"
+    if len(errors) > 1:
+        message += f" (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})"
+    return ApiError(422, "invalid_request", message, field=field)
+
+
+async def _on_api_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ApiError)
+    return error_response(exc)
+
+
+async def _on_validation(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    return error_response(_validation_error(exc))
+
+
+async def _on_http(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, HTTPException)
+    code = _CODES.get(exc.status_code, "error")
+    message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
+    if exc.status_code == 404 and message == "Not Found":
+        message = f"no route {request.url.path}"
+    elif exc.status_code == 405 and message == "Method Not Allowed":
+        message = f"method {request.method} not allowed on {request.url.path}"
+    headers = dict(exc.headers or {})
+    if exc.status_code == 400 and message == "There was an error parsing the body":
+        # FastAPI's answer to a body it cannot decode (e.g. not UTF-8): as bad JSON is.
+        return error_response(
+            ApiError(422, "invalid_request", "body is not valid UTF-8 JSON", field="body")
+        )
+    field = "body" if exc.status_code == 413 else None
+    return error_response(ApiError(exc.status_code, code, message, field=field, headers=headers))
+
+
+async def _on_featurization(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, FeaturizationError)
+    return error_response(
+        ApiError(422, "invalid_graph", exc.message, field=exc.field, allowed=exc.allowed)
+    )
+
+
+async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.error("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    return error_response(ApiError(500, "internal_error", "internal error; see the server log"))
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(ApiError, _on_api_error)
+    app.add_exception_handler(RequestValidationError, _on_validation)
+    app.add_exception_handler(HTTPException, _on_http)
+    app.add_exception_handler(FeaturizationError, _on_featurization)
+    app.add_exception_handler(Exception, _on_unexpected)
+
+
+def responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries documenting the error shape for these statuses."""
+    return {
+        status: {"model": ErrorBody, "description": _CODES.get(status, "error").replace("_", " ")}
+        for status in statuses
+    }

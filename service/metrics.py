@@ -1,0 +1,65 @@
+"""Prometheus metrics of one app: requests, latency, model loads and what is served.
+
+Each app owns its own ``CollectorRegistry`` (not the process-global one), so
+that several apps in one process — tests do that — never collide, and
+``/metrics`` shows exactly this app's numbers. Label values are bounded: the
+route is the route *template*, and model and version are only filled in once
+a request has been resolved to a served model (a client cannot mint label
+values by asking for made-up names).
+"""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+
+LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0)
+
+
+class Metrics:
+    """The collectors; the middleware and the registry update them."""
+
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.requests = Counter(
+            "gnet_requests_total",
+            "HTTP requests answered, by route template, model, version and status.",
+            ["route", "model", "version", "status"],
+            registry=self.registry,
+        )
+        self.latency = Histogram(
+            "gnet_request_duration_seconds",
+            "Time from request to response, by route template, model and version.",
+            ["route", "model", "version"],
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
+        )
+        self.model_loads = Counter(
+            "gnet_model_loads_total",
+            "Model version loads (verify, open, warm up), by outcome: loaded or failed.",
+            ["model", "version", "outcome"],
+            registry=self.registry,
+        )
+        self.model_load_failures = Counter(
+            "gnet_model_load_failures_total",
+            "Model version loads that failed, by reason (e.g. ChecksumMismatchError).",
+            ["model", "version", "reason"],
+            registry=self.registry,
+        )
+        self.load_seconds = Histogram(
+            "gnet_model_load_duration_seconds",
+            "Time to verify, open and warm up one model version.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.serving_version = Gauge(
+            "gnet_model_serving_version",
+            "The version answering requests that name no version or alias.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.ready = Gauge(
+            "gnet_ready", "1 once every default model is loaded and warm.", registry=self.registry
+        )
+
+    def exposition(self) -> bytes:
+        return generate_latest(self.registry)

@@ -1,0 +1,163 @@
+"""Pure ASGI middleware: request id, access log and metrics; the body limit.
+
+Pure ASGI (not ``BaseHTTPMiddleware``) so that nothing buffers or re-wraps
+the body and a streamed request can be cut off as soon as it passes the
+limit. Routes tell the middleware which model and version answered through
+:class:`RequestInfo`, held in a context variable for the request's life.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from contextvars import ContextVar
+from dataclasses import dataclass
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.errors import ApiError, BodyTooLarge, error_response
+from service.logs import request_id_from, reset_request_id, set_request_id
+from service.metrics import Metrics
+
+access_log = logging.getLogger("gnet.access")
+
+
+@dataclass
+class RequestInfo:
+    """Filled in by the route once it knows; read back for logs and metrics."""
+
+    model: str = ""
+    version: str = ""
+
+
+_info: ContextVar[RequestInfo | None] = ContextVar("gnet_request_info", default=None)
+
+
+def note_model(name: str, version: int) -> None:
+    """Record which model version is answering the current request."""
+    info = _info.get()
+    if info is not None:
+        info.model, info.version = name, str(version)
+
+
+def _header(scope: Scope, name: bytes) -> str | None:
+    for key, value in scope.get("headers", []):
+        if key.lower() == name:
+            return str(value.decode("latin-1"))
+    return None
+
+
+class RequestContextMiddleware:
+    """Request id in and out, one JSON access-log line, request count and latency."""
+
+    def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        request_id = request_id_from(_header(scope, b"x-request-id"))
+        token = set_request_id(request_id)
+        info = RequestInfo()
+        info_token = _info.set(info)
+        started = time.perf_counter()
+        status = 500
+        started_response = False
+
+        async def send_with_id(message: Message) -> None:
+            nonlocal status, started_response
+            if message["type"] == "http.response.start":
+                status, started_response = int(message["status"]), True
+                headers = [h for h in message.get("headers", []) if h[0].lower() != b"x-request-id"]
+                headers.append((b"x-request-id", request_id.encode()))
+                message = {**message, "headers": headers}
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_with_id)
+        except Exception as error:
+            # Answer here rather than in Starlette's outermost handler, so that even
+            # a 500 carries the request id; re-raise only if a response had started.
+            if started_response:
+                raise
+            access_log.error("unhandled error", exc_info=error)
+            await error_response(
+                ApiError(500, "internal_error", "internal error; see the server log")
+            )(scope, receive, send_with_id)
+        finally:
+            seconds = time.perf_counter() - started
+            route = getattr(scope.get("route"), "path", None) or "unmatched"
+            self.metrics.requests.labels(route, info.model, info.version, str(status)).inc()
+            self.metrics.latency.labels(route, info.model, info.version).observe(seconds)
+            access_log.info(
+                "%s %s %s",
+                scope.get("method"),
+                scope.get("path"),
+                status,
+                extra={
+                    "fields": {
+                        "method": scope.get("method"),
+                        "path": scope.get("path"),
+                        "route": route,
+                        "status": status,
+                        "duration_ms": round(1000 * seconds, 3),
+                        "model": info.model or None,
+                        "version": info.version or None,
+                    }
+                },
+            )
+            _info.reset(info_token)
+            reset_request_id(token)
+
+
+class BodyLimitMiddleware:
+    """413 for a body over ``limit`` bytes: by Content-Length up front, else while it streams."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = _header(scope, b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > self.limit:
+            await self._refuse(scope, receive, send)
+            return
+        received = 0
+        started = False
+
+        async def limited_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.limit:
+                    raise BodyTooLarge(self.limit)
+            return message
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, limited_receive, tracking_send)
+        except BodyTooLarge:
+            if started:
+                raise
+            await self._refuse(scope, receive, send)
+
+    async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
+        response = error_response(
+            ApiError(
+                413,
+                "body_too_large",
+                f"request body exceeds the limit of {self.limit} bytes",
+                field="body",
+            )
+        )
+        await response(scope, receive, send)

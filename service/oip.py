@@ -1,0 +1,148 @@
+"""The Open Inference Protocol (KServe v2) bodies: the request envelope and the response.
+
+Two encodings of the same request are accepted, as Triton's own client sends
+them: plain JSON with row-major ``data`` lists, and the *binary tensor data*
+extension — a JSON header of ``Inference-Header-Content-Length`` bytes, then
+the inputs' raw bytes (decoded by :mod:`service.tensors`). Outputs go as JSON
+unless ``binary_data_output`` (request) or ``binary_data`` (one output) asks
+for raw bytes, as Triton answers.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from service.errors import ApiError, field_from_loc
+
+# name → (datatype, numpy dtype, rank)
+EXPECTED: dict[str, tuple[str, type[np.generic], int]] = {
+    "x": ("FP32", np.float32, 2),
+    "edge_index": ("INT64", np.int64, 2),
+    "edge_type": ("INT64", np.int64, 1),
+    "graph_sizes": ("INT64", np.int64, 1),
+}
+WIRE: dict[str, np.dtype[Any]] = {"FP32": np.dtype("<f4"), "INT64": np.dtype("<i8")}
+
+
+class TensorInput(BaseModel):
+    name: str = Field(max_length=64)
+    shape: list[int] = Field(max_length=8)
+    datatype: str = Field(max_length=16)
+    parameters: dict[str, Any] | None = None
+    data: list[Any] | None = Field(default=None, description="Row-major, flat or nested.")
+
+
+class RequestedOutput(BaseModel):
+    name: str = Field(max_length=64)
+    parameters: dict[str, Any] | None = None
+
+
+class InferenceRequest(BaseModel):
+    """``inputs``: x FP32 [N, F], edge_index INT64 [2, E], edge_type INT64 [E], graph_sizes
+    INT64 [B]."""
+
+    id: str | None = Field(default=None, max_length=256)
+    parameters: dict[str, Any] | None = None
+    inputs: list[TensorInput] = Field(min_length=1, max_length=16)
+    outputs: list[RequestedOutput] | None = Field(default=None, max_length=16)
+
+
+class TensorOutput(BaseModel):
+    name: str
+    datatype: str
+    shape: list[int]
+    parameters: dict[str, Any] | None = None
+    data: list[float] | None = None
+
+
+class InferenceResponse(BaseModel):
+    model_config = ConfigDict(protected_namespaces=())
+
+    model_name: str
+    model_version: str
+    id: str | None = None
+    outputs: list[TensorOutput]
+
+
+def parse_request(raw: bytes, header_length: str | None) -> tuple[InferenceRequest, bytes]:
+    """Split off the binary part (if any) and validate the JSON header."""
+    size = len(raw)
+    if header_length is not None:
+        if not header_length.isdigit() or not 0 < int(header_length) <= size:
+            raise ApiError(
+                422,
+                "invalid_request",
+                f"Inference-Header-Content-Length {header_length!r} is not in 1…{size}",
+                field="Inference-Header-Content-Length",
+            )
+        size = int(header_length)
+    try:
+        document = json.loads(raw[:size])
+    except (ValueError, UnicodeDecodeError) as error:
+        raise ApiError(
+            422, "invalid_request", f"body is not valid JSON: {error}", field="body"
+        ) from error
+    try:
+        request = InferenceRequest.model_validate(document)
+    except ValidationError as error:
+        first = error.errors()[0]
+        raise ApiError(
+            422, "invalid_request", first["msg"], field=field_from_loc(first["loc"])
+        ) from error
+    return request, raw[size:]
+
+
+def select_outputs(request: InferenceRequest, available: list[str]) -> list[tuple[str, bool]]:
+    """Which outputs to return, and whether each goes as binary data."""
+    binary_default = bool((request.parameters or {}).get("binary_data_output", False))
+    if request.outputs is None:
+        return [(name, binary_default) for name in available]
+    chosen = []
+    for i, output in enumerate(request.outputs):
+        if output.name not in available:
+            raise ApiError(
+                422,
+                "invalid_tensor",
+                f"unknown output {output.name!r}",
+                field=f"outputs[{i}].name",
+                allowed=available,
+            )
+        parameters = output.parameters or {}
+        if parameters.get("classification"):
+            raise ApiError(
+                422,
+                "unsupported",
+                "the classification extension is not supported",
+                field=f"outputs[{i}].parameters.classification",
+            )
+        chosen.append((output.name, bool(parameters.get("binary_data", binary_default))))
+    return chosen
+
+
+def response_body(
+    model_name: str,
+    version: int,
+    request_id: str | None,
+    arrays: dict[str, np.ndarray],
+    chosen: list[tuple[str, bool]],
+) -> tuple[bytes, bytes]:
+    """The JSON header and the binary part (empty when everything went as JSON)."""
+    outputs, binary = [], []
+    for name, as_binary in chosen:
+        array = np.ascontiguousarray(arrays[name], dtype=WIRE["FP32"])
+        entry = TensorOutput(name=name, datatype="FP32", shape=list(array.shape))
+        if as_binary:
+            raw = array.tobytes()
+            entry.parameters = {"binary_data_size": len(raw)}
+            binary.append(raw)
+        else:
+            entry.data = [float(v) for v in array.ravel()]
+        outputs.append(entry)
+    response = InferenceResponse(
+        model_name=model_name, model_version=str(version), id=request_id, outputs=outputs
+    )
+    return response.model_dump_json(exclude_none=True).encode(), b"".join(binary)

@@ -1,0 +1,292 @@
+"""Which versions are loaded, which one answers by default, and how that changes.
+
+Per served model the registry keeps a snapshot of the store (versions,
+aliases, manifests), one *default* :class:`LoadedModel` — ``production`` if
+that alias is set, else ``latest`` — and a small LRU of other versions loaded
+on demand (``?version=`` / ``?alias=``).
+
+:meth:`ModelRegistry.refresh` is the hot reload, run by the watcher every
+poll interval and by the alias endpoint right after a promotion: when the
+store's default moves, the new version is loaded, verified and warmed up in
+a worker thread while the old one keeps answering, then the default slot is
+swapped with one assignment on the event loop. A request holds the
+:class:`LoadedModel` it resolved for its whole life, so requests in flight
+finish on the version they started with. A version that fails to load is
+never served; the failure is logged, counted in ``/metrics`` and not retried
+before ``reload_retry_s``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import anyio.to_thread
+
+from model_store import LATEST, PRODUCTION, Manifest, ModelStore, StoreError
+from service.errors import ApiError
+from service.metrics import Metrics
+from service.runtime import LoadedModel, load_model
+from service.settings import Settings
+
+log = logging.getLogger("gnet.registry")
+
+
+@dataclass
+class Served:
+    """What the service knows and holds of one model."""
+
+    name: str
+    versions: list[int] = field(default_factory=list)
+    aliases: dict[str, int] = field(default_factory=dict)
+    manifests: dict[int, Manifest] = field(default_factory=dict)
+    default: LoadedModel | None = None
+    others: OrderedDict[int, LoadedModel] = field(default_factory=OrderedDict)
+    failed: dict[int, tuple[float, str]] = field(default_factory=dict)
+
+    @property
+    def target(self) -> int | None:
+        """The version the store says should answer by default."""
+        return self.aliases.get(PRODUCTION) or (self.versions[-1] if self.versions else None)
+
+    def loaded(self) -> list[int]:
+        held = list(self.others)
+        return sorted(held + ([self.default.version] if self.default else []))
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    versions: list[int]
+    aliases: dict[str, int]
+    manifests: dict[int, Manifest]
+
+
+class ModelRegistry:
+    """The loaded models of one app (see the module docstring)."""
+
+    def __init__(self, store: ModelStore, settings: Settings, metrics: Metrics) -> None:
+        self.store = store
+        self.settings = settings
+        self.metrics = metrics
+        self.models: dict[str, Served] = {}
+        self.initialised = False
+        self._refresh_lock = asyncio.Lock()
+        self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
+        self._store_errors: dict[str, str] = {}
+
+    # -- readiness --------------------------------------------------------------
+
+    @property
+    def ready(self) -> bool:
+        """Every wanted model has a warm default version (and there is at least one)."""
+        wanted = self.settings.models or list(self.models)
+        return (
+            self.initialised
+            and bool(wanted)
+            and all(n in self.models and self.models[n].default is not None for n in wanted)
+        )
+
+    # -- hot reload -------------------------------------------------------------
+
+    async def refresh_all(self) -> None:
+        """One watcher tick: re-read the store and move every default that moved."""
+        async with self._refresh_lock:
+            names = self.settings.models or await anyio.to_thread.run_sync(self.store.models)
+            for name in names:
+                await self._refresh(name)
+            self.initialised = True
+            self.metrics.ready.set(1 if self.ready else 0)
+
+    async def refresh(self, name: str) -> None:
+        async with self._refresh_lock:
+            await self._refresh(name)
+
+    def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
+        versions = self.store.versions(name)
+        aliases = self.store.aliases(name)
+        manifests = {v: m for v, m in known.items() if v in versions}
+        for version in versions:
+            if version not in manifests:
+                try:
+                    manifests[version] = self.store.manifest(name, version)
+                except StoreError as error:
+                    log.warning("skipping %s:%s: %s", name, version, error)
+        return _Snapshot(versions, aliases, manifests)
+
+    async def _refresh(self, name: str) -> None:
+        served = self.models.get(name)
+        known = served.manifests if served else {}
+        try:
+            snap = await anyio.to_thread.run_sync(self._snapshot, name, known)
+        except StoreError as error:
+            # Not (or no longer) in the store, or its aliases are unreadable: keep what is
+            # loaded, and say so once rather than every tick.
+            if self._store_errors.get(name) != str(error):
+                self._store_errors[name] = str(error)
+                log.warning("cannot read %s from the store: %s", name, error)
+            return
+        if self._store_errors.pop(name, None) is not None:
+            log.info("%s readable in the store again", name)
+        if served is None:
+            served = self.models[name] = Served(name)
+        served.versions, served.aliases, served.manifests = (
+            snap.versions,
+            snap.aliases,
+            snap.manifests,
+        )
+        target = served.target
+        if target is None or (served.default is not None and served.default.version == target):
+            return
+        model = served.others.pop(target, None) or await self._try_load(served, target)
+        if model is None:
+            return
+        previous, served.default = served.default, model  # the swap: one assignment
+        self.metrics.serving_version.labels(name).set(target)
+        was = previous.version if previous else None
+        log.info(
+            "serving %s:%s (was %s)",
+            name,
+            target,
+            was,
+            extra={"fields": {"model": name, "version": target, "previous": was}},
+        )
+        if previous is not None:
+            self._keep(served, previous)
+
+    # -- loading ----------------------------------------------------------------
+
+    def _keep(self, served: Served, model: LoadedModel) -> None:
+        served.others[model.version] = model
+        served.others.move_to_end(model.version)
+        while len(served.others) > self.settings.max_loaded_versions:
+            served.others.popitem(last=False)
+
+    async def _try_load(self, served: Served, version: int) -> LoadedModel | None:
+        """Load one version, or record why not; None if it failed (now or recently)."""
+        failed = served.failed.get(version)
+        if failed is not None and time.monotonic() - failed[0] < self.settings.reload_retry_s:
+            return None
+        lock = self._load_locks.setdefault((served.name, version), asyncio.Lock())
+        async with lock:
+            for model in (served.default, served.others.get(version)):
+                if model is not None and model.version == version:
+                    return model
+            labels = {"model": served.name, "version": str(version)}
+            started = time.perf_counter()
+            try:
+                model = await anyio.to_thread.run_sync(
+                    load_model, self.store, served.name, version, self.settings.ort_threads
+                )
+            except Exception as error:  # any failure means "do not serve it"
+                reason = type(error).__name__
+                served.failed[version] = (time.monotonic(), f"{reason}: {error}")
+                self.metrics.model_loads.labels(outcome="failed", **labels).inc()
+                self.metrics.model_load_failures.labels(reason=reason, **labels).inc()
+                log.error(
+                    "refusing %s:%s: %s",
+                    served.name,
+                    version,
+                    error,
+                    extra={"fields": {**labels, "reason": reason}},
+                )
+                return None
+            seconds = time.perf_counter() - started
+            served.failed.pop(version, None)
+            self.metrics.model_loads.labels(outcome="loaded", **labels).inc()
+            self.metrics.load_seconds.labels(served.name).observe(seconds)
+            log.info(
+                "loaded %s:%s in %.2f s",
+                served.name,
+                version,
+                seconds,
+                extra={"fields": {**labels, "seconds": round(seconds, 3)}},
+            )
+            return model
+
+    # -- look-up ----------------------------------------------------------------
+
+    def served(self, name: str) -> Served:
+        served = self.models.get(name)
+        if served is None:
+            raise ApiError(
+                404,
+                "model_not_found",
+                f"no model {name!r} is served",
+                field="name",
+                allowed=sorted(self.models),
+            )
+        return served
+
+    async def get(
+        self, name: str, version: int | None = None, alias: str | None = None
+    ) -> LoadedModel:
+        """The version a request asked for; the default one when it named none.
+
+        ``alias=production`` (and ``latest`` while production is unset) is the
+        default slot: the last version that loaded and warmed up, which keeps
+        answering while a newer target is refused.
+        """
+        served = self.served(name)
+        if version is not None and alias is not None:
+            raise ApiError(
+                422, "invalid_request", "give a version or an alias, not both", field="alias"
+            )
+        default_alias = PRODUCTION if PRODUCTION in served.aliases else LATEST
+        if version is None and alias in (None, default_alias):
+            if served.default is None:
+                raise ApiError(
+                    503,
+                    "model_unavailable",
+                    f"model {name!r} has no version loaded yet",
+                    headers={"Retry-After": "1"},
+                )
+            return served.default
+        if alias is not None:
+            version = self._alias_version(served, alias)
+        assert version is not None
+        if served.default is not None and served.default.version == version:
+            return served.default
+        if version in served.others:
+            served.others.move_to_end(version)
+            return served.others[version]
+        # Published since the last poll? A cheap listing first, a refresh only if so.
+        if version not in served.versions and version in await anyio.to_thread.run_sync(
+            self._versions_now, name
+        ):
+            await self.refresh(name)
+        if version not in served.versions:
+            raise ApiError(
+                404,
+                "version_not_found",
+                f"model {name!r} has no version {version}",
+                field="version",
+                allowed=[str(v) for v in served.versions],
+            )
+        model = await self._try_load(served, version)
+        if model is None:
+            reason = served.failed.get(version, (0.0, "load failed"))[1]
+            raise ApiError(503, "model_unavailable", f"{name}:{version} cannot be served: {reason}")
+        self._keep(served, model)
+        return model
+
+    def _versions_now(self, name: str) -> list[int]:
+        try:
+            return self.store.versions(name)
+        except StoreError:
+            return []
+
+    def _alias_version(self, served: Served, alias: str) -> int:
+        if alias == LATEST and served.versions:
+            return served.versions[-1]
+        if alias in served.aliases:
+            return served.aliases[alias]
+        raise ApiError(
+            404,
+            "alias_not_found",
+            f"model {served.name!r} has no alias {alias!r}",
+            field="alias",
+            allowed=[*sorted(served.aliases), LATEST],
+        )

@@ -1,0 +1,142 @@
+"""``/v1/models``: what is served, and the one admin action, moving an alias.
+
+The listing comes from the registry's snapshot of the store (refreshed every
+poll), so it costs no disk access. Promotion goes through ``model_store``
+(locked, logged in the alias history) after re-verifying the target, then
+refreshes the model at once: when the answer comes back, the new default is
+already loaded and warm — or was refused, and ``serving`` says which.
+"""
+
+from __future__ import annotations
+
+import socket
+from typing import Annotated
+
+import anyio.to_thread
+from fastapi import APIRouter, Path
+
+from model_store import (
+    AliasError,
+    IntegrityError,
+    InvalidNameError,
+    NotFoundError,
+    Tag,
+)
+from service.deps import NAME_PATTERN, AdminDep, ModelName, StateDep
+from service.errors import ApiError, responses
+from service.registry import ModelRegistry, Served
+from service.schemas import (
+    AliasChanged,
+    AliasUpdate,
+    InputSpecInfo,
+    ModelInfo,
+    ModelList,
+    VersionInfo,
+    finite,
+    spec_info,
+)
+
+router = APIRouter(prefix="/v1/models", tags=["models"])
+
+AliasName = Annotated[
+    str, Path(pattern=NAME_PATTERN, max_length=128, description="Alias to set, e.g. production.")
+]
+
+
+def model_info(registry: ModelRegistry, served: Served) -> ModelInfo:
+    loaded = set(served.loaded())
+    by_version: dict[int, list[str]] = {}
+    for alias, version in served.aliases.items():
+        by_version.setdefault(version, []).append(alias)
+    versions = [
+        VersionInfo(
+            version=v,
+            created_at=m.created_at,
+            git_commit=m.git_commit,
+            aliases=sorted(by_version.get(v, [])),
+            loaded=v in loaded,
+            metrics=finite(m.metrics),
+            input_spec=spec_info(m),
+            classes=dict(m.classes),
+        )
+        for v, m in sorted(served.manifests.items())
+    ]
+    default = served.default
+    return ModelInfo(
+        name=served.name,
+        ready=default is not None,
+        serving=default.version if default else None,
+        aliases=dict(sorted(served.aliases.items())),
+        versions=versions,
+        input_spec=InputSpecInfo.of(default.spec) if default else None,
+        classes=dict(default.classes) if default else None,
+    )
+
+
+@router.get("", summary="Every served model, its versions, aliases and inputs")
+async def list_models(state: StateDep) -> ModelList:
+    registry = state.registry
+    return ModelList(models=[model_info(registry, s) for _, s in sorted(registry.models.items())])
+
+
+@router.get(
+    "/{name}",
+    summary="One model: versions, aliases, metrics, input spec and class names",
+    responses=responses(404),
+)
+async def get_model(name: ModelName, state: StateDep) -> ModelInfo:
+    return model_info(state.registry, state.registry.served(name))
+
+
+@router.put(
+    "/{name}/aliases/{alias}",
+    summary="Point an alias at a version (admin)",
+    description="Requires `Authorization: Bearer <GNET_ADMIN_TOKEN>`; answers 403 while no "
+    "token is configured. The version is re-verified first (409 if it fails). Moving "
+    "`production` makes the service load, verify and warm up that version before the "
+    "answer; `serving` then names the version answering by default.",
+    dependencies=[AdminDep],
+    responses=responses(401, 403, 404, 409, 413, 422),
+)
+async def set_alias(
+    name: ModelName, alias: AliasName, body: AliasUpdate, state: StateDep
+) -> AliasChanged:
+    registry, store = state.registry, state.store
+    served = registry.served(name)
+    try:
+        Tag(name, alias=alias)
+    except InvalidNameError as error:
+        raise ApiError(422, "invalid_alias", str(error), field="alias") from error
+    if body.version not in served.versions:
+        served.versions = await anyio.to_thread.run_sync(store.versions, name)
+    if body.version not in served.versions:
+        raise ApiError(
+            404,
+            "version_not_found",
+            f"model {name!r} has no version {body.version}",
+            field="version",
+            allowed=[str(v) for v in served.versions],
+        )
+    report = await anyio.to_thread.run_sync(store.verify, name, body.version)
+    try:
+        report.raise_for_problems()
+    except IntegrityError as error:
+        raise ApiError(409, "integrity_error", f"not promoted: {error}", field="version") from error
+    who = f"gnet-serve@{socket.gethostname()}"
+    try:
+        change = await anyio.to_thread.run_sync(
+            lambda: store.set_alias(name, alias, body.version, who=who)
+        )
+    except AliasError as error:
+        raise ApiError(422, "invalid_alias", str(error), field="alias") from error
+    except NotFoundError as error:
+        raise ApiError(404, "not_found", str(error), field="version") from error
+    await registry.refresh(name)
+    default = registry.served(name).default
+    return AliasChanged(
+        model=name,
+        alias=alias,
+        version=body.version,
+        previous=change.from_,
+        serving=default.version if default else None,
+    )

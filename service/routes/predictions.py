@@ -1,0 +1,153 @@
+"""``/v1/models/{name}/predict``, ``/predict/batch`` and ``/embed``: scene graphs in.
+
+A request is validated twice: by the schema (ids unique, edges between
+existing nodes) while FastAPI parses it, then against the model's input spec
+(labels, relations) by the very featurization training used. Featurization
+and the onnxruntime call run in a worker thread, so a large batch never
+stalls the event loop; a batch is ONE onnxruntime call over ``batch_graphs``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as SequenceOf
+
+import anyio.to_thread
+import numpy as np
+from fastapi import APIRouter
+
+from scene_graph import (
+    FeaturizationError,
+    GraphArrays,
+    Sequence,
+    batch_graphs,
+    featurize_last_window,
+)
+from service.deps import ModelDep, StateDep
+from service.errors import ApiError, responses
+from service.runtime import LoadedModel
+from service.schemas import (
+    BatchRequest,
+    BatchResponse,
+    EmbedResponse,
+    PredictResponse,
+    predictions,
+)
+from service.settings import Settings
+
+router = APIRouter(prefix="/v1/models", tags=["predictions"])
+
+WINDOW = (
+    "The last W keyframes of the sequence form the window (W is the model's "
+    "`input_spec.window`, see `GET /v1/models/{name}`); a sequence of fewer than W "
+    "keyframes is merged as given, its newest keyframe in the last slot. Every keyframe "
+    "is validated, also those before the window. Object labels and relations must be in "
+    "the model's vocabularies (422 names the value and lists the allowed ones). The "
+    "version is chosen by `?version=N` or `?alias=A`; by default `production` if set, "
+    "else `latest`."
+)
+ERRORS = responses(404, 405, 413, 422, 503)
+
+
+def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> None:
+    if len(sequence.keyframes) > settings.max_keyframes:
+        raise ApiError(
+            422,
+            "limit_exceeded",
+            f"{len(sequence.keyframes)} keyframes exceed the limit of {settings.max_keyframes}",
+            field=f"{prefix}keyframes",
+        )
+    for k, keyframe in enumerate(sequence.keyframes):
+        if len(keyframe.nodes) > settings.max_nodes:
+            raise ApiError(
+                422,
+                "limit_exceeded",
+                f"{len(keyframe.nodes)} nodes exceed the limit of {settings.max_nodes}",
+                field=f"{prefix}keyframes[{k}].nodes",
+            )
+
+
+def featurize_all(model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool) -> GraphArrays:
+    graphs = []
+    for i, sequence in enumerate(sequences):
+        try:
+            graphs.append(featurize_last_window(sequence, model.spec))
+        except FeaturizationError as error:
+            if not batch:
+                raise
+            raise FeaturizationError(
+                f"instances[{i}].{error.field}", error.message, error.allowed
+            ) from error
+    return batch_graphs(graphs)
+
+
+def _probabilities(
+    model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
+) -> dict[str, np.ndarray]:
+    probabilities = model.predict(featurize_all(model, sequences, batch))
+    if not all(np.all(np.isfinite(p)) for p in probabilities.values()):
+        raise ApiError(
+            500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
+        )
+    return probabilities
+
+
+@router.post(
+    "/{name}/predict",
+    summary="Recognise the current action and predict the next one",
+    description=WINDOW,
+    responses=ERRORS,
+)
+async def predict(body: Sequence, model: ModelDep, state: StateDep) -> PredictResponse:
+    check_limits(body, state.settings)
+    probabilities = await anyio.to_thread.run_sync(_probabilities, model, [body], False)
+    (result,) = predictions(model, probabilities)
+    return PredictResponse(model=model.name, version=model.version, **dict(result))
+
+
+@router.post(
+    "/{name}/predict/batch",
+    summary="Predict for several sequences in one model call",
+    description=f"Each instance is a sequence as for `/predict`. {WINDOW} All instances "
+    "run on the same version, in one onnxruntime call; at most GNET_MAX_BATCH instances.",
+    responses=ERRORS,
+)
+async def predict_batch(body: BatchRequest, model: ModelDep, state: StateDep) -> BatchResponse:
+    limit = state.settings.max_batch
+    if len(body.instances) > limit:
+        raise ApiError(
+            422,
+            "limit_exceeded",
+            f"{len(body.instances)} instances exceed the limit of {limit}",
+            field="instances",
+        )
+    for i, sequence in enumerate(body.instances):
+        check_limits(sequence, state.settings, prefix=f"instances[{i}].")
+    probabilities = await anyio.to_thread.run_sync(_probabilities, model, body.instances, True)
+    return BatchResponse(
+        model=model.name, version=model.version, results=predictions(model, probabilities)
+    )
+
+
+def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
+    embedding = model.embed(featurize_all(model, [sequence], batch=False))
+    if not np.all(np.isfinite(embedding)):
+        raise ApiError(
+            500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
+        )
+    return [float(v) for v in embedding[0]]
+
+
+@router.post(
+    "/{name}/embed",
+    summary="The encoder's embedding of the window",
+    description=f"{WINDOW} Answers 404 for a model published without encoder.onnx.",
+    responses=ERRORS,
+)
+async def embed(body: Sequence, model: ModelDep, state: StateDep) -> EmbedResponse:
+    check_limits(body, state.settings)
+    if model.encoder is None:
+        raise ApiError(
+            404, "no_encoder", f"{model.name}:{model.version} was published without an encoder"
+        )
+    embedding = await anyio.to_thread.run_sync(_embedding, model, body)
+    return EmbedResponse(model=model.name, version=model.version, embedding=embedding)

@@ -1,0 +1,271 @@
+"""The Open Inference Protocol (KServe v2) over HTTP, as Triton's client speaks it.
+
+Inputs and outputs are the ONNX graph's own tensors (x, edge_index,
+edge_type, graph_sizes in; recognition_probs, prediction_probs out), so a
+client that featurizes itself — or any KServe v2 tooling — can use the
+service without the scene-graph JSON. ``/versions/{v}`` picks a version;
+without it the default version answers, exactly as ``/v1`` does.
+"""
+
+from __future__ import annotations
+
+import zlib
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as package_version
+from typing import Annotated, Any
+
+import anyio.to_thread
+import numpy as np
+from fastapi import APIRouter, Path, Request
+from fastapi.responses import Response
+from pydantic import BaseModel
+
+from model_store import Manifest
+from scene_graph import InputSpec
+from service import oip
+from service.deps import ModelName, StateDep
+from service.errors import ApiError, responses
+from service.middleware import note_model
+from service.runtime import HEAD_OUTPUTS, INPUTS, ModelLoadError, manifest_classes
+from service.tensors import decode_graph
+
+router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
+
+VersionPath = Annotated[int, Path(ge=1, le=2**31 - 1, description="Version number.")]
+ERRORS = responses(404, 422, 503)
+
+
+class ServerMetadata(BaseModel):
+    name: str
+    version: str
+    extensions: list[str]
+
+
+class Live(BaseModel):
+    live: bool
+
+
+class Ready(BaseModel):
+    ready: bool
+
+
+class ModelReady(BaseModel):
+    name: str
+    version: str
+    ready: bool
+
+
+class TensorMetadata(BaseModel):
+    name: str
+    datatype: str
+    shape: list[int]
+
+
+class ModelMetadata(BaseModel):
+    name: str
+    versions: list[str]
+    platform: str
+    inputs: list[TensorMetadata]
+    outputs: list[TensorMetadata]
+
+
+def _gnet_version() -> str:
+    try:
+        return package_version("gnet")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+@router.get("", summary="Server metadata")
+async def server_metadata() -> ServerMetadata:
+    return ServerMetadata(name="gnet", version=_gnet_version(), extensions=["binary_tensor_data"])
+
+
+@router.get("/health/live", summary="Server liveness")
+async def live() -> Live:
+    return Live(live=True)
+
+
+@router.get("/health/ready", summary="Server readiness", responses=responses(503))
+async def ready(state: StateDep) -> Ready:
+    if not state.registry.ready:
+        raise ApiError(503, "not_ready", "default models are not loaded yet")
+    return Ready(ready=True)
+
+
+def _metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelMetadata:
+    try:
+        spec = InputSpec.model_validate(manifest.input_spec)
+        classes = manifest_classes(manifest)
+    except (ValueError, ModelLoadError) as error:
+        raise ApiError(
+            503, "model_unavailable", f"{name}:{manifest.version}: {error}", field="version"
+        ) from error
+    shapes = {
+        "x": [-1, spec.num_node_features],
+        "edge_index": [2, -1],
+        "edge_type": [-1],
+        "graph_sizes": [-1],
+    }
+    return ModelMetadata(
+        name=name,
+        versions=[str(v) for v in versions],
+        platform="onnxruntime_onnx",
+        inputs=[
+            TensorMetadata(name=n, datatype=oip.EXPECTED[n][0], shape=shapes[n]) for n in INPUTS
+        ],
+        outputs=[
+            TensorMetadata(name=HEAD_OUTPUTS[head], datatype="FP32", shape=[-1, len(names)])
+            for head, names in classes.items()
+        ],
+    )
+
+
+@router.get("/models/{name}", summary="Model metadata (default version)", responses=ERRORS)
+async def model_metadata(name: ModelName, state: StateDep) -> ModelMetadata:
+    model = await state.registry.get(name)
+    return _metadata(name, model.manifest, state.registry.served(name).versions)
+
+
+@router.get(
+    "/models/{name}/versions/{version}", summary="Model metadata (one version)", responses=ERRORS
+)
+async def version_metadata(name: ModelName, version: VersionPath, state: StateDep) -> ModelMetadata:
+    served = state.registry.served(name)
+    manifest = served.manifests.get(version)
+    if manifest is None:
+        raise ApiError(
+            404,
+            "version_not_found",
+            f"model {name!r} has no version {version}",
+            field="version",
+            allowed=[str(v) for v in served.versions],
+        )
+    return _metadata(name, manifest, [version])
+
+
+@router.get("/models/{name}/ready", summary="Model readiness (default version)", responses=ERRORS)
+async def model_ready(name: ModelName, state: StateDep) -> ModelReady:
+    model = await state.registry.get(name)
+    return ModelReady(name=name, version=str(model.version), ready=True)
+
+
+@router.get(
+    "/models/{name}/versions/{version}/ready",
+    summary="Model readiness (one version; loads it if needed)",
+    responses=ERRORS,
+)
+async def version_ready(name: ModelName, version: VersionPath, state: StateDep) -> ModelReady:
+    model = await state.registry.get(name, version)
+    return ModelReady(name=name, version=str(model.version), ready=True)
+
+
+async def _body(request: Request, limit: int) -> bytes:
+    """The request body, inflated if the client compressed it (gzip or deflate)."""
+    raw = await request.body()
+    encoding = request.headers.get("content-encoding", "identity").strip().lower()
+    if encoding in ("", "identity"):
+        return raw
+    if encoding not in ("gzip", "deflate"):
+        raise ApiError(
+            415,
+            "unsupported_media_type",
+            f"Content-Encoding {encoding!r} is not supported",
+            field="Content-Encoding",
+            allowed=["identity", "gzip", "deflate"],
+        )
+    inflater = zlib.decompressobj(zlib.MAX_WBITS | (16 if encoding == "gzip" else 0))
+    try:
+        inflated = inflater.decompress(raw, limit + 1)
+    except zlib.error as error:
+        raise ApiError(
+            422, "invalid_request", f"bad {encoding} body: {error}", field="body"
+        ) from error
+    if len(inflated) > limit:
+        raise ApiError(413, "body_too_large", f"inflated body exceeds {limit} bytes", field="body")
+    if not inflater.eof:
+        raise ApiError(422, "invalid_request", f"truncated {encoding} body", field="body")
+    return inflated
+
+
+async def _infer(request: Request, state: StateDep, name: str, version: int | None) -> Response:
+    model = await state.registry.get(name, version)
+    note_model(model.name, model.version)
+    settings = state.settings
+    raw = await _body(request, settings.max_body_bytes)
+    parsed, tail = oip.parse_request(raw, request.headers.get("inference-header-content-length"))
+    chosen = oip.select_outputs(parsed, model.output_names)
+    graph = decode_graph(parsed, tail, model.spec, settings.max_batch, settings.max_body_bytes)
+    arrays = await anyio.to_thread.run_sync(model.run, graph, [n for n, _ in chosen])
+    if not all(np.all(np.isfinite(a)) for a in arrays.values()):
+        # Finite but extreme x (near the FP32 maximum) overflows inside the network.
+        raise ApiError(
+            422,
+            "non_finite_output",
+            "the model's output is not finite for these inputs (x values too large?)",
+            field="inputs",
+        )
+    header, binary = oip.response_body(model.name, model.version, parsed.id, arrays, chosen)
+    if not binary:
+        return Response(header, media_type="application/json")
+    return Response(
+        header + binary,
+        media_type="application/octet-stream",
+        headers={"Inference-Header-Content-Length": str(len(header))},
+    )
+
+
+INFER_DOC = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/InferenceRequest"}},
+            "application/octet-stream": {
+                "schema": {"type": "string", "format": "binary"},
+            },
+        },
+        "description": "JSON, or (binary tensor data extension) a JSON header of "
+        "Inference-Header-Content-Length bytes followed by the inputs' raw little-endian bytes.",
+    },
+    "responses": {
+        "200": {
+            "description": "Output tensors (binary part when binary data was asked for).",
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/InferenceResponse"}},
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+            },
+        }
+    },
+}
+
+
+@router.post(
+    "/models/{name}/infer",
+    summary="Run the default version on graph tensors",
+    openapi_extra=INFER_DOC,
+    responses=responses(404, 413, 415, 422, 503),
+)
+async def infer(request: Request, name: ModelName, state: StateDep) -> Response:
+    return await _infer(request, state, name, None)
+
+
+@router.post(
+    "/models/{name}/versions/{version}/infer",
+    summary="Run one version on graph tensors",
+    openapi_extra=INFER_DOC,
+    responses=responses(404, 413, 415, 422, 503),
+)
+async def infer_version(
+    request: Request, name: ModelName, version: VersionPath, state: StateDep
+) -> Response:
+    return await _infer(request, state, name, version)
+
+
+def openapi_components() -> dict[str, Any]:
+    """The request and response schemas the infer routes reference, for ``components``."""
+    schemas: dict[str, Any] = {}
+    for model in (oip.InferenceRequest, oip.InferenceResponse):
+        schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        schemas.update(schema.pop("$defs", {}))
+        schemas[model.__name__] = schema
+    return schemas

@@ -1,0 +1,155 @@
+"""Request and response bodies of the ``/v1`` API, and how results fill them.
+
+Requests reuse the contract's own :class:`scene_graph.Sequence`, so the
+service accepts exactly what ``gnet export-demo`` writes and what training
+featurizes; nothing here re-describes a scene graph.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from model_store import Manifest
+from scene_graph import InputSpec, Sequence
+from service.runtime import LoadedModel
+
+
+class HeadResult(BaseModel):
+    label: str = Field(description="The most probable class.")
+    probabilities: dict[str, float] = Field(description="Class name → probability (sums to 1).")
+
+
+class Prediction(BaseModel):
+    recognition: HeadResult = Field(description="The action happening in the window.")
+    prediction: HeadResult | None = Field(
+        default=None, description="The next action; null for a recognition-only model."
+    )
+
+
+class PredictResponse(BaseModel):
+    model: str
+    version: int = Field(description="The version that produced this answer.")
+    recognition: HeadResult = Field(description="The action happening in the window.")
+    prediction: HeadResult | None = Field(
+        default=None, description="The next action; null for a recognition-only model."
+    )
+
+
+class BatchRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    instances: list[Sequence] = Field(min_length=1, description="Sequences, each as /predict.")
+
+
+class BatchResponse(BaseModel):
+    model: str
+    version: int
+    results: list[Prediction] = Field(description="One result per instance, in order.")
+
+
+class EmbedResponse(BaseModel):
+    model: str
+    version: int
+    embedding: list[float] = Field(description="Mean of the encoder's μ over the window's nodes.")
+
+
+class InputSpecInfo(BaseModel):
+    """What a client may send: the vocabularies and the window."""
+
+    object_labels: list[str]
+    relations: list[str]
+    null_relations: list[str]
+    window: int = Field(description="Keyframes merged into one input graph (W).")
+    temporal_edges: bool
+    symmetric: bool
+    position_features: bool
+    num_node_features: int = Field(description="F, the width of the v2 input x.")
+    edge_types: list[str] = Field(description="Names of edge_type values 0, 1, … (v2).")
+
+    @classmethod
+    def of(cls, spec: InputSpec) -> InputSpecInfo:
+        return cls(
+            **spec.model_dump(),
+            num_node_features=spec.num_node_features,
+            edge_types=spec.edge_type_names,
+        )
+
+
+class VersionInfo(BaseModel):
+    version: int
+    created_at: datetime
+    git_commit: str | None
+    aliases: list[str]
+    loaded: bool = Field(description="Held in memory now.")
+    metrics: dict[str, Any]
+    input_spec: InputSpecInfo | None
+    classes: dict[str, list[str]]
+
+
+class ModelInfo(BaseModel):
+    name: str
+    ready: bool = Field(description="A default version is loaded and warm.")
+    serving: int | None = Field(description="The version answering when none is asked for.")
+    aliases: dict[str, int]
+    versions: list[VersionInfo]
+    input_spec: InputSpecInfo | None = Field(description="Of the serving version.")
+    classes: dict[str, list[str]] | None = Field(description="Of the serving version, per head.")
+
+
+class ModelList(BaseModel):
+    models: list[ModelInfo]
+
+
+class AliasUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    version: int = Field(ge=1, le=2**31 - 1)
+
+
+class AliasChanged(BaseModel):
+    model: str
+    alias: str
+    version: int
+    previous: int | None
+    serving: int | None = Field(description="The default version once the change was applied.")
+
+
+def finite(value: Any) -> Any:
+    """JSON has no NaN: non-finite floats in free-form metrics become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    return value
+
+
+def spec_info(manifest: Manifest) -> InputSpecInfo | None:
+    try:
+        return InputSpecInfo.of(InputSpec.model_validate(manifest.input_spec))
+    except ValueError:
+        return None
+
+
+def head_result(classes: list[str], probabilities: np.ndarray) -> HeadResult:
+    values = [float(p) for p in probabilities]
+    return HeadResult(
+        label=classes[int(np.argmax(probabilities))],
+        probabilities=dict(zip(classes, values, strict=True)),
+    )
+
+
+def predictions(model: LoadedModel, probabilities: dict[str, np.ndarray]) -> list[Prediction]:
+    """One :class:`Prediction` per graph of a batch."""
+    count = probabilities["recognition"].shape[0]
+    results = []
+    for i in range(count):
+        heads = {h: head_result(model.classes[h], p[i]) for h, p in probabilities.items()}
+        results.append(Prediction(**heads))
+    return results

@@ -1,0 +1,76 @@
+"""Every knob of the service, read from the environment by ONE settings class.
+
+Each field is ``GNET_<NAME>`` in the environment (``GNET_STORE``,
+``GNET_ADMIN_TOKEN`` …); ``gnet serve`` flags override them. Nothing else in
+the service reads ``os.environ``, so what a deployment can change is exactly
+this list (tabulated in ``service/README.md``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from model_store import Tag, default_store_root
+
+LogLevel = Literal["debug", "info", "warning", "error"]
+
+
+class Settings(BaseSettings):
+    """Configuration of one service process (see the module docstring)."""
+
+    model_config = SettingsConfigDict(env_prefix="GNET_", extra="ignore", frozen=True)
+
+    store: Path = Field(
+        default_factory=default_store_root, description="Model store root (GNET_STORE)."
+    )
+    models: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="Models to serve, comma-separated; empty: every model in the store.",
+    )
+    admin_token: SecretStr | None = Field(
+        default=None,
+        description="Bearer token of the admin endpoints; unset: they answer 403.",
+    )
+    max_body_bytes: int = Field(default=1 << 20, ge=1, description="Request body limit (413).")
+    max_keyframes: int = Field(default=256, ge=1, description="Keyframes per sequence.")
+    max_nodes: int = Field(default=256, ge=1, description="Nodes per keyframe.")
+    max_batch: int = Field(default=64, ge=1, description="Instances (graphs) per batch.")
+    max_loaded_versions: int = Field(
+        default=4, ge=0, description="Non-default versions kept loaded per model (LRU)."
+    )
+    reload_interval_s: float = Field(default=1.0, gt=0, description="Store poll interval.")
+    reload_retry_s: float = Field(
+        default=30.0, ge=0, description="Wait before retrying a version that failed to load."
+    )
+    host: str = Field(default="127.0.0.1", description="Address to listen on.")
+    port: int = Field(default=8000, ge=0, le=65535, description="Port (0: any free port).")
+    ort_threads: int = Field(
+        default=1, ge=0, description="onnxruntime intra-op threads per session (0: its default)."
+    )
+    log_level: LogLevel = "info"
+
+    @field_validator("models", mode="before")
+    @classmethod
+    def _split(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
+
+    @field_validator("models")
+    @classmethod
+    def _valid_names(cls, value: list[str]) -> list[str]:
+        for name in value:
+            Tag(name)  # validates the name as the store does
+        return list(dict.fromkeys(value))
+
+    @field_validator("admin_token")
+    @classmethod
+    def _no_empty_token(cls, value: SecretStr | None) -> SecretStr | None:
+        """An empty ``GNET_ADMIN_TOKEN=`` means no token, never "the empty token"."""
+        if value is not None and not value.get_secret_value().strip():
+            return None
+        return value

@@ -1,0 +1,173 @@
+"""Input tensors of a v2 infer request, decoded and checked as one graph batch.
+
+Each input arrives either as a JSON ``data`` list (row-major, flat or nested
+as its shape) or, with the binary tensor data extension, as raw little-endian
+bytes sized by ``parameters.binary_data_size``, in input order after the JSON
+header. Every check names the offending field, and the graph checks (shapes,
+dtypes, finite values, indices in range, edges inside one graph,
+``graph_sizes`` summing to N) all happen before onnxruntime sees anything: a
+malformed tensor is a 422, never a crash inside the model.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from scene_graph import GraphArrays, InputSpec
+from service.errors import ApiError
+from service.oip import EXPECTED, WIRE, InferenceRequest, TensorInput
+from service.runtime import INPUTS
+
+
+def _flatten(values: list[Any], depth: int, where: str) -> list[Any]:
+    if not any(isinstance(v, list) for v in values):
+        return values
+    if depth <= 1 or not all(isinstance(v, list) for v in values):
+        raise ApiError(422, "invalid_tensor", "data nests deeper than the shape", field=where)
+    return [x for v in values for x in _flatten(v, depth - 1, where)]
+
+
+def _from_json(values: list[Any], datatype: str, rank: int, where: str) -> np.ndarray:
+    flat = _flatten(values, rank, where)
+    if datatype == "INT64":
+        if not all(type(v) is int and -(2**63) <= v < 2**63 for v in flat):
+            raise ApiError(422, "invalid_tensor", "INT64 data must be integers", field=where)
+        return np.asarray(flat, dtype=np.int64)
+    if not all(type(v) in (int, float) for v in flat):
+        raise ApiError(422, "invalid_tensor", "FP32 data must be numbers", field=where)
+    try:
+        with np.errstate(over="ignore"):  # beyond FP32 becomes inf, refused as non-finite
+            return np.asarray(flat, dtype=np.float64).astype(np.float32)
+    except OverflowError as error:  # an integer beyond any float
+        raise ApiError(422, "invalid_tensor", "FP32 value out of range", field=where) from error
+
+
+def _tensor(
+    tensor: TensorInput, i: int, tail: bytes, offset: int, max_elements: int
+) -> tuple[np.ndarray, int]:
+    """Decode input ``i``; returns the array and the new offset into the binary part."""
+    where = f"inputs[{i}]"
+    datatype, dtype, rank = EXPECTED[tensor.name]
+    if tensor.datatype != datatype:
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"{tensor.name} must be {datatype}, got {tensor.datatype!r}",
+            field=f"{where}.datatype",
+            allowed=[datatype],
+        )
+    if len(tensor.shape) != rank or any(d < 0 for d in tensor.shape):
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"{tensor.name} must have {rank} non-negative dimensions, got {tensor.shape}",
+            field=f"{where}.shape",
+        )
+    count = math.prod(tensor.shape)
+    if count > max_elements:  # more values than the body could carry
+        raise ApiError(
+            422, "limit_exceeded", f"{count} elements exceed the body limit", field=f"{where}.shape"
+        )
+    binary_size = (tensor.parameters or {}).get("binary_data_size")
+    if binary_size is not None:
+        expected = count * WIRE[datatype].itemsize
+        if type(binary_size) is not int or binary_size != expected:
+            raise ApiError(
+                422,
+                "invalid_tensor",
+                f"binary_data_size {binary_size!r} is not {expected} (shape {tensor.shape})",
+                field=f"{where}.parameters.binary_data_size",
+            )
+        if offset + expected > len(tail):
+            raise ApiError(
+                422, "invalid_tensor", "binary data is shorter than declared", field=where
+            )
+        chunk = tail[offset : offset + expected]
+        array = np.frombuffer(chunk, dtype=WIRE[datatype]).astype(dtype)
+        offset += expected
+    elif tensor.data is not None:
+        array = _from_json(tensor.data, datatype, rank, f"{where}.data")
+        if array.size != count:
+            raise ApiError(
+                422,
+                "invalid_tensor",
+                f"{array.size} values for shape {tensor.shape} ({count} expected)",
+                field=f"{where}.data",
+            )
+    else:
+        raise ApiError(422, "invalid_tensor", "no data and no binary_data_size", field=where)
+    return np.ascontiguousarray(array.reshape(tensor.shape)), offset
+
+
+def decode_graph(
+    request: InferenceRequest, tail: bytes, spec: InputSpec, max_batch: int, max_bytes: int
+) -> GraphArrays:
+    """The four input tensors, checked against each other and the model's spec."""
+    arrays: dict[str, np.ndarray] = {}
+    index: dict[str, int] = {}
+    offset = 0
+    for i, tensor in enumerate(request.inputs):
+        if tensor.name not in EXPECTED:
+            raise ApiError(
+                422,
+                "invalid_tensor",
+                f"unknown input {tensor.name!r}",
+                field=f"inputs[{i}].name",
+                allowed=list(INPUTS),
+            )
+        if tensor.name in arrays:
+            raise ApiError(
+                422, "invalid_tensor", f"input {tensor.name} given twice", field=f"inputs[{i}]"
+            )
+        arrays[tensor.name], offset = _tensor(tensor, i, tail, offset, max_bytes)
+        index[tensor.name] = i
+    if missing := [name for name in INPUTS if name not in arrays]:
+        raise ApiError(
+            422, "invalid_tensor", f"missing input(s) {', '.join(missing)}", field="inputs"
+        )
+    if offset != len(tail):
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"{len(tail) - offset} bytes of binary data belong to no input",
+            field="body",
+        )
+    return _check_graph(arrays, index, spec, max_batch)
+
+
+def _check_graph(
+    arrays: dict[str, np.ndarray], index: dict[str, int], spec: InputSpec, max_batch: int
+) -> GraphArrays:
+    x, edges, types, sizes = (arrays[n] for n in INPUTS)
+
+    def fail(name: str, part: str, message: str) -> ApiError:
+        return ApiError(422, "invalid_tensor", message, field=f"inputs[{index[name]}].{part}")
+
+    nodes, features = x.shape
+    if features != spec.num_node_features or nodes == 0:
+        raise fail("x", "shape", f"x must be [N ≥ 1, {spec.num_node_features}], got {[*x.shape]}")
+    if not np.all(np.isfinite(x)):
+        bad = int(np.flatnonzero(~np.isfinite(x.ravel()))[0])
+        raise fail("x", "data", f"x holds a non-finite value at flat index {bad}")
+    if edges.shape[0] != 2:
+        raise fail("edge_index", "shape", f"edge_index must be [2, E], got {[*edges.shape]}")
+    if types.shape[0] != edges.shape[1]:
+        raise fail(
+            "edge_type", "shape", f"edge_type has {types.shape[0]} values for E = {edges.shape[1]}"
+        )
+    if not 1 <= sizes.shape[0] <= max_batch:
+        raise fail("graph_sizes", "shape", f"graph_sizes must hold 1 … {max_batch} graphs")
+    # Each size in 1 … N before summing, so that no sum can wrap around int64.
+    if np.any(sizes < 1) or np.any(sizes > nodes) or int(sizes.sum()) != nodes:
+        raise fail("graph_sizes", "data", f"graph_sizes must be ≥ 1 each and sum to N = {nodes}")
+    if edges.size and (edges.min() < 0 or edges.max() >= nodes):
+        raise fail("edge_index", "data", f"edge_index values must lie in [0, {nodes})")
+    if types.size and (types.min() < 0 or types.max() >= spec.num_edge_types):
+        raise fail("edge_type", "data", f"edge_type values must lie in [0, {spec.num_edge_types})")
+    graph_of = np.repeat(np.arange(sizes.shape[0]), sizes)
+    if edges.size and np.any(graph_of[edges[0]] != graph_of[edges[1]]):
+        raise fail("edge_index", "data", "an edge joins nodes of two different graphs")
+    return GraphArrays(x=x, edge_index=edges, edge_type=types, graph_sizes=sizes)
