@@ -19,8 +19,8 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train and publish a MANIAC model when the store holds none (then serve, once
-# the service exists).
+# Train and publish a MANIAC model when the store holds none, then serve the
+# store on 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change).
 run: install
 	@if [ -n "$$(ls -A "$(GNET_STORE)/maniac/versions" 2>/dev/null)" ]; then \
 		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
@@ -28,6 +28,7 @@ run: install
 	else \
 		$(GNET) train --dataset maniac --out runs/maniac --publish maniac --alias production; \
 	fi
+	$(GNET) serve
 
 lint: install
 	$(VENV)/bin/ruff check .
