@@ -56,13 +56,16 @@ _PAPER_MSRC9 = Recipe(
     model={"hidden_channels": (1280, 640), "latent_channels": 80, "aggr": "mean"},
 )
 _DEFAULT_MANIAC = Recipe(
-    epochs=60,
+    epochs=80,
     batch_size=32,
     lr=2e-3,
     weight_decay=1e-4,
     typed_edges=True,
+    position_features=True,
+    relation_changes=True,
     weighting="class",
     lr_schedule="cosine",
+    ema_decay=0.995,
     model={
         "hidden_channels": (128, 64),
         "latent_channels": 32,
@@ -81,7 +84,12 @@ _DEFAULT_MSRC9 = Recipe(
     typed_edges=False,
     temporal_edges=False,
     lr_schedule="cosine",
-    model={"hidden_channels": (128, 64), "latent_channels": 64, "aggr": "add"},
+    model={
+        "hidden_channels": (128, 64),
+        "latent_channels": 64,
+        "aggr": "add",
+        "variational": False,
+    },
 )
 
 _RECIPES = {
