@@ -82,6 +82,17 @@ class ApiError(Exception):
         self.headers = dict(headers or {})
 
 
+def version_not_found(name: str, version: int, versions: Sequence[int]) -> ApiError:
+    """The 404 for a version number the model does not have, listing those it has."""
+    return ApiError(
+        404,
+        "version_not_found",
+        f"model {name!r} has no version {version}",
+        field="version",
+        allowed=[str(v) for v in versions],
+    )
+
+
 class BodyTooLarge(HTTPException):
     """Raised while the body streams in; an ``HTTPException`` so FastAPI passes it on."""
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import anyio.to_thread
 
 from model_store import LATEST, PRODUCTION, Manifest, ModelStore, StoreError
-from service.errors import ApiError
+from service.errors import ApiError, version_not_found
 from service.metrics import Metrics
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
@@ -258,13 +258,7 @@ class ModelRegistry:
         ):
             await self.refresh(name)
         if version not in served.versions:
-            raise ApiError(
-                404,
-                "version_not_found",
-                f"model {name!r} has no version {version}",
-                field="version",
-                allowed=[str(v) for v in served.versions],
-            )
+            raise version_not_found(name, version, served.versions)
         model = await self._try_load(served, version)
         if model is None:
             reason = served.failed.get(version, (0.0, "load failed"))[1]

@@ -185,7 +185,8 @@ def test_plain_json_infer_with_nested_data(client: httpx.Client, windows: dict[s
 
 def _cases(graph: GraphArrays) -> list[tuple[str, Any, str]]:
     t = _tensors(graph)
-    n = graph.num_nodes
+    n, f = graph.x.shape
+    assert f % 2 == 0, f
     x_nan = graph.x.ravel().tolist()
     x_nan[3] = float("nan")
     x_big = graph.x.ravel().tolist()
@@ -201,7 +202,8 @@ def _cases(graph: GraphArrays) -> list[tuple[str, Any, str]]:
         ("extreme", {"inputs": _mutate(t, 0, data=[3e38] * graph.x.size)}, "inputs"),
         ("dtype", {"inputs": _mutate(t, 0, datatype="FP64")}, "inputs[0].datatype"),
         ("int as float", {"inputs": _mutate(t, 2, data=[0.5] * graph.num_edges)}, "inputs[2].data"),
-        ("features", {"inputs": _mutate(t, 0, shape=[n * 2, 10])}, "inputs[0].shape"),
+        # The same values laid out with twice the rows and half the features.
+        ("features", {"inputs": _mutate(t, 0, shape=[n * 2, f // 2])}, "inputs[0].shape"),
         ("rank", {"inputs": _mutate(t, 3, shape=[1, 2])}, "inputs[3].shape"),
         ("count", {"inputs": _mutate(t, 2, data=[0])}, "inputs[2].data"),
         ("edge range", {"inputs": _mutate(t, 1, data=far.tolist())}, "inputs[1].data"),

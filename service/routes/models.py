@@ -23,7 +23,7 @@ from model_store import (
     Tag,
 )
 from service.deps import NAME_PATTERN, AdminDep, ModelName, StateDep
-from service.errors import ApiError, responses
+from service.errors import ApiError, responses, version_not_found
 from service.registry import ModelRegistry, Served
 from service.schemas import (
     AliasChanged,
@@ -110,13 +110,7 @@ async def set_alias(
     if body.version not in served.versions:
         served.versions = await anyio.to_thread.run_sync(store.versions, name)
     if body.version not in served.versions:
-        raise ApiError(
-            404,
-            "version_not_found",
-            f"model {name!r} has no version {body.version}",
-            field="version",
-            allowed=[str(v) for v in served.versions],
-        )
+        raise version_not_found(name, body.version, served.versions)
     report = await anyio.to_thread.run_sync(store.verify, name, body.version)
     try:
         report.raise_for_problems()

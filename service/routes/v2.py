@@ -24,7 +24,7 @@ from model_store import Manifest
 from scene_graph import InputSpec
 from service import oip
 from service.deps import ModelName, StateDep
-from service.errors import ApiError, responses
+from service.errors import ApiError, responses, version_not_found
 from service.middleware import note_model
 from service.runtime import HEAD_OUTPUTS, INPUTS, ModelLoadError, manifest_classes
 from service.tensors import decode_graph
@@ -134,13 +134,7 @@ async def version_metadata(name: ModelName, version: VersionPath, state: StateDe
     served = state.registry.served(name)
     manifest = served.manifests.get(version)
     if manifest is None:
-        raise ApiError(
-            404,
-            "version_not_found",
-            f"model {name!r} has no version {version}",
-            field="version",
-            allowed=[str(v) for v in served.versions],
-        )
+        raise version_not_found(name, version, served.versions)
     return _metadata(name, manifest, [version])
 
 
