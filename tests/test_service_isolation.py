@@ -40,12 +40,6 @@ async def main():
     app = create_app(Settings(store=sys.argv[1], reload_interval_s=0.05))
     body = {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}, {"id": 2, "label": "Knife"}],
                            "edges": [{"source": 1, "target": 2, "relation": "touching"}]}]}
-    tensors = {"inputs": [
-        {"name": "x", "datatype": "FP32", "shape": [1, 20], "data": [1.0] + [0.0] * 19},
-        {"name": "edge_index", "datatype": "INT64", "shape": [2, 0], "data": []},
-        {"name": "edge_type", "datatype": "INT64", "shape": [0], "data": []},
-        {"name": "graph_sizes", "datatype": "INT64", "shape": [1], "data": [1]},
-    ]}
     async with app.router.lifespan_context(app):
         transport = httpx.ASGITransport(app=app)
         async with httpx.AsyncClient(transport=transport, base_url="http://gnet") as client:
@@ -53,6 +47,15 @@ async def main():
                 if (await client.get("/readyz")).status_code == 200:
                     break
                 await asyncio.sleep(0.05)
+            metadata = (await client.get("/v2/models/maniac")).json()
+            features = next(i for i in metadata["inputs"] if i["name"] == "x")["shape"][1]
+            tensors = {"inputs": [
+                {"name": "x", "datatype": "FP32", "shape": [1, features],
+                 "data": [1.0] + [0.0] * (features - 1)},
+                {"name": "edge_index", "datatype": "INT64", "shape": [2, 0], "data": []},
+                {"name": "edge_type", "datatype": "INT64", "shape": [0], "data": []},
+                {"name": "graph_sizes", "datatype": "INT64", "shape": [1], "data": [1]},
+            ]}
             statuses = [
                 (await client.get("/readyz")).status_code,
                 (await client.post("/v1/models/maniac/predict", json=body)).status_code,
