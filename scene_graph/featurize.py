@@ -52,6 +52,15 @@ class GraphArrays:
     def num_graphs(self) -> int:
         return int(self.graph_sizes.shape[0])
 
+    def feeds(self) -> dict[str, np.ndarray]:
+        """The arrays by the names of the exported ONNX graphs' inputs."""
+        return {
+            "x": self.x,
+            "edge_index": self.edge_index,
+            "edge_type": self.edge_type,
+            "graph_sizes": self.graph_sizes,
+        }
+
 
 def featurize_window(
     keyframes: SequenceOf[Keyframe], spec: InputSpec, first_index: int = 0

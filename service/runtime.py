@@ -51,7 +51,7 @@ class LoadedModel:
     def run(self, graph: GraphArrays, outputs: list[str] | None = None) -> dict[str, np.ndarray]:
         """Output name → array [B, C], one onnxruntime call for the whole batch."""
         names = outputs or self.output_names
-        arrays = self.session.run(names, _feeds(graph))
+        arrays = self.session.run(names, graph.feeds())
         return dict(zip(names, (np.asarray(a) for a in arrays), strict=True))
 
     def predict(self, graph: GraphArrays) -> dict[str, np.ndarray]:
@@ -62,17 +62,8 @@ class LoadedModel:
     def embed(self, graph: GraphArrays) -> np.ndarray:
         if self.encoder is None:
             raise ModelLoadError(f"{self.name}:{self.version} has no encoder.onnx")
-        (embedding,) = self.encoder.run([EMBEDDING], _feeds(graph))
+        (embedding,) = self.encoder.run([EMBEDDING], graph.feeds())
         return np.asarray(embedding)
-
-
-def _feeds(graph: GraphArrays) -> dict[str, np.ndarray]:
-    return {
-        "x": graph.x,
-        "edge_index": graph.edge_index,
-        "edge_type": graph.edge_type,
-        "graph_sizes": graph.graph_sizes,
-    }
 
 
 def _verified_bytes(found: ResolvedVersion, relative: str) -> bytes:

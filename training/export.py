@@ -158,13 +158,7 @@ def check_parity(
         batch = batch_graphs(list(chunk))
         with torch.inference_mode():
             expected = [t.numpy() for t in reference(*_as_inputs(batch))]
-        feeds = {
-            "x": batch.x,
-            "edge_index": batch.edge_index,
-            "edge_type": batch.edge_type,
-            "graph_sizes": batch.graph_sizes,
-        }
-        got = session.run(output_names(model), feeds)
+        got = session.run(output_names(model), batch.feeds())
         for want, have in zip(expected, got, strict=True):
             worst = max(worst, float(np.max(np.abs(want - have))))
             agree += int(np.sum(want.argmax(axis=1) == have.argmax(axis=1)))
