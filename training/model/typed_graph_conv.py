@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor, nn
 from torch_geometric.utils import scatter
 
@@ -66,9 +65,3 @@ class TypedGraphConv(nn.Module):
             f"{type(self).__name__}({self.in_channels}, {self.out_channels}, "
             f"num_edge_types={self.num_edge_types}, aggr={self.aggr!r})"
         )
-
-
-def check_edge_types(edge_type: Tensor, num_edge_types: int) -> None:
-    """Fail early (and readably) on an edge type the layer has no weights for."""
-    if edge_type.numel() and int(torch.max(edge_type)) >= num_edge_types:
-        raise ValueError(f"edge type {int(torch.max(edge_type))} ≥ num_edge_types {num_edge_types}")
