@@ -2,18 +2,19 @@
 
 Each side registers its own subcommands and imports its heavy stack only when
 one of them runs, so ``gnet serve`` never loads torch and ``gnet train`` never
-loads the web stack.
+loads the web stack. The training commands are registered only where the
+``training`` package is installed: the service image ships without it.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from collections.abc import Sequence
 
 from model_store.cli import register as register_store
 from service.cli import register as register_service
-from training.commands import register as register_training
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +23,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="GNet: manipulation action recognition and prediction from scene graphs.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    register_training(commands)
+    if importlib.util.find_spec("training") is not None:
+        from training.commands import register as register_training
+
+        register_training(commands)
     register_store(commands)
     register_service(commands)
     return parser
