@@ -20,9 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 
 from model_store import ModelStore
+from scene_graph import InputSpec
 
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "test-admin-token-0123456789"
@@ -106,7 +108,7 @@ def republish(store: ModelStore, name: str, version: int) -> int:
 class Server:
     """``gnet serve --port 0`` in a subprocess; its JSON log lines are collected."""
 
-    def __init__(self, store: Path, **settings: str) -> None:
+    def __init__(self, store: Path, *, wait: bool = True, **settings: str) -> None:
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
         env.update(
             GNET_STORE=str(store),
@@ -131,7 +133,8 @@ class Server:
         self._reader.start()
         listening = self.wait_for_log(lambda line: line.get("event") == "listening", 60)
         self.url = f"http://{listening['host']}:{listening['port']}"
-        self.wait_ready(90)
+        if wait:
+            self.wait_ready(90)
         self.ready_after = time.perf_counter() - self.started
 
     def _read(self) -> None:
@@ -206,3 +209,39 @@ def error_of(response: httpx.Response) -> dict[str, Any]:
     assert detail["status"] == response.status_code
     assert detail["request_id"] == response.headers["x-request-id"]
     return dict(detail)
+
+
+def evaluate_offline(store: Path, data_root: Path, name: str = "maniac") -> dict[str, Any]:
+    """The published MANIAC model evaluated offline (torch) on every test window."""
+    from training.checkpoint import load_checkpoint
+    from training.data.maniac import load_maniac
+    from training.data.windows import make_windows
+    from training.evaluate import predict
+
+    found = ModelStore(store).load(name)
+    model, spec, _ = load_checkpoint(found.path)
+    assert spec == InputSpec(**found.manifest.input_spec)
+    sequences = load_maniac(data_root)["test"]
+    windows = make_windows(sequences, spec, found.manifest.classes["recognition"])
+    return {
+        "model": model,
+        "spec": spec,
+        "version": found.version,
+        "classes": found.manifest.classes,
+        "sequences": sequences,
+        "windows": windows,
+        "probabilities": predict(model, windows).probabilities,
+    }
+
+
+def window_request(offline: dict[str, Any], i: int, whole: bool = True) -> dict[str, Any]:
+    """What a live client sends for window i: its sequence up to the window's end
+    (``whole``), or just the window's keyframes."""
+    window = offline["windows"][i]
+    sequence = offline["sequences"][window.sequence_index].sequence
+    keyframes = sequence.model_dump(mode="json")["keyframes"]
+    return {"keyframes": keyframes[0 if whole else window.start : window.stop]}
+
+
+def head_probabilities(result: dict[str, Any], head: str, classes: list[str]) -> np.ndarray:
+    return np.array([result[head]["probabilities"][c] for c in classes])

@@ -15,9 +15,18 @@ import httpx
 import numpy as np
 import pytest
 
-from model_store import ModelStore
-from scene_graph import InputSpec, featurize_window
-from tests.service_fixtures import TOKEN, Server, client, error_of, server, trained_store
+from scene_graph import featurize_window
+from tests.service_fixtures import (
+    TOKEN,
+    Server,
+    client,
+    error_of,
+    evaluate_offline,
+    server,
+    trained_store,
+)
+from tests.service_fixtures import head_probabilities as _probs
+from tests.service_fixtures import window_request as _request
 
 __all__ = ["client", "server", "trained_store"]
 
@@ -25,38 +34,7 @@ __all__ = ["client", "server", "trained_store"]
 @pytest.fixture(scope="module")
 def offline(trained_store: Path, data_root: Path) -> dict[str, Any]:
     """The published MANIAC model evaluated offline on every test window."""
-    from training.checkpoint import load_checkpoint
-    from training.data.maniac import load_maniac
-    from training.data.windows import make_windows
-    from training.evaluate import predict
-
-    found = ModelStore(trained_store).load("maniac")
-    model, spec, _ = load_checkpoint(found.path)
-    assert spec == InputSpec(**found.manifest.input_spec)
-    sequences = load_maniac(data_root)["test"]
-    windows = make_windows(sequences, spec, found.manifest.classes["recognition"])
-    return {
-        "model": model,
-        "spec": spec,
-        "version": found.version,
-        "classes": found.manifest.classes,
-        "sequences": sequences,
-        "windows": windows,
-        "probabilities": predict(model, windows).probabilities,
-    }
-
-
-def _request(offline: dict[str, Any], i: int, whole: bool = True) -> dict[str, Any]:
-    """What a live client sends for window i: its sequence up to the window's end
-    (``whole``), or just the window's keyframes."""
-    window = offline["windows"][i]
-    sequence = offline["sequences"][window.sequence_index].sequence
-    keyframes = sequence.model_dump(mode="json")["keyframes"]
-    return {"keyframes": keyframes[0 if whole else window.start : window.stop]}
-
-
-def _probs(result: dict[str, Any], head: str, classes: list[str]) -> np.ndarray:
-    return np.array([result[head]["probabilities"][c] for c in classes])
+    return evaluate_offline(trained_store, data_root)
 
 
 def test_predict_matches_offline_evaluation(client: httpx.Client, offline: dict[str, Any]) -> None:

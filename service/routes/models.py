@@ -96,7 +96,7 @@ async def get_model(name: ModelName, state: StateDep) -> ModelInfo:
     "`production` makes the service load, verify and warm up that version before the "
     "answer; `serving` then names the version answering by default.",
     dependencies=[AdminDep],
-    responses=responses(401, 403, 404, 409, 413, 422),
+    responses=responses(401, 403, 404, 409, 413, 422, 503),
 )
 async def set_alias(
     name: ModelName, alias: AliasName, body: AliasUpdate, state: StateDep
@@ -125,6 +125,13 @@ async def set_alias(
         raise ApiError(422, "invalid_alias", str(error), field="alias") from error
     except NotFoundError as error:
         raise ApiError(404, "not_found", str(error), field="version") from error
+    except OSError as error:  # e.g. the store is a read-only volume, as in the container
+        raise ApiError(
+            503,
+            "store_unwritable",
+            f"the store {state.settings.store} cannot be written ({error.strerror or error}): "
+            "move aliases with `gnet store promote` where the store is writable",
+        ) from error
     await registry.refresh(name)
     default = registry.served(name).default
     return AliasChanged(
