@@ -1,22 +1,34 @@
-# The service over a read-only store volume, and (profile "train") a training
-# job writing new versions into the same store. Published ports are in
-# docker-compose.override.yml, which a plain `docker compose up` loads.
+# The service over a read-only store volume and, behind the "train" profile, a
+# training job publishing new versions into the same store:
+#   docker compose up -d                                  # serve ./store
+#   docker compose --profile train run --rm train         # train + publish a version
+# Paths: GNET_STORE_DIR (default ./store), GNET_DATA_DIR (default ../shared/datasets).
+# Published ports live in docker-compose.override.yml, which a plain `up` loads;
+# CI uses docker-compose.ci.yml instead (host network, see docker/README.md).
 services:
   service:
     build:
       context: .
       dockerfile: docker/service.Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+    image: gnet-service:${GNET_IMAGE_TAG:-latest}
     environment:
       GNET_STORE: /models
       GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
+      GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-1}
+      GNET_LOG_LEVEL: ${GNET_LOG_LEVEL:-info}
     volumes:
       - ${GNET_STORE_DIR:-./store}:/models:ro
+    # Nothing in the image is written at run time (bytecode is compiled in).
+    read_only: true
+    tmpfs: [/tmp]
     healthcheck:
-      test: ["CMD-SHELL", "python -c \"import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)\""]
-      interval: 10s
+      test: ["CMD-SHELL", "python -m service.healthcheck"]
+      interval: 5s
       timeout: 3s
       retries: 3
-      start_period: 20s
+      start_period: 30s
     restart: unless-stopped
 
   train:
@@ -24,6 +36,10 @@ services:
     build:
       context: .
       dockerfile: docker/train.Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+    image: gnet-train:${GNET_IMAGE_TAG:-latest}
+    user: "${GNET_UID:-10001}:${GNET_GID:-10001}"
     environment:
       GNET_STORE: /models
       GNET_DATA_DIR: /data

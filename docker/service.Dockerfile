@@ -1,30 +1,41 @@
-# The inference service: serving dependencies only (no torch, no PyTorch Geometric).
-# Build from the repository root:  docker build -f docker/service.Dockerfile .
+# The inference service: serving dependencies only (no torch, no PyTorch
+# Geometric, not even the training package). Build from the repository root:
+#   docker build -f docker/service.Dockerfile -t gnet-service .
+# Configured only through GNET_* environment variables (service/README.md).
 ARG BASE_IMAGE=python:3.11-slim
 
 FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
+RUN python -m venv /opt/venv
+# Dependencies first, from pyproject.toml alone, so a source change does not
+# reinstall them.
 COPY pyproject.toml README.md ./
+RUN /opt/venv/bin/python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(deps['dependencies'] + deps['optional-dependencies']['serve']))" > requirements.txt \
+    && /opt/venv/bin/pip install --requirement requirements.txt
 COPY scene_graph scene_graph
 COPY model_store model_store
 COPY service service
-COPY training/__init__.py training/paths.py training/recipe.py training/commands.py training/
 COPY gnet_cli gnet_cli
-RUN python -m venv /opt/venv \
-    && /opt/venv/bin/pip install --upgrade pip \
-    && /opt/venv/bin/pip install ".[serve]"
+# The wheel is built without dependencies (they are in already) and without
+# the training package, which is not copied in.
+RUN /opt/venv/bin/pip install --no-deps . \
+    && find /opt/venv -depth -name __pycache__ -type d -exec rm -rf {} + \
+    && /opt/venv/bin/pip uninstall --yes --quiet setuptools pip \
+    && /opt/venv/bin/python -m compileall -q /opt/venv/lib
 
 FROM ${BASE_IMAGE}
 COPY --from=build /opt/venv /opt/venv
-RUN useradd --create-home --uid 10001 gnet
-USER gnet
+RUN useradd --system --no-create-home --uid 10001 gnet
+USER 10001
 ENV PATH=/opt/venv/bin:$PATH \
     GNET_STORE=/models \
     GNET_HOST=0.0.0.0 \
     GNET_PORT=8000 \
+    ORT_DISABLE_TELEMETRY=1 \
     PYTHONUNBUFFERED=1
+VOLUME ["/models"]
 EXPOSE 8000
-HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
-    CMD python -c "import os, urllib.request; urllib.request.urlopen(f'http://127.0.0.1:{os.environ[\"GNET_PORT\"]}/readyz', timeout=2)"
+HEALTHCHECK --interval=5s --timeout=3s --start-period=30s --retries=3 \
+    CMD ["python", "-m", "service.healthcheck"]
 ENTRYPOINT ["gnet", "serve"]
