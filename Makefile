@@ -8,7 +8,7 @@ GNET := $(VENV)/bin/gnet
 GNET_STORE ?= store
 export GNET_STORE
 
-.PHONY: install run test lint typecheck unit clean
+.PHONY: install run test test-docker lint typecheck unit clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,7 @@ run: install
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/hadolint docker/service.Dockerfile docker/train.Dockerfile
 
 typecheck: install
 	$(VENV)/bin/mypy
@@ -41,6 +42,12 @@ unit: install
 	$(PY) -m pytest
 
 test: lint typecheck unit
+
+# The second test command (CI runs both): build the service image with the
+# private daemon of ../shared/tools/docker-local, run it against a store that
+# `gnet train` publishes, and bring the compose stack up (tests/test_docker_service.py).
+test-docker: install
+	$(PY) -m pytest -m docker -v -s tests/test_docker_service.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache
