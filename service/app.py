@@ -25,7 +25,7 @@ from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
 from service.registry import ModelRegistry
 from service.reload import watch_store
-from service.routes import health, models, predictions, v2
+from service.routes import bench, health, models, predictions, v2
 from service.settings import Settings
 
 DESCRIPTION = """\
@@ -64,6 +64,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     for router in (health.router, models.router, predictions.router, v2.router):
         app.include_router(router)
+    if settings.bench_echo:
+        app.include_router(bench.router)
     # Added innermost first: the request context wraps the body limit, so a 413 has an id.
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)

@@ -52,6 +52,11 @@ class Settings(BaseSettings):
         default=1, ge=0, description="onnxruntime intra-op threads per session (0: its default)."
     )
     log_level: LogLevel = "info"
+    bench_echo: bool = Field(
+        default=False,
+        description="Mount POST /v1/models/{name}/echo: the predict route minus the model "
+        "(benchmarks only).",
+    )
 
     @field_validator("models", mode="before")
     @classmethod

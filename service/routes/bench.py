@@ -1,0 +1,31 @@
+"""``POST /v1/models/{name}/echo``: the predict route without the model, for benchmarks.
+
+Mounted only when ``GNET_BENCH_ECHO=true`` (404 otherwise) and left out of the
+OpenAPI schema. It takes the very body ``/predict`` takes, parsed and
+validated by the same schema, resolves the model and checks the same limits,
+then answers without featurizing or running anything: the HTTP stack's own
+ceiling, against which ``benchmarks/http_load.py`` measures ``/predict``.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from pydantic import BaseModel
+
+from scene_graph import Sequence
+from service.deps import ModelDep, StateDep
+from service.routes.predictions import check_limits
+
+router = APIRouter(prefix="/v1/models", tags=["benchmark"], include_in_schema=False)
+
+
+class EchoResponse(BaseModel):
+    model: str
+    version: int
+    keyframes: int
+
+
+@router.post("/{name}/echo")
+async def echo(body: Sequence, model: ModelDep, state: StateDep) -> EchoResponse:
+    check_limits(body, state.settings)
+    return EchoResponse(model=model.name, version=model.version, keyframes=len(body.keyframes))
