@@ -1,0 +1,112 @@
+"""``gnet serve`` as a deployment starts it, for the HTTP, footprint and soak benchmarks.
+
+The server is the installed ``gnet`` command in its own process, listening on
+127.0.0.1 only, its JSON logs written to a file under ``benchmarks/.work``
+(a pipe nobody reads would stall it). Start-to-ready is timed from just
+before the process is spawned to the first ``/readyz`` 200.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from benchmarks.common import REPO, STORE, WORK
+
+GNET = Path(sys.executable).with_name("gnet")
+
+
+class Server:
+    """One ``gnet serve --port 0`` process; ``url``, ``pid`` and ``ready_s`` once started."""
+
+    def __init__(self, store: Path = STORE, log_name: str = "server", **settings: str) -> None:
+        WORK.mkdir(parents=True, exist_ok=True)
+        self.log_path = WORK / f"{log_name}.log"
+        env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
+        env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1")
+        env.update({f"GNET_{k.upper()}": str(v) for k, v in settings.items()})
+        self._log = self.log_path.open("w")
+        started = time.perf_counter()
+        self.proc = subprocess.Popen(
+            [str(GNET), "serve", "--port", "0"],
+            cwd=REPO,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+        )
+        self.pid = self.proc.pid
+        self.url = self._wait_listening(started + 60)
+        self._wait_ready(started + 90)
+        self.ready_s = time.perf_counter() - started
+
+    def _lines(self) -> list[dict[str, Any]]:
+        lines = []
+        for raw in self.log_path.read_text().splitlines():
+            try:
+                lines.append(json.loads(raw))
+            except ValueError:
+                lines.append({"message": raw})
+        return lines
+
+    def _wait_listening(self, deadline: float) -> str:
+        while time.perf_counter() < deadline:
+            if self.proc.poll() is not None:
+                break
+            for line in self._lines():
+                if line.get("event") == "listening":
+                    return f"http://{line['host']}:{line['port']}"
+            time.sleep(0.005)
+        raise RuntimeError(f"gnet serve never listened; log {self.log_path}")
+
+    def _wait_ready(self, deadline: float) -> None:
+        while time.perf_counter() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"gnet serve exited; log {self.log_path}")
+            try:
+                with urllib.request.urlopen(f"{self.url}/readyz", timeout=2) as response:
+                    if response.status == 200:
+                        return
+            except (urllib.error.URLError, ConnectionError):
+                pass
+            time.sleep(0.005)
+        raise RuntimeError(f"gnet serve not ready in time; log {self.log_path}")
+
+    def rss_mib(self) -> float:
+        """Resident memory of the server process now (VmRSS)."""
+        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+        raise RuntimeError("no VmRSS")
+
+    def errors_logged(self) -> int:
+        """Log lines at level error: unhandled exceptions, failed loads."""
+        return sum(1 for line in self._lines() if line.get("level") == "error")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=15)
+        self._log.close()
+
+    def __enter__(self) -> Server:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
