@@ -35,6 +35,19 @@ def gnet(*args: str) -> list[str]:
     return [sys.executable, "-m", "gnet_cli", *args]
 
 
+def train_command(
+    dataset: str, epochs: int, data_root: Path, out: Path, store: Path, alias: str | None = None
+) -> list[str]:
+    """``gnet train`` of a short run, published to ``store`` (and ``alias``)."""
+    command = gnet(
+        "train",
+        *("--dataset", dataset, "--epochs", str(epochs), "--no-progress"),
+        *("--data-dir", str(data_root), "--out", str(out)),
+        *("--publish", dataset, "--store", str(store)),
+    )
+    return command + (["--alias", alias] if alias else [])
+
+
 @pytest.fixture(scope="session")
 def trained_store(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
     """MANIAC and MSRC-9 trained for 2 epochs and published as production by ``gnet train``.
@@ -48,24 +61,7 @@ def trained_store(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> 
     store = root / "store"
     jobs = {
         dataset: subprocess.Popen(
-            gnet(
-                "train",
-                "--dataset",
-                dataset,
-                "--epochs",
-                "2",
-                "--no-progress",
-                "--data-dir",
-                str(data_root),
-                "--out",
-                str(root / f"run-{dataset}"),
-                "--publish",
-                dataset,
-                "--alias",
-                "production",
-                "--store",
-                str(store),
-            ),
+            train_command(dataset, 2, data_root, root / f"run-{dataset}", store, "production"),
             cwd=REPO,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -245,3 +241,26 @@ def window_request(offline: dict[str, Any], i: int, whole: bool = True) -> dict[
 
 def head_probabilities(result: dict[str, Any], head: str, classes: list[str]) -> np.ndarray:
     return np.array([result[head]["probabilities"][c] for c in classes])
+
+
+def assert_batches_match_offline(client: httpx.Client, offline: dict[str, Any]) -> None:
+    """Every test window through ``/predict/batch`` (64 a call, windows as sent
+    by a client): the probabilities of both heads equal the offline ones."""
+    total, classes = len(offline["windows"]), offline["classes"]
+    for start in range(0, total, 64):
+        chosen = range(start, min(start + 64, total))
+        response = client.post(
+            "/v1/models/maniac/predict/batch",
+            json={"instances": [window_request(offline, i, whole=False) for i in chosen]},
+        )
+        assert response.status_code == 200, response.text
+        body = response.json()
+        assert body["version"] == offline["version"] and len(body["results"]) == len(chosen)
+        for i, result in zip(chosen, body["results"], strict=True):
+            for head in ("recognition", "prediction"):
+                np.testing.assert_allclose(
+                    head_probabilities(result, head, classes[head]),
+                    offline["probabilities"][head][i],
+                    atol=1e-5,
+                    rtol=0,
+                )

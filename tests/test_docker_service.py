@@ -25,11 +25,13 @@ import pytest
 from tests import docker_support as docker
 from tests.service_fixtures import (
     TOKEN,
+    assert_batches_match_offline,
     copy_store,
     error_of,
     evaluate_offline,
     gnet,
     head_probabilities,
+    train_command,
     trained_store,
     window_request,
 )
@@ -163,22 +165,8 @@ def test_container_predictions_match_the_in_process_model(
     """Every MANIAC test window, in batches of 64, plus single predicts: the
     container's probabilities equal the torch model evaluated in-process."""
     offline = evaluate_offline(store, data_root)
+    assert_batches_match_offline(client, offline)
     classes, total = offline["classes"], len(offline["windows"])
-    for start in range(0, total, 64):
-        chosen = range(start, min(start + 64, total))
-        response = client.post(
-            "/v1/models/maniac/predict/batch",
-            json={"instances": [window_request(offline, i, whole=False) for i in chosen]},
-        )
-        assert response.status_code == 200, response.text
-        for i, result in zip(chosen, response.json()["results"], strict=True):
-            for head in ("recognition", "prediction"):
-                np.testing.assert_allclose(
-                    head_probabilities(result, head, classes[head]),
-                    offline["probabilities"][head][i],
-                    atol=1e-5,
-                    rtol=0,
-                )
     labels = []
     for i in range(0, total, 31):
         body = client.post("/v1/models/maniac/predict", json=window_request(offline, i)).json()
@@ -211,22 +199,7 @@ def test_promotion_on_the_host_is_served_without_restart(
     running container serves it within the reload interval, not restarted."""
     before = docker.inspect(docker_env, container.name)["State"]
     trained = subprocess.run(
-        gnet(
-            "train",
-            "--dataset",
-            "msrc9",
-            "--epochs",
-            "2",
-            "--no-progress",
-            "--data-dir",
-            str(data_root),
-            "--out",
-            str(tmp_path / "run"),
-            "--publish",
-            "msrc9",
-            "--store",
-            str(store),
-        ),
+        train_command("msrc9", 2, data_root, tmp_path / "run", store),
         capture_output=True,
         text=True,
         timeout=600,

@@ -19,6 +19,7 @@ from scene_graph import featurize_window
 from tests.service_fixtures import (
     TOKEN,
     Server,
+    assert_batches_match_offline,
     client,
     error_of,
     evaluate_offline,
@@ -59,25 +60,7 @@ def test_predict_matches_offline_evaluation(client: httpx.Client, offline: dict[
 def test_batch_matches_offline_evaluation_in_one_call(
     client: httpx.Client, offline: dict[str, Any]
 ) -> None:
-    total = len(offline["windows"])
-    classes = offline["classes"]
-    for start in range(0, total, 64):
-        chosen = range(start, min(start + 64, total))
-        response = client.post(
-            "/v1/models/maniac/predict/batch",
-            json={"instances": [_request(offline, i, whole=False) for i in chosen]},
-        )
-        assert response.status_code == 200, response.text
-        body = response.json()
-        assert body["version"] == offline["version"] and len(body["results"]) == len(chosen)
-        for i, result in zip(chosen, body["results"], strict=True):
-            for head in ("recognition", "prediction"):
-                np.testing.assert_allclose(
-                    _probs(result, head, classes[head]),
-                    offline["probabilities"][head][i],
-                    atol=1e-5,
-                    rtol=0,
-                )
+    assert_batches_match_offline(client, offline)
 
 
 def test_short_sequence_is_merged_as_given(client: httpx.Client, offline: dict[str, Any]) -> None:
