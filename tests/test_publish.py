@@ -124,27 +124,3 @@ def test_gate_fails_on_a_disagreeing_onnx(
     )
     report = check_parity(trained.trained.model, path, [w.graph for w in small.windows["test"]])
     assert not report.passed and report.max_abs_diff > 1e-4
-
-
-def test_scatter_sums_are_exported_row_wise(published: tuple[ModelStore, Any]) -> None:
-    """Every scatter-sum of both graphs is a row-wise ScatterND, none an element-wise
-    ScatterElements add (onnxruntime's slow path; see training/export.py)."""
-    import onnx
-
-    store, _ = published
-    found = store.load("maniac")
-    for name in ("model.onnx", "encoder.onnx"):
-        graph = onnx.load(str(found.file(name))).graph
-        adds = {
-            node.op_type
-            for node in graph.node
-            if any(a.name == "reduction" and a.s == b"add" for a in node.attribute)
-        }
-        assert adds == {"ScatterND"}, (name, adds)
-
-
-def test_scatter_add_rows_refuses_other_dims() -> None:
-    from training.export import scatter_add_rows
-
-    with pytest.raises(NotImplementedError, match="dim 1"):
-        scatter_add_rows(None, 1, None, None)

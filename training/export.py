@@ -13,10 +13,6 @@ The graph count is taken from ``graph_sizes``' shape, never from a value, so
 the exported graph has no data-dependent size. (The legacy TorchScript exporter
 turns ``index_add`` into a ScatterND without ``add`` and silently gives wrong
 numbers; the dynamo exporter does not.)
-
-Scatter-sums are exported as row-wise ``ScatterND`` (see :func:`scatter_add_rows`):
-onnxruntime's element-wise ``ScatterElements`` took 74 % of a 64-graph MANIAC
-batch and 28 % of a single window (``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -29,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from onnxscript import opset18 as op
 from torch import Tensor, nn
 from torch_geometric.nn import global_mean_pool
 
@@ -85,27 +80,6 @@ class EncoderGraph(nn.Module):
         return embedding
 
 
-def scatter_add_rows(self: Any, dim: int, index: Any, src: Any) -> Any:
-    """``aten.scatter_add`` as a row-wise ``ScatterND(reduction="add")``.
-
-    Every scatter in GNet — the graph convolutions, mean pooling, Set2Set — is
-    PyG's ``scatter``, which broadcasts a row index ``[E]`` over the feature
-    columns (``index.view(-1, 1).expand_as(src)``) and adds along dim 0. So the
-    first column is the row index, and ScatterND adds whole rows: one vectorised
-    copy per edge instead of ``F`` indexed element updates (21× faster for
-    6,472 edges × 128 features). For any other use the result would differ on
-    every input, which the parity gate below refuses to publish.
-    """
-    if dim != 0:
-        raise NotImplementedError(f"scatter_add along dim {dim}: only rows (dim 0) are exported")
-    one = op.Constant(value_ints=[1])
-    if len(index.shape) == 1:
-        rows = op.Unsqueeze(index, one)  # type: ignore[arg-type]
-    else:  # column 0, kept 2-D
-        rows = op.Slice(index, op.Constant(value_ints=[0]), one, one)  # type: ignore[type-var]
-    return op.ScatterND(self, rows, src, reduction="add")
-
-
 def _as_inputs(graph: GraphArrays) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     return (
         torch.from_numpy(graph.x),
@@ -137,7 +111,6 @@ def export_onnx(
                 "graph_sizes": {0: graphs},
             },
             verbose=False,
-            custom_translation_table={torch.ops.aten.scatter_add.default: scatter_add_rows},
         )
     assert program is not None
     program.save(str(path))
