@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import logging
+import random
 import re
 import sys
 import time
-import uuid
 from contextvars import ContextVar
 from typing import Any
 
@@ -36,10 +36,14 @@ def reset_request_id(token: Any) -> None:
 
 
 def request_id_from(header: str | None) -> str:
-    """Honour a sane incoming ``X-Request-ID``; otherwise make one up."""
+    """Honour a sane incoming ``X-Request-ID``; otherwise make one up (32 hex digits).
+
+    An id only has to be unique, not secret: Mersenne Twister bits, not
+    ``uuid4``'s ``os.urandom`` system call on every request.
+    """
     if header is not None and _ACCEPTED_ID.fullmatch(header):
         return header
-    return uuid.uuid4().hex
+    return f"{random.getrandbits(128):032x}"
 
 
 class JsonFormatter(logging.Formatter):

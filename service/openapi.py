@@ -5,7 +5,8 @@ FastAPI documents its request-validation 422 with its own
 has the one :class:`~service.errors.ErrorBody` shape). This module rewrites
 every error response of every operation to that shape, adds it as the
 ``default`` response (a 405, 413 or 503 can come from any route), and adds
-the Open Inference Protocol bodies that the v2 infer routes read by hand.
+the bodies that routes read by hand: the Open Inference Protocol's (v2
+infer) and the scene graphs of ``/v1`` (``service/bodies.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from service import bodies
 from service.routes import v2
 
 ERROR_REF = {"$ref": "#/components/schemas/ErrorBody"}
@@ -40,4 +42,5 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
     for name in _FASTAPI_ONLY:
         schemas.pop(name, None)
     schemas.update(v2.openapi_components())
+    schemas.update(bodies.openapi_components())
     return schema

@@ -12,7 +12,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from pydantic import BaseModel
 
-from scene_graph import Sequence
+from service.bodies import SequenceBody
 from service.deps import ModelDep, StateDep
 from service.routes.predictions import check_limits
 
@@ -26,6 +26,6 @@ class EchoResponse(BaseModel):
 
 
 @router.post("/{name}/echo")
-async def echo(body: Sequence, model: ModelDep, state: StateDep) -> EchoResponse:
+async def echo(model: ModelDep, state: StateDep, body: SequenceBody) -> EchoResponse:
     check_limits(body, state.settings)
     return EchoResponse(model=model.name, version=model.version, keyframes=len(body.keyframes))

@@ -1,0 +1,90 @@
+"""Request bodies of ``/v1``, parsed from the raw bytes by pydantic in one pass.
+
+FastAPI parses a declared body with the standard ``json`` module and then
+validates the Python objects; ``TypeAdapter.validate_json`` does both in
+pydantic-core, 1.7× faster for a MANIAC window and 1.8× for a 64-instance
+batch (``benchmarks/README.md``). The schema is the same
+(:class:`scene_graph.Sequence`, :class:`service.schemas.BatchRequest`), errors
+become FastAPI's own :class:`RequestValidationError` (so they keep the one
+error shape and their field paths), a body whose content type is not JSON is
+refused as FastAPI refuses it, and the OpenAPI document still describes the
+body (``openapi_extra`` plus :func:`openapi_components`). Routes declare the
+body after the model, as FastAPI orders a declared body: an unknown model is
+a 404 whatever the body.
+"""
+
+from __future__ import annotations
+
+from email.message import Message
+from typing import Annotated, Any, TypeVar
+
+from fastapi import Depends, Request
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from scene_graph import Sequence
+from service.schemas import BatchRequest
+
+T = TypeVar("T", bound=BaseModel)
+
+_ADAPTERS: dict[type[BaseModel], TypeAdapter[Any]] = {
+    Sequence: TypeAdapter(Sequence),
+    BatchRequest: TypeAdapter(BatchRequest),
+}
+
+
+def _is_json(content_type: str | None) -> bool:
+    """FastAPI's rule: no content type, ``application/json`` or ``application/*+json``."""
+    if not content_type:
+        return True
+    message = Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (
+        subtype == "json" or subtype.endswith("+json")
+    )
+
+
+def parse_body(raw: bytes, content_type: str | None, model: type[T]) -> T:
+    """``raw`` validated as ``model``; a :class:`RequestValidationError` otherwise."""
+    adapter = _ADAPTERS[model]
+    if not raw:
+        errors: list[Any] = [{"type": "missing", "loc": ("body",), "msg": "Field required"}]
+        raise RequestValidationError(errors, body=None)
+    try:
+        if _is_json(content_type):
+            parsed: T = adapter.validate_json(raw)
+        else:  # FastAPI hands such a body over as bytes, which no model accepts
+            parsed = adapter.validate_python(raw)
+    except ValidationError as error:
+        errors = [{**e, "loc": ("body", *e["loc"])} for e in error.errors(include_url=False)]
+        raise RequestValidationError(errors, body=raw) from None
+    return parsed
+
+
+async def sequence_body(request: Request) -> Sequence:
+    return parse_body(await request.body(), request.headers.get("content-type"), Sequence)
+
+
+async def batch_body(request: Request) -> BatchRequest:
+    return parse_body(await request.body(), request.headers.get("content-type"), BatchRequest)
+
+
+SequenceBody = Annotated[Sequence, Depends(sequence_body)]
+BatchBody = Annotated[BatchRequest, Depends(batch_body)]
+
+
+def body_doc(model: type[BaseModel]) -> dict[str, Any]:
+    """``openapi_extra`` of a route whose body is ``model``, parsed by hand."""
+    schema = {"$ref": f"#/components/schemas/{model.__name__}"}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+
+
+def openapi_components() -> dict[str, Any]:
+    """The body schemas the routes reference, with their definitions, for ``components``."""
+    schemas: dict[str, Any] = {}
+    for model in _ADAPTERS:
+        schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        schemas.update(schema.pop("$defs", {}))
+        schemas[model.__name__] = schema
+    return schemas
