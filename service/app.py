@@ -18,6 +18,7 @@ from typing import Any
 from fastapi import FastAPI
 
 from model_store import ModelStore
+from service.batching import MicroBatcher
 from service.deps import AppState
 from service.errors import install_error_handlers
 from service.metrics import Metrics
@@ -46,7 +47,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = ModelStore(settings.store)
         registry = ModelRegistry(store, settings, metrics)
-        app.state.gnet = AppState(settings, store, registry, metrics)
+        batcher = None
+        if settings.micro_batch:
+            batcher = MicroBatcher(settings.micro_batch_max, settings.micro_batch_wait_ms / 1000)
+        app.state.gnet = AppState(settings, store, registry, metrics, batcher)
         watcher = asyncio.create_task(watch_store(registry, settings.reload_interval_s))
         try:
             yield
@@ -54,6 +58,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             watcher.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await watcher
+            if batcher is not None:
+                batcher.close()
 
     app = FastAPI(
         title="GNet inference service",

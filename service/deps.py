@@ -15,6 +15,7 @@ from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from model_store import ModelStore
+from service.batching import MicroBatcher
 from service.errors import ApiError
 from service.metrics import Metrics
 from service.middleware import note_model
@@ -33,9 +34,12 @@ class AppState:
     store: ModelStore
     registry: ModelRegistry
     metrics: Metrics
+    batcher: MicroBatcher | None = None  # None: micro-batching is off
 
 
-def get_state(request: Request) -> AppState:
+async def get_state(request: Request) -> AppState:
+    # async on purpose: FastAPI runs a plain ``def`` dependency in its thread pool, a
+    # thread handoff per request for one attribute read (benchmarks/README.md).
     state: AppState = request.app.state.gnet
     return state
 

@@ -52,6 +52,18 @@ class Settings(BaseSettings):
         default=1, ge=0, description="onnxruntime intra-op threads per session (0: its default)."
     )
     log_level: LogLevel = "info"
+    micro_batch: bool = Field(
+        default=True,
+        description="Run concurrent /predict requests of one model version as one batch.",
+    )
+    micro_batch_max: int = Field(default=32, ge=1, description="Windows per micro-batch.")
+    micro_batch_wait_ms: float = Field(
+        default=0.0,
+        ge=0,
+        le=1000,
+        description="How long the first request waits for company when no batch is running "
+        "(0: never).",
+    )
     bench_echo: bool = Field(
         default=False,
         description="Mount POST /v1/models/{name}/echo: the predict route minus the model "

@@ -1,8 +1,9 @@
 """``/v1/models/{name}/predict``, ``/predict/batch`` and ``/embed``: scene graphs in.
 
 A request is validated twice: by the schema (ids unique, edges between
-existing nodes) while FastAPI parses it, then against the model's input spec
-(labels, relations) by the very featurization training used. Featurization
+existing nodes) while pydantic parses the raw body (``service/bodies.py``),
+then against the model's input spec (labels, relations) by the very
+featurization training used. Featurization
 and the onnxruntime call run in a worker thread, so a large batch never
 stalls the event loop; a batch is ONE onnxruntime call over ``batch_graphs``.
 """
@@ -22,6 +23,7 @@ from scene_graph import (
     batch_graphs,
     featurize_last_window,
 )
+from service.bodies import BatchBody, SequenceBody, body_doc
 from service.deps import ModelDep, StateDep
 from service.errors import ApiError, responses
 from service.runtime import LoadedModel
@@ -96,10 +98,15 @@ def _probabilities(
     summary="Recognise the current action and predict the next one",
     description=WINDOW,
     responses=ERRORS,
+    openapi_extra=body_doc(Sequence),
 )
-async def predict(body: Sequence, model: ModelDep, state: StateDep) -> PredictResponse:
+async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> PredictResponse:
     check_limits(body, state.settings)
-    probabilities = await anyio.to_thread.run_sync(_probabilities, model, [body], False)
+    if state.batcher is not None:  # with its concurrent neighbours (service/batching.py)
+        row = await state.batcher.predict(model, body)
+        probabilities = {head: p[np.newaxis] for head, p in row.items()}
+    else:
+        probabilities = await anyio.to_thread.run_sync(_probabilities, model, [body], False)
     (result,) = predictions(model, probabilities)
     return PredictResponse(model=model.name, version=model.version, **dict(result))
 
@@ -110,8 +117,9 @@ async def predict(body: Sequence, model: ModelDep, state: StateDep) -> PredictRe
     description=f"Each instance is a sequence as for `/predict`. {WINDOW} All instances "
     "run on the same version, in one onnxruntime call; at most GNET_MAX_BATCH instances.",
     responses=ERRORS,
+    openapi_extra=body_doc(BatchRequest),
 )
-async def predict_batch(body: BatchRequest, model: ModelDep, state: StateDep) -> BatchResponse:
+async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> BatchResponse:
     limit = state.settings.max_batch
     if len(body.instances) > limit:
         raise ApiError(
@@ -142,8 +150,9 @@ def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
     summary="The encoder's embedding of the window",
     description=f"{WINDOW} Answers 404 for a model published without encoder.onnx.",
     responses=ERRORS,
+    openapi_extra=body_doc(Sequence),
 )
-async def embed(body: Sequence, model: ModelDep, state: StateDep) -> EmbedResponse:
+async def embed(model: ModelDep, state: StateDep, body: SequenceBody) -> EmbedResponse:
     check_limits(body, state.settings)
     if model.encoder is None:
         raise ApiError(
