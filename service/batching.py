@@ -4,16 +4,16 @@ Under load, a single-window request spent two thirds of its time in the
 model path (featurize, onnxruntime, the worker-thread handoff) and eight
 requests in eight worker threads fought over the GIL
 (``benchmarks/README.md``). So concurrent requests for one model version
-are queued here and run together: featurized one by one in ONE worker
-thread, stacked with ``batch_graphs`` and sent through ONE onnxruntime call,
-and each request gets its own row back.
+are queued here and run together: each window is featurized as its request
+arrives, the queued ones are stacked with ``batch_graphs`` and sent through
+ONE onnxruntime call in a worker thread, and each request gets its row back.
 
 At most one batch per model version is in flight: while it runs, new
 requests queue and go out as the next batch the moment it returns (up to
 ``GNET_BATCH_MAX`` windows). With no batch in flight the first request waits
 at most ``GNET_BATCH_WAIT_MS`` for company (0: it goes at once, alone when
 the service is idle), so the wait is bounded and an idle service adds none.
-A window that fails featurization fails only its own request.
+A window that fails featurization fails only its own request, before it queues.
 """
 
 from __future__ import annotations
@@ -26,39 +26,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scene_graph import FeaturizationError, Sequence, batch_graphs, featurize_last_window
+from scene_graph import GraphArrays, Sequence, batch_graphs, featurize_last_window
 from service.errors import ApiError
 from service.runtime import LoadedModel
 
 Row = dict[str, np.ndarray]  # head → probabilities [C] of one window
 
 
-def run_together(model: LoadedModel, sequences: SequenceOf[Sequence]) -> list[Row | Exception]:
-    """Featurize each window, run the valid ones in one call; a row or an error per window."""
-    graphs = []
-    failures: list[FeaturizationError | None] = []
-    for sequence in sequences:
-        try:
-            graphs.append(featurize_last_window(sequence, model.spec))
-            failures.append(None)
-        except FeaturizationError as error:
-            failures.append(error)
-    if not graphs:
-        return list(f for f in failures if f is not None)
-    probabilities = model.predict(batch_graphs(graphs))
+def run_together(model: LoadedModel, graphs: SequenceOf[GraphArrays]) -> list[Row | Exception]:
+    """One onnxruntime call over the stacked windows; a row (or an error) per window."""
+    probabilities = model.predict(batch_graphs(list(graphs)))
     finite = np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in probabilities.values()])
     rows: list[Row | Exception] = []
-    row = 0
-    for failure in failures:
-        if failure is not None:
-            rows.append(failure)
-            continue
-        if not finite[row]:
+    for i in range(len(graphs)):
+        if finite[i]:
+            rows.append({head: p[i] for head, p in probabilities.items()})
+        else:
             message = f"{model.name}:{model.version} gave non-finite output"
             rows.append(ApiError(500, "internal_error", message))
-        else:
-            rows.append({head: p[row] for head, p in probabilities.items()})
-        row += 1
     return rows
 
 
@@ -66,7 +51,7 @@ def run_together(model: LoadedModel, sequences: SequenceOf[Sequence]) -> list[Ro
 class _Queue:
     """The waiting requests of one model version, and whether a batch is out."""
 
-    waiting: list[tuple[Sequence, asyncio.Future[Row]]] = field(default_factory=list)
+    waiting: list[tuple[GraphArrays, asyncio.Future[Row]]] = field(default_factory=list)
     running: bool = False
     timer: asyncio.TimerHandle | None = None
 
@@ -83,10 +68,17 @@ class MicroBatcher:
         self._queues: weakref.WeakKeyDictionary[LoadedModel, _Queue] = weakref.WeakKeyDictionary()
 
     async def predict(self, model: LoadedModel, sequence: Sequence) -> Row:
-        """This window's probabilities, computed in a batch with its concurrent neighbours."""
+        """This window's probabilities, computed in a batch with its concurrent neighbours.
+
+        The window is featurized here, on the event loop (about 0.1 ms; a bad
+        window fails its own request at once): the worker thread then only
+        stacks arrays and waits on onnxruntime, which releases the GIL, instead
+        of fighting the event loop for it.
+        """
+        graph = featurize_last_window(sequence, model.spec)
         queue = self._queues.setdefault(model, _Queue())
         future: asyncio.Future[Row] = asyncio.get_running_loop().create_future()
-        queue.waiting.append((sequence, future))
+        queue.waiting.append((graph, future))
         if not queue.running:
             if self.wait_s <= 0 or len(queue.waiting) >= self.max_batch:
                 self._start(model, queue)
@@ -108,12 +100,15 @@ class MicroBatcher:
         asyncio.get_running_loop().create_task(self._run(model, queue, batch))
 
     async def _run(
-        self, model: LoadedModel, queue: _Queue, batch: list[tuple[Sequence, asyncio.Future[Row]]]
+        self,
+        model: LoadedModel,
+        queue: _Queue,
+        batch: list[tuple[GraphArrays, asyncio.Future[Row]]],
     ) -> None:
         try:
             loop = asyncio.get_running_loop()
-            sequences = [s for s, _ in batch]
-            rows = await loop.run_in_executor(self._threads, run_together, model, sequences)
+            graphs = [g for g, _ in batch]
+            rows = await loop.run_in_executor(self._threads, run_together, model, graphs)
         except Exception as error:  # the whole call failed: every caller hears of it
             rows = [error] * len(batch)
         finally:

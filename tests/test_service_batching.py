@@ -42,9 +42,9 @@ def batch_sizes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     sizes: list[int] = []
     real = service.batching.run_together
 
-    def counting(model: LoadedModel, sequences: Any) -> Any:
-        sizes.append(len(sequences))
-        return real(model, sequences)
+    def counting(model: LoadedModel, graphs: Any) -> Any:
+        sizes.append(len(graphs))
+        return real(model, graphs)
 
     monkeypatch.setattr(service.batching, "run_together", counting)
     return sizes
@@ -76,7 +76,7 @@ def test_concurrent_requests_are_batched_and_equal_the_offline_evaluation(
     )
     responses = asyncio.run(_answers(settings, bodies))
     assert max(batch_sizes) > 1 and max(batch_sizes) <= 8
-    assert sum(batch_sizes) == len(bodies)  # every window ran once, the bad one included
+    assert sum(batch_sizes) == len(bodies) - 1  # every window ran once; the bad one never queued
     dog = responses.pop(middle)
     assert dog.status_code == 422 and error_of(dog)["code"] == "invalid_graph"
     classes = offline["classes"]
