@@ -49,7 +49,7 @@ def write_bodies() -> dict[str, Path]:
     return {"predict": single, "batch": batch, "msrc9": msrc9}
 
 
-def wrk(url: str, bodies: Path, connections: int, seconds: float) -> dict[str, Any]:
+def wrk(url: str, bodies: Path, connections: int, seconds: int) -> dict[str, Any]:
     """One wrk run; requests/s, latency percentiles (ms) and every kind of error."""
     if shutil.which("wrk") is None:
         sys.exit("wrk is not installed: apt-get install -y wrk")
@@ -99,7 +99,7 @@ def check_routes(url: str, bodies: dict[str, Path]) -> None:
             assert response.status == 200, (route, response.status)
 
 
-def run_routes(server: Server, bodies: dict[str, Path], seconds: float) -> dict[str, Any]:
+def run_routes(server: Server, bodies: dict[str, Path], seconds: int) -> dict[str, Any]:
     base = f"{server.url}/v1/models"
     routes = {
         "echo": (f"{base}/maniac/echo", bodies["predict"]),
@@ -152,7 +152,7 @@ def summarise(runs: dict[str, Any]) -> tuple[dict[str, Any], list[list[Any]]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10, help="per wrk run")
+    parser.add_argument("--seconds", type=int, default=10, help="per wrk run")
     parser.add_argument("--name", default="http", help="results/<name>.json")
     parser.add_argument(
         "--setting",

@@ -26,6 +26,9 @@ from benchmarks.server import Server
 
 # (category, markers): a sample goes to the first category with a marker in its stack.
 CATEGORIES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    # Innermost frames of threads that wait (a pool thread for work, the loop in
+    # epoll); under uvloop the loop's own socket I/O is in C and lands here too.
+    ("waiting / loop in C", ("Condition.wait", "EpollSelector.select", "Runner.run (")),
     ("model (onnxruntime)", ("onnxruntime",)),
     ("featurize", ("featurize.py", "batch_graphs")),
     ("results → response model", ("schemas.py",)),
@@ -49,6 +52,9 @@ def categorise(path: Path) -> dict[str, float]:
             continue
         frames = stack.split(";")[::-1]  # innermost first
         category = "other"
+        if any(m in frames[0] for m in CATEGORIES[0][1]):
+            counts[CATEGORIES[0][0]] += int(count)
+            continue
         for frame in frames:
             hit = next((c for c, marks in CATEGORIES if any(m in frame for m in marks)), None)
             if hit:

@@ -1,15 +1,19 @@
-"""Before/after of the export change: ScatterElements vs row-wise ScatterND, in one run.
+"""Why scatter-sums stay ``ScatterElements`` in the exported graph: speed vs correctness.
 
-The served MANIAC checkpoint is exported twice with the project's exporter:
-as it is (scatter-sums as row-wise ``ScatterND``, ``training.export.scatter_add_rows``)
-and with the exporter's stock translation (``ScatterElements`` over a broadcast
-index, what ``gnet train --publish`` wrote before). Both run under the service's
-session options on the same MANIAC test windows at batch 1, 16 and 64; the
-ratio is taken in this one process.
+ScatterElements (what the dynamo exporter writes for PyG's ``scatter``) took
+74 % of onnxruntime's time on a 64-graph MANIAC batch. Translating
+``aten.scatter_add`` to a row-wise ``ScatterND(reduction="add")`` is several
+times faster — but onnxruntime's ScatterND add loses updates when it runs
+with more than one intra-op thread and indices repeat (every node with two
+in-edges), so the project keeps ScatterElements. This script measures both
+halves in one run: the speed of the two exports of the served MANIAC
+checkpoint at batch 1, 16 and 64 (1 thread, the service's setting), and the
+largest run-to-run difference of each with 2 threads on a 64-graph batch.
 """
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -17,6 +21,7 @@ from unittest import mock
 
 import numpy as np
 import torch
+from onnxscript import opset18 as op
 
 from benchmarks.common import build_store, cycling, load_inputs, median_seconds, save, table
 from model_store import ModelStore
@@ -28,53 +33,62 @@ from training.export import ProbabilitiesGraph, export_onnx, output_names
 _real_export = torch.onnx.export
 
 
-def _stock_export(*args: Any, **kwargs: Any) -> Any:
-    kwargs.pop("custom_translation_table", None)
-    return _real_export(*args, **kwargs)
+def scatter_add_rows(self: Any, dim: int, index: Any, src: Any) -> Any:
+    """``aten.scatter_add`` along rows with PyG's broadcast index, as ScatterND."""
+    assert dim == 0
+    one = op.Constant(value_ints=[1])
+    if len(index.shape) == 1:
+        rows = op.Unsqueeze(index, one)  # type: ignore[arg-type]
+    else:  # column 0 of the broadcast index, kept 2-D
+        rows = op.Slice(index, op.Constant(value_ints=[0]), one, one)  # type: ignore[type-var]
+    return op.ScatterND(self, rows, src, reduction="add")
+
+
+def _row_wise_export(*args: Any, **kwargs: Any) -> Any:
+    translations: dict[Any, Any] = {torch.ops.aten.scatter_add.default: scatter_add_rows}
+    return _real_export(*args, **kwargs, custom_translation_table=translations)
+
+
+def _run_to_run_spread(data: bytes, graph: GraphArrays, outputs: list[str]) -> float:
+    session = _session(data, threads=2)
+    runs = [session.run(outputs, graph.feeds())[0] for _ in range(30)]
+    return float(max(np.abs(r - runs[0]).max() for r in runs))
 
 
 def main() -> None:
     store = ModelStore(build_store())
     model, _, _ = load_checkpoint(store.load("maniac").path)
     graphs = [w.graph for w in load_inputs().maniac_windows]
-    example = batch_graphs(graphs[:2])
     outputs = output_names(model)
-    sessions = {}
+    exports: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in ("scatter_elements", "scatter_nd"):
             path = Path(tmp) / f"{name}.onnx"
-            if name == "scatter_elements":
-                with mock.patch.object(torch.onnx, "export", _stock_export):
-                    export_onnx(ProbabilitiesGraph(model), example, path, outputs)
-            else:
-                export_onnx(ProbabilitiesGraph(model), example, path, outputs)
-            sessions[name] = _session(path.read_bytes(), threads=1)
+            patch = mock.patch.object(torch.onnx, "export", _row_wise_export)
+            with patch if name == "scatter_nd" else contextlib.nullcontext():
+                export_onnx(ProbabilitiesGraph(model), batch_graphs(graphs[:2]), path, outputs)
+            exports[name] = path.read_bytes()
+    sessions = {name: _session(data, threads=1) for name, data in exports.items()}
     results: dict[str, Any] = {}
     rows = []
     for size in (1, 16, 64):
-        batches = [
-            batch_graphs(graphs[i : i + size]) for i in range(0, len(graphs) - size + 1, size)
-        ]
-        a, b = (sessions[n].run(outputs, batches[0].feeds()) for n in sessions)
-        assert all(np.allclose(x, y, atol=1e-5) for x, y in zip(a, b, strict=True))
+        starts = range(0, len(graphs) - size + 1, size)
+        batches = [batch_graphs(graphs[i : i + size]) for i in starts]
         ms = {}
         for name, session in sessions.items():
 
             def run(graph: GraphArrays, session: Any = session) -> object:
                 return session.run(outputs, graph.feeds())
 
-            call = cycling(run, batches)
-            ms[name] = 1000 * median_seconds(call, repeats=max(50, 1500 // size))
-        results[f"batch{size}"] = {**ms, "speedup": ms["scatter_elements"] / ms["scatter_nd"]}
-        rows.append(
-            [
-                size,
-                f"{ms['scatter_elements']:.3f}",
-                f"{ms['scatter_nd']:.3f}",
-                f"{ms['scatter_elements'] / ms['scatter_nd']:.1f}×",
-            ]
-        )
+            ms[name] = 1000 * median_seconds(cycling(run, batches), repeats=max(50, 1500 // size))
+        results[f"batch{size}_ms"] = ms
+        rows.append([size, f"{ms['scatter_elements']:.3f}", f"{ms['scatter_nd']:.3f}",
+                     f"{ms['scatter_elements'] / ms['scatter_nd']:.1f}×"])  # fmt: skip
+    big = batch_graphs(graphs[:64])
+    spread = {name: _run_to_run_spread(data, big, outputs) for name, data in exports.items()}
+    results["two_thread_run_to_run_max_abs_diff"] = spread
     print(table(["batch", "ScatterElements ms", "row-wise ScatterND ms", "speed-up"], rows))
+    print(f"2 intra-op threads, 30 runs of one 64-graph batch, max |Δp| between runs: {spread}")
     save("scatter_export", results)
 
 

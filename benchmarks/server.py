@@ -27,17 +27,30 @@ GNET = Path(sys.executable).with_name("gnet")
 class Server:
     """One ``gnet serve --port 0`` process; ``url``, ``pid`` and ``ready_s`` once started."""
 
-    def __init__(self, store: Path = STORE, log_name: str = "server", **settings: str) -> None:
+    def __init__(
+        self,
+        store: Path = STORE,
+        log_name: str = "server",
+        tree: Path | None = None,
+        python_path: str | None = None,
+        **settings: str,
+    ) -> None:
+        """``tree``: serve another checkout's code (``python -m gnet_cli`` from there,
+        ``python_path`` put in front of it), e.g. the code before a change."""
         WORK.mkdir(parents=True, exist_ok=True)
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
         env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1")
         env.update({f"GNET_{k.upper()}": str(v) for k, v in settings.items()})
+        command = [str(GNET), "serve", "--port", "0"]
+        if tree is not None:
+            command = [sys.executable, "-m", "gnet_cli", "serve", "--port", "0"]
+            env["PYTHONPATH"] = os.pathsep.join(p for p in (python_path, str(tree)) if p)
         self._log = self.log_path.open("w")
         started = time.perf_counter()
         self.proc = subprocess.Popen(
-            [str(GNET), "serve", "--port", "0"],
-            cwd=REPO,
+            command,
+            cwd=tree or REPO,
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=self._log,
