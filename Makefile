@@ -51,3 +51,30 @@ test-docker: install
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache
+
+# Benchmarks (benchmarks/README.md): each script prints a table and saves JSON
+# under benchmarks/results/. wrk is Debian's (apt-get install -y wrk); the
+# bench extra adds py-spy. Run nothing else meanwhile: the machine has 2 cores.
+.PHONY: bench soak
+
+$(VENV)/.bench-installed: $(VENV)/.installed
+	$(PY) -m pip install --quiet -e ".[bench]"
+	touch $@
+
+bench: $(VENV)/.bench-installed
+	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	$(PY) -m benchmarks.model_path
+	$(PY) -m benchmarks.scatter_export
+	$(PY) -m benchmarks.http_load
+	$(PY) -m benchmarks.profile_server
+	$(PY) -m benchmarks.profile_server --name profile-before --before c86a85b
+	$(PY) -m benchmarks.speedup
+	$(PY) -m benchmarks.footprint
+	$(PY) -m benchmarks.training_time
+	$(PY) -m benchmarks.report
+
+# Ten minutes at concurrency 16: memory growth and errors (benchmarks/soak.py).
+soak: $(VENV)/.bench-installed
+	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	$(PY) -m benchmarks.soak
+	$(PY) -m benchmarks.report

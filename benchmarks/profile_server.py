@@ -23,6 +23,7 @@ from typing import Any
 from benchmarks.common import WORK, build_store, save, table
 from benchmarks.http_load import WRK_SCRIPT, write_bodies
 from benchmarks.server import Server
+from benchmarks.speedup import checkout
 
 # (category, markers): a sample goes to the first category with a marker in its stack.
 CATEGORIES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -87,6 +88,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=int, default=10)
     parser.add_argument("--name", default="profile", help="results/<name>.json")
     parser.add_argument("--setting", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--before", metavar="COMMIT", help="profile that commit's code (as speedup.py runs it)"
+    )
     args = parser.parse_args()
     if shutil.which("wrk") is None:
         sys.exit("wrk is not installed: apt-get install -y wrk")
@@ -94,7 +98,13 @@ def main() -> None:
     bodies = write_bodies()
     settings = dict(s.split("=", 1) for s in args.setting)
     shares: dict[str, Any] = {}
-    with Server(store, log_name=f"server-{args.name}", bench_echo="true", **settings) as server:
+    old: dict[str, Any] = {}
+    if args.before:
+        tree, hide = checkout(args.before)
+        old = {"tree": tree, "python_path": hide}
+    with Server(
+        store, log_name=f"server-{args.name}", bench_echo="true", **old, **settings
+    ) as server:
         for route in ("predict", "echo"):
             url = f"{server.url}/v1/models/maniac/{route}"
             out = WORK / f"{args.name}-{route}.txt"
@@ -105,7 +115,15 @@ def main() -> None:
         for n in names
     ]
     print(table(["where (py-spy samples, c=8)", "/predict %", "echo %"], rows))
-    save(args.name, {"settings": settings, "seconds": args.seconds, "shares": shares})
+    save(
+        args.name,
+        {
+            "code": args.before or "HEAD",
+            "settings": settings,
+            "seconds": args.seconds,
+            "shares": shares,
+        },
+    )
 
 
 if __name__ == "__main__":
