@@ -66,6 +66,7 @@ class MicroBatcher:
         # round trip measured 21 µs against 105 µs under uvloop (benchmarks/README.md).
         self._threads = ThreadPoolExecutor(max_workers=4, thread_name_prefix="gnet-batch")
         self._queues: weakref.WeakKeyDictionary[LoadedModel, _Queue] = weakref.WeakKeyDictionary()
+        self._running: set[asyncio.Task[None]] = set()  # the loop holds tasks only weakly
 
     async def predict(self, model: LoadedModel, sequence: Sequence) -> Row:
         """This window's probabilities, computed in a batch with its concurrent neighbours.
@@ -96,8 +97,9 @@ class MicroBatcher:
         batch = queue.waiting[: self.max_batch]
         del queue.waiting[: self.max_batch]
         queue.running = True
-        # The task is kept alive by the loop until it finishes; its futures hold the callers.
-        asyncio.get_running_loop().create_task(self._run(model, queue, batch))
+        task = asyncio.get_running_loop().create_task(self._run(model, queue, batch))
+        self._running.add(task)
+        task.add_done_callback(self._running.discard)
 
     async def _run(
         self,
