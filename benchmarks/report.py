@@ -19,25 +19,40 @@ def _load(name: str) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def _row(name: str, target: str, figure: Callable[[dict[str, Any]], tuple[str, bool]]) -> list[str]:
+def _row(
+    name: str, target: str, figure: Callable[[dict[str, Any]], tuple[str, bool | None]]
+) -> list[str]:
     source = name.split(":")[0]
     data = _load(source)
     if data is None:
         return [target, "not run", "", source]
     text, met = figure(data)
-    return [target, text, "met" if met else "**not met**", f"{source}.json"]
+    verdict = "—" if met is None else "met" if met else "**not met**"  # None: no threshold
+    return [target, text, verdict, f"{source}.json"]
 
 
 def _model_path(d: dict[str, Any]) -> tuple[str, bool]:
+    """Against the paper's code path: PyG eager running the paper's network."""
     s = d["summary"]
     vs_paper = s["paper"]["eager_ms_per_window"] / s["served"]["service_ms_per_window"]
-    same = s["served"]["speedup_per_window"]
     text = (
-        f"{vs_paper:.1f}× vs the paper's code path (PyG eager, paper network, "
-        f"{s['paper']['eager_ms_per_window']:.2f} ms → {s['served']['service_ms_per_window']:.2f}"
-        f" ms); same network: {same:.1f}× (served), {s['paper']['speedup_per_window']:.1f}× (paper)"
+        f"{vs_paper:.1f}× ({s['paper']['eager_ms_per_window']:.2f} ms PyG eager, paper network"
+        f" → {s['served']['service_ms_per_window']:.2f} ms service path, served model)"
     )
     return text, vs_paper >= 8
+
+
+def _same_network(d: dict[str, Any]) -> tuple[str, bool]:
+    """The runtime alone: PyG eager and the service path on one and the same network."""
+    s = d["summary"]
+    served, paper = s["served"], s["paper"]
+    text = (
+        f"served model {served['speedup_per_window']:.1f}× ({served['eager_ms_per_window']:.2f}"
+        f" → {served['service_ms_per_window']:.2f} ms); paper network "
+        f"{paper['speedup_per_window']:.1f}× ({paper['eager_ms_per_window']:.2f} → "
+        f"{paper['service_ms_per_window']:.2f} ms)"
+    )
+    return text, min(served["speedup_per_window"], paper["speedup_per_window"]) >= 8
 
 
 def _http(d: dict[str, Any]) -> tuple[str, bool]:
@@ -100,16 +115,21 @@ def _soak(d: dict[str, Any]) -> tuple[str, bool]:
     return text, d["growth_from_baseline"] < 0.10 and errors == 0
 
 
-def _image(d: dict[str, Any]) -> tuple[str, bool]:
+def _image(d: dict[str, Any]) -> tuple[str, bool | None]:
     image = d["image"]
     if image.get("size_mb") is None:
-        return str(image.get("why")), False
-    return f"{image['size_mb']:.0f} MB ({image['image']})", True
+        return str(image.get("why")), None
+    return f"{image['size_mb']:.0f} MB ({image['image']})", None
 
 
 def main() -> None:
     rows = [
-        _row("model_path", "model path ≥ 8× faster per window than PyG eager", _model_path),
+        _row(
+            "model_path",
+            "service path ≥ 8× faster per window than the paper's PyG eager",
+            _model_path,
+        ),
+        _row("model_path:same", "… and than PyG eager on the same network", _same_network),
         _row("http", "/predict at c=8: ≥ 50 % of echo, p99 ≤ 2× echo's, 0 errors", _http),
         _row("http:batch", "/predict/batch graphs/s ≥ PyG batched in-process", _batch),
         _row("training", "default run ≤ 1/20 of the paper's time, accuracy ≥ paper", _training),

@@ -55,6 +55,39 @@ def _run_to_run_spread(data: bytes, graph: GraphArrays, outputs: list[str]) -> f
     return float(max(np.abs(r - runs[0]).max() for r in runs))
 
 
+class _RowSum(torch.nn.Module):
+    """``index_add`` of edge rows into node rows: the exporter writes ScatterND add."""
+
+    def forward(self, src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        return src.new_zeros((3 * 2745, src.shape[1])).index_add(0, index, src)
+
+
+def _scatter_nd_race(folder: Path) -> dict[str, float]:
+    """One ScatterND add the size of a 64-window batch's widest scatter (6,472 edges ×
+    128 features into 3 × 2,745 rows): max |error| against torch at 1 and 2 threads."""
+    rng = np.random.default_rng(0)
+    src = rng.standard_normal((6472, 128)).astype(np.float32)
+    index = rng.integers(0, 3 * 2745, 6472)
+    edges = torch.export.Dim("edges")
+    path = folder / "row_sum.onnx"
+    program = torch.onnx.export(
+        _RowSum(),
+        (torch.from_numpy(src), torch.from_numpy(index)),
+        dynamo=True,
+        dynamic_shapes={"src": {0: edges}, "index": {0: edges}},
+        verbose=False,
+    )
+    assert program is not None
+    program.save(str(path))
+    want = _RowSum()(torch.from_numpy(src), torch.from_numpy(index)).numpy()
+    errors = {}
+    for threads in (1, 2):
+        session = _session(path.read_bytes(), threads=threads)
+        runs = [session.run(None, {"src": src, "index": index})[0] for _ in range(20)]
+        errors[f"threads{threads}"] = float(max(np.abs(r - want).max() for r in runs))
+    return errors
+
+
 def main() -> None:
     store = ModelStore(build_store())
     model, _, _ = load_checkpoint(store.load("maniac").path)
@@ -68,6 +101,7 @@ def main() -> None:
             with patch if name == "scatter_nd" else contextlib.nullcontext():
                 export_onnx(ProbabilitiesGraph(model), batch_graphs(graphs[:2]), path, outputs)
             exports[name] = path.read_bytes()
+        race = _scatter_nd_race(Path(tmp))
     sessions = {name: _session(data, threads=1) for name, data in exports.items()}
     results: dict[str, Any] = {}
     rows = []
@@ -87,8 +121,10 @@ def main() -> None:
     big = batch_graphs(graphs[:64])
     spread = {name: _run_to_run_spread(data, big, outputs) for name, data in exports.items()}
     results["two_thread_run_to_run_max_abs_diff"] = spread
+    results["scatter_nd_add_max_abs_error_vs_torch"] = race
     print(table(["batch", "ScatterElements ms", "row-wise ScatterND ms", "speed-up"], rows))
     print(f"2 intra-op threads, 30 runs of one 64-graph batch, max |Δp| between runs: {spread}")
+    print(f"one ScatterND add (6,472 × 128), max |error| vs torch over 20 runs: {race}")
     save("scatter_export", results)
 
 
