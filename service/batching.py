@@ -6,12 +6,13 @@ requests in eight worker threads fought over the GIL
 (``benchmarks/README.md``). So concurrent requests for one model version
 are queued here and run together: each window is featurized as its request
 arrives, the queued ones are stacked with ``batch_graphs`` and sent through
-ONE onnxruntime call in a worker thread, and each request gets its row back.
+onnxruntime (``GNET_ORT_CHUNK`` windows a call) in a worker thread, and each
+request gets its row back.
 
 At most one batch per model version is in flight: while it runs, new
 requests queue and go out as the next batch the moment it returns (up to
-``GNET_BATCH_MAX`` windows). With no batch in flight the first request waits
-at most ``GNET_BATCH_WAIT_MS`` for company (0: it goes at once, alone when
+``GNET_MICRO_BATCH_MAX`` windows). With no batch in flight the first request waits
+at most ``GNET_MICRO_BATCH_WAIT_MS`` for company (0: it goes at once, alone when
 the service is idle), so the wait is bounded and an idle service adds none.
 A window that fails featurization fails only its own request, before it queues.
 """
@@ -26,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scene_graph import GraphArrays, Sequence, batch_graphs, featurize_last_window
+from scene_graph import GraphArrays, Sequence, featurize_last_window
 from service.errors import ApiError
 from service.runtime import LoadedModel
 
@@ -34,8 +35,8 @@ Row = dict[str, np.ndarray]  # head → probabilities [C] of one window
 
 
 def run_together(model: LoadedModel, graphs: SequenceOf[GraphArrays]) -> list[Row | Exception]:
-    """One onnxruntime call over the stacked windows; a row (or an error) per window."""
-    probabilities = model.predict(batch_graphs(list(graphs)))
+    """The stacked windows through onnxruntime; a row (or an error) per window."""
+    probabilities = model.predict_windows(graphs)
     finite = np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in probabilities.values()])
     rows: list[Row | Exception] = []
     for i in range(len(graphs)):

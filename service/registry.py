@@ -178,7 +178,12 @@ class ModelRegistry:
             started = time.perf_counter()
             try:
                 model = await anyio.to_thread.run_sync(
-                    load_model, self.store, served.name, version, self.settings.ort_threads
+                    load_model,
+                    self.store,
+                    served.name,
+                    version,
+                    self.settings.ort_threads,
+                    self.settings.ort_chunk,
                 )
             except Exception as error:  # any failure means "do not serve it"
                 reason = type(error).__name__

@@ -14,13 +14,22 @@ swap versions under running requests.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence as SequenceOf
 from dataclasses import dataclass, field
 
 import numpy as np
 import onnxruntime as ort
 
 from model_store import Manifest, ModelStore, ResolvedVersion
-from scene_graph import Edge, GraphArrays, InputSpec, Keyframe, Node, featurize_window
+from scene_graph import (
+    Edge,
+    GraphArrays,
+    InputSpec,
+    Keyframe,
+    Node,
+    batch_graphs,
+    featurize_window,
+)
 
 INPUTS = ("x", "edge_index", "edge_type", "graph_sizes")
 HEAD_OUTPUTS = {"recognition": "recognition_probs", "prediction": "prediction_probs"}
@@ -43,6 +52,8 @@ class LoadedModel:
     """Head name → class names, for the heads this model has (recognition first)."""
     session: ort.InferenceSession = field(repr=False)
     encoder: ort.InferenceSession | None = field(repr=False)
+    chunk: int = 16
+    """Windows per onnxruntime call in :meth:`predict_windows`."""
 
     @property
     def output_names(self) -> list[str]:
@@ -58,6 +69,20 @@ class LoadedModel:
         """Head → probabilities [B, C]."""
         out = self.run(graph)
         return {head: out[HEAD_OUTPUTS[head]] for head in self.classes}
+
+    def predict_windows(self, graphs: SequenceOf[GraphArrays]) -> dict[str, np.ndarray]:
+        """Head → probabilities [B, C] of B single windows, ``chunk`` windows a call.
+
+        One call per chunk, not one for all: onnxruntime's scatter-add costs more
+        per window in a larger call (64 windows: 39 ms in one call, 24 ms in four
+        of 16, the same bits; benchmarks/README.md), while a chunk of 16 still
+        amortises the per-call overhead.
+        """
+        parts = [
+            self.predict(batch_graphs(list(graphs[i : i + self.chunk])))
+            for i in range(0, len(graphs), self.chunk)
+        ]
+        return {head: np.concatenate([part[head] for part in parts]) for head in self.classes}
 
     def embed(self, graph: GraphArrays) -> np.ndarray:
         if self.encoder is None:
@@ -134,7 +159,9 @@ def _warm_up(model: LoadedModel) -> None:
             raise ModelLoadError(f"warm-up: embedding of shape {embedding.shape}")
 
 
-def load_model(store: ModelStore, name: str, version: int, threads: int) -> LoadedModel:
+def load_model(
+    store: ModelStore, name: str, version: int, threads: int, chunk: int = 16
+) -> LoadedModel:
     """Verify, open and warm up one version; raises a ``StoreError`` or ``ModelLoadError``."""
     found = store.load(name, version=version)
     manifest = found.manifest
@@ -152,6 +179,6 @@ def load_model(store: ModelStore, name: str, version: int, threads: int) -> Load
     if isinstance(encoder_onnx, dict) and encoder_onnx.get("file"):
         encoder = _session(_verified_bytes(found, str(encoder_onnx["file"])), threads)
         _check_session(encoder, [EMBEDDING], f"{where} encoder")
-    model = LoadedModel(name, version, manifest, spec, classes, session, encoder)
+    model = LoadedModel(name, version, manifest, spec, classes, session, encoder, chunk)
     _warm_up(model)
     return model

@@ -51,6 +51,11 @@ class Settings(BaseSettings):
     ort_threads: int = Field(
         default=1, ge=0, description="onnxruntime intra-op threads per session (0: its default)."
     )
+    ort_chunk: int = Field(
+        default=16,
+        ge=1,
+        description="Windows per onnxruntime call; larger batches run as several calls.",
+    )
     log_level: LogLevel = "info"
     micro_batch: bool = Field(
         default=True,

@@ -13,7 +13,13 @@ import pytest
 
 import service.batching
 from model_store import ModelStore
-from scene_graph import FeaturizationError, Sequence, featurize_last_window
+from scene_graph import (
+    FeaturizationError,
+    GraphArrays,
+    Sequence,
+    batch_graphs,
+    featurize_last_window,
+)
 from service.app import create_app
 from service.batching import MicroBatcher
 from service.runtime import LoadedModel, load_model
@@ -130,3 +136,30 @@ def test_batches_respect_the_limit_and_the_wait(
     assert batch_sizes == [1]  # no wait: a lone request goes at once, alone
     with pytest.raises(FeaturizationError, match="Dog"):
         asyncio.run(run(MicroBatcher(4, 0), [Sequence.model_validate(DOG)]))
+
+
+def test_large_batches_run_in_chunks_with_the_same_results(
+    trained_store: Path, offline: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``predict_windows`` splits 23 windows into calls of 5 (5, 5, 5, 5, 3): the
+    probabilities equal one call over all 23."""
+    store = ModelStore(trained_store)
+    model = load_model(store, "maniac", store.load("maniac").version, threads=1, chunk=5)
+    graphs = [
+        featurize_last_window(Sequence.model_validate(window_request(offline, i)), model.spec)
+        for i in range(23)
+    ]
+    whole = model.predict(batch_graphs(graphs))
+    calls: list[int] = []
+    real = LoadedModel.predict
+
+    def counted(self: LoadedModel, graph: GraphArrays) -> dict[str, np.ndarray]:
+        calls.append(len(graph.graph_sizes))
+        return real(self, graph)
+
+    monkeypatch.setattr(LoadedModel, "predict", counted)
+    chunked = model.predict_windows(graphs)
+    assert calls == [5, 5, 5, 5, 3]
+    for head, p in whole.items():
+        assert chunked[head].shape == p.shape
+        np.testing.assert_allclose(chunked[head], p, atol=1e-6, rtol=0)

@@ -5,7 +5,8 @@ existing nodes) while pydantic parses the raw body (``service/bodies.py``),
 then against the model's input spec (labels, relations) by the very
 featurization training used. Featurization
 and the onnxruntime call run in a worker thread, so a large batch never
-stalls the event loop; a batch is ONE onnxruntime call over ``batch_graphs``.
+stalls the event loop; a batch runs as onnxruntime calls of ``GNET_ORT_CHUNK``
+windows (``LoadedModel.predict_windows``).
 """
 
 from __future__ import annotations
@@ -68,7 +69,9 @@ def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> No
             )
 
 
-def featurize_all(model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool) -> GraphArrays:
+def featurize_all(
+    model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
+) -> list[GraphArrays]:
     graphs = []
     for i, sequence in enumerate(sequences):
         try:
@@ -79,13 +82,13 @@ def featurize_all(model: LoadedModel, sequences: SequenceOf[Sequence], batch: bo
             raise FeaturizationError(
                 f"instances[{i}].{error.field}", error.message, error.allowed
             ) from error
-    return batch_graphs(graphs)
+    return graphs
 
 
 def _probabilities(
     model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
 ) -> dict[str, np.ndarray]:
-    probabilities = model.predict(featurize_all(model, sequences, batch))
+    probabilities = model.predict_windows(featurize_all(model, sequences, batch))
     if not all(np.all(np.isfinite(p)) for p in probabilities.values()):
         raise ApiError(
             500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
@@ -115,7 +118,8 @@ async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> Predi
     "/{name}/predict/batch",
     summary="Predict for several sequences in one model call",
     description=f"Each instance is a sequence as for `/predict`. {WINDOW} All instances "
-    "run on the same version, in one onnxruntime call; at most GNET_MAX_BATCH instances.",
+    "run on the same version, in onnxruntime calls of GNET_ORT_CHUNK (16) instances; at "
+    "most GNET_MAX_BATCH instances.",
     responses=ERRORS,
     openapi_extra=body_doc(BatchRequest),
 )
@@ -137,7 +141,7 @@ async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> Ba
 
 
 def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
-    embedding = model.embed(featurize_all(model, [sequence], batch=False))
+    embedding = model.embed(batch_graphs(featurize_all(model, [sequence], batch=False)))
     if not np.all(np.isfinite(embedding)):
         raise ApiError(
             500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
