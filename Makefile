@@ -69,6 +69,7 @@ bench: $(VENV)/.bench-installed
 	$(PY) -m benchmarks.profile_server
 	$(PY) -m benchmarks.profile_server --name profile-before --before c86a85b
 	$(PY) -m benchmarks.speedup
+	$(PY) -m benchmarks.ort_chunk
 	$(PY) -m benchmarks.footprint
 	$(PY) -m benchmarks.training_time
 	$(PY) -m benchmarks.report

@@ -31,6 +31,7 @@ from benchmarks.common import build_store, cycling, load_inputs, median_seconds,
 from model_store import ModelStore
 from scene_graph import InputSpec, Sequence, batch_graphs, featurize_last_window
 from service.runtime import _session, load_model
+from service.settings import Settings
 from training.batching import to_tensors
 from training.checkpoint import load_checkpoint
 from training.data.maniac import ACTIONS, maniac_spec
@@ -40,6 +41,7 @@ from training.recipe import recipe_for
 from training.train import build_model
 
 BATCHES = (1, 16, 64)
+CHUNK = int(Settings.model_fields["ort_chunk"].default)
 
 
 def _torch_path(model: GNet, spec: InputSpec) -> Callable[[list[Sequence]], Any]:
@@ -54,9 +56,15 @@ def _torch_path(model: GNet, spec: InputSpec) -> Callable[[list[Sequence]], Any]
 def _onnx_path(
     session: Any, spec: InputSpec, outputs: list[str]
 ) -> Callable[[list[Sequence]], Any]:
+    """The service's own path: featurize, then onnxruntime calls of GNET_ORT_CHUNK
+    windows (as ``LoadedModel.predict_windows``)."""
+
     def run(sequences: list[Sequence]) -> Any:
-        graph = batch_graphs([featurize_last_window(s, spec) for s in sequences])
-        return session.run(outputs, graph.feeds())
+        graphs = [featurize_last_window(s, spec) for s in sequences]
+        return [
+            session.run(outputs, batch_graphs(graphs[i : i + CHUNK]).feeds())
+            for i in range(0, len(graphs), CHUNK)
+        ]
 
     return run
 
