@@ -8,6 +8,7 @@ server) are memoised in ``_shared`` and built once per session.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import shutil
@@ -15,7 +16,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
@@ -264,3 +266,20 @@ def assert_batches_match_offline(client: httpx.Client, offline: dict[str, Any]) 
                     atol=1e-5,
                     rtol=0,
                 )
+
+
+@asynccontextmanager
+async def in_process_client(settings: Any) -> AsyncIterator[httpx.AsyncClient]:
+    """A client of ``create_app(settings)`` run in this process (lifespan
+    included), once ``/readyz`` answers 200 or 10 s have passed."""
+    from service.app import create_app
+
+    app = create_app(settings)
+    async with app.router.lifespan_context(app):
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://gnet") as client:
+            for _ in range(200):
+                if (await client.get("/readyz")).status_code == 200:
+                    break
+                await asyncio.sleep(0.05)
+            yield client

@@ -20,7 +20,6 @@ from scene_graph import (
     batch_graphs,
     featurize_last_window,
 )
-from service.app import create_app
 from service.batching import MicroBatcher
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
@@ -28,6 +27,7 @@ from tests.service_fixtures import (
     error_of,
     evaluate_offline,
     head_probabilities,
+    in_process_client,
     trained_store,
     window_request,
 )
@@ -58,16 +58,9 @@ def batch_sizes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 async def _answers(settings: Settings, bodies: list[dict[str, Any]]) -> list[httpx.Response]:
     """All ``bodies`` posted to /predict at once, against an in-process app."""
-    app = create_app(settings)
-    async with app.router.lifespan_context(app):
-        transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://gnet") as client:
-            for _ in range(200):
-                if (await client.get("/readyz")).status_code == 200:
-                    break
-                await asyncio.sleep(0.05)
-            url = "/v1/models/maniac/predict"
-            return list(await asyncio.gather(*(client.post(url, json=b) for b in bodies)))
+    async with in_process_client(settings) as client:
+        url = "/v1/models/maniac/predict"
+        return list(await asyncio.gather(*(client.post(url, json=b) for b in bodies)))
 
 
 def test_concurrent_requests_are_batched_and_equal_the_offline_evaluation(

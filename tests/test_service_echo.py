@@ -11,9 +11,8 @@ from typing import Any
 import httpx
 import pytest
 
-from service.app import create_app
 from service.settings import Settings
-from tests.service_fixtures import error_of, trained_store
+from tests.service_fixtures import error_of, in_process_client, trained_store
 
 __all__ = ["trained_store"]
 
@@ -31,15 +30,8 @@ DUPLICATE_IDS = {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}, {"id": 1, 
 
 def _run(settings: Settings, check: Callable[[httpx.AsyncClient], Awaitable[None]]) -> None:
     async def main() -> None:
-        app = create_app(settings)
-        async with app.router.lifespan_context(app):
-            transport = httpx.ASGITransport(app=app)
-            async with httpx.AsyncClient(transport=transport, base_url="http://gnet") as client:
-                for _ in range(200):
-                    if (await client.get("/readyz")).status_code == 200:
-                        break
-                    await asyncio.sleep(0.05)
-                await check(client)
+        async with in_process_client(settings) as client:
+            await check(client)
 
     asyncio.run(main())
 
