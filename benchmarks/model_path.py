@@ -30,7 +30,7 @@ import torch
 from benchmarks.common import build_store, cycling, load_inputs, median_seconds, save, table
 from model_store import ModelStore
 from scene_graph import InputSpec, Sequence, batch_graphs, featurize_last_window
-from service.runtime import _session, load_model
+from service.runtime import _session, in_chunks, load_model
 from service.settings import Settings
 from training.batching import to_tensors
 from training.checkpoint import load_checkpoint
@@ -61,10 +61,7 @@ def _onnx_path(
 
     def run(sequences: list[Sequence]) -> Any:
         graphs = [featurize_last_window(s, spec) for s in sequences]
-        return [
-            session.run(outputs, batch_graphs(graphs[i : i + CHUNK]).feeds())
-            for i in range(0, len(graphs), CHUNK)
-        ]
+        return [session.run(outputs, graph.feeds()) for graph in in_chunks(graphs, CHUNK)]
 
     return run
 

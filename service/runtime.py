@@ -36,6 +36,11 @@ HEAD_OUTPUTS = {"recognition": "recognition_probs", "prediction": "prediction_pr
 EMBEDDING = "embedding"
 
 
+def in_chunks(graphs: SequenceOf[GraphArrays], size: int) -> list[GraphArrays]:
+    """``graphs`` merged ``size`` at a time: the batches of one chunked run."""
+    return [batch_graphs(list(graphs[i : i + size])) for i in range(0, len(graphs), size)]
+
+
 class ModelLoadError(RuntimeError):
     """A version that verified but cannot be served (bad manifest, graph, or warm-up)."""
 
@@ -78,10 +83,7 @@ class LoadedModel:
         of 16, the same bits; benchmarks/README.md), while a chunk of 16 still
         amortises the per-call overhead.
         """
-        parts = [
-            self.predict(batch_graphs(list(graphs[i : i + self.chunk])))
-            for i in range(0, len(graphs), self.chunk)
-        ]
+        parts = [self.predict(graph) for graph in in_chunks(graphs, self.chunk)]
         return {head: np.concatenate([part[head] for part in parts]) for head in self.classes}
 
     def embed(self, graph: GraphArrays) -> np.ndarray:
