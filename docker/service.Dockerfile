@@ -11,7 +11,8 @@ RUN python -m venv /opt/venv
 # Dependencies first, from pyproject.toml alone, so a source change does not
 # reinstall them.
 COPY pyproject.toml README.md ./
-RUN /opt/venv/bin/python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(deps['dependencies'] + deps['optional-dependencies']['serve']))" > requirements.txt \
+COPY docker/requirements.py docker/
+RUN /opt/venv/bin/python docker/requirements.py serve > requirements.txt \
     && /opt/venv/bin/pip install --requirement requirements.txt
 COPY scene_graph scene_graph
 COPY model_store model_store

@@ -11,9 +11,10 @@ ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 RUN python -m venv /opt/venv
 COPY pyproject.toml README.md ./
+COPY docker/requirements.py docker/
 # The requirements are read from pyproject.toml, so its pins (torch==2.13.0)
 # are the ones installed; dependencies before sources, for the layer cache.
-RUN /opt/venv/bin/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['train']))" > requirements.txt \
+RUN /opt/venv/bin/python docker/requirements.py train > requirements.txt \
     && /opt/venv/bin/pip install --index-url "${TORCH_INDEX_URL}" "$(grep '^torch==' requirements.txt)" \
     && /opt/venv/bin/pip install --requirement requirements.txt
 COPY scene_graph scene_graph
