@@ -35,7 +35,7 @@ from service.settings import Settings
 from training.batching import to_tensors
 from training.checkpoint import load_checkpoint
 from training.data.maniac import ACTIONS, maniac_spec
-from training.export import MODEL_OUTPUTS, ProbabilitiesGraph, export_onnx
+from training.export import ProbabilitiesGraph, export_onnx, gnet_contracts
 from training.model import GNet
 from training.recipe import recipe_for
 from training.train import build_model
@@ -78,7 +78,8 @@ def _paper_network(folder: Path, examples: list[Sequence]) -> tuple[GNet, InputS
     path = folder / "paper.onnx"
     # Two graphs, as the publisher exports: a one-graph example would fix the batch size.
     example = batch_graphs([featurize_last_window(s, spec) for s in examples[:2]])
-    export_onnx(ProbabilitiesGraph(model), example, path, MODEL_OUTPUTS)
+    contract, _ = gnet_contracts(model, spec, list(ACTIONS))
+    export_onnx(ProbabilitiesGraph(model), example, path, contract)
     return model, spec, _session(path.read_bytes(), threads=1)
 
 
@@ -119,7 +120,7 @@ def main() -> None:
     eager, spec, _ = load_checkpoint(served_dir)
     served = load_model(store, "maniac", store.load("maniac").version, threads=1)
     # The torch and service paths must agree before their speeds mean anything.
-    got = served.predict(batch_graphs([featurize_last_window(s, spec) for s in sequences[:64]]))
+    got = served.predict_windows([featurize_last_window(s, spec) for s in sequences[:64]])
     with torch.inference_mode():
         want = eager(*to_tensors(batch_graphs([w.graph for w in inputs.maniac_windows[:64]])))
     assert np.allclose(got["recognition"], want.recognition.exp().numpy(), atol=1e-4)
@@ -149,7 +150,7 @@ def main() -> None:
             "paper": {
                 "pyg@1": _torch_path(paper, paper_spec),
                 "pyg@2": _torch_path(paper, paper_spec),
-                "service": _onnx_path(paper_session, paper_spec, MODEL_OUTPUTS),
+                "service": _onnx_path(paper_session, paper_spec, served.output_names),
             },
         }
         for name, paths in networks.items():

@@ -28,7 +28,7 @@ from model_store import ModelStore
 from scene_graph import GraphArrays, batch_graphs
 from service.runtime import _session
 from training.checkpoint import load_checkpoint
-from training.export import ProbabilitiesGraph, export_onnx, output_names
+from training.export import ProbabilitiesGraph, export_onnx, gnet_contracts
 
 _real_export = torch.onnx.export
 
@@ -90,16 +90,17 @@ def _scatter_nd_race(folder: Path) -> dict[str, float]:
 
 def main() -> None:
     store = ModelStore(build_store())
-    model, _, _ = load_checkpoint(store.load("maniac").path)
+    model, spec, classes = load_checkpoint(store.load("maniac").path)
     graphs = [w.graph for w in load_inputs().maniac_windows]
-    outputs = output_names(model)
+    contract, _ = gnet_contracts(model, spec, classes)
+    outputs = contract.output_names
     exports: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in ("scatter_elements", "scatter_nd"):
             path = Path(tmp) / f"{name}.onnx"
             patch = mock.patch.object(torch.onnx, "export", _row_wise_export)
             with patch if name == "scatter_nd" else contextlib.nullcontext():
-                export_onnx(ProbabilitiesGraph(model), batch_graphs(graphs[:2]), path, outputs)
+                export_onnx(ProbabilitiesGraph(model), batch_graphs(graphs[:2]), path, contract)
             exports[name] = path.read_bytes()
         race = _scatter_nd_race(Path(tmp))
     sessions = {name: _session(data, threads=1) for name, data in exports.items()}

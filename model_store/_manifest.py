@@ -72,6 +72,11 @@ class Manifest(BaseModel):
     version: PositiveInt
     created_at: UtcDatetime
     git_commit: str | None = None
+    family: str = Field(
+        default="gnet",
+        pattern=r"^[a-z][a-z0-9_]{0,31}$",
+        description="Which kind of model this is (the service picks its predictor by it).",
+    )
     training: dict[str, Any]
     data_fingerprint: str
     metrics: dict[str, Any] = Field(default_factory=dict)

@@ -91,6 +91,7 @@ class ModelStore(AliasOps):
         metrics: Mapping[str, Any] | None = None,
         onnx: Mapping[str, Any] | None = None,
         git_commit: str | None = None,
+        family: str = "gnet",
         on_phase: Callable[[str], None] | None = None,
     ) -> Manifest:
         """Publish ``files`` (``{path in version: source}`` or a folder) as the next version.
@@ -110,6 +111,7 @@ class ModelStore(AliasOps):
             "metrics": dict(metrics or {}),
             "onnx": dict(onnx or {}),
             "git_commit": git_commit,
+            "family": family,
         }
         check_fields(name, fields)
         sources = collect_sources(name, files)

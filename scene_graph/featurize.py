@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scene_graph.contract import GRAPH_INPUTS
 from scene_graph.schema import Keyframe, Sequence
 from scene_graph.spec import FeaturizationError, InputSpec
 
@@ -54,12 +55,8 @@ class GraphArrays:
 
     def feeds(self) -> dict[str, np.ndarray]:
         """The arrays by the names of the exported ONNX graphs' inputs."""
-        return {
-            "x": self.x,
-            "edge_index": self.edge_index,
-            "edge_type": self.edge_type,
-            "graph_sizes": self.graph_sizes,
-        }
+        arrays = (self.x, self.edge_index, self.edge_type, self.graph_sizes)
+        return dict(zip(GRAPH_INPUTS, arrays, strict=True))
 
 
 def featurize_window(

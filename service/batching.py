@@ -36,7 +36,7 @@ Row = dict[str, np.ndarray]  # head → probabilities [C] of one window
 
 def run_together(model: LoadedModel, graphs: SequenceOf[GraphArrays]) -> list[Row | Exception]:
     """The stacked windows through onnxruntime; a row (or an error) per window."""
-    probabilities = model.predict_windows(graphs)
+    probabilities = model.predict_windows(graphs, check=False)
     finite = np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in probabilities.values()])
     rows: list[Row | Exception] = []
     for i in range(len(graphs)):

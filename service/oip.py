@@ -16,16 +16,17 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from scene_graph.contract import TensorSpec
 from service.errors import ApiError, field_from_loc
 
-# name → (datatype, numpy dtype, rank)
-EXPECTED: dict[str, tuple[str, type[np.generic], int]] = {
-    "x": ("FP32", np.float32, 2),
-    "edge_index": ("INT64", np.int64, 2),
-    "edge_type": ("INT64", np.int64, 1),
-    "graph_sizes": ("INT64", np.int64, 1),
-}
+# The contract's dtypes by their Open Inference Protocol names, and their bytes on the wire.
+DATATYPES = {"float32": "FP32", "int64": "INT64"}
 WIRE: dict[str, np.dtype[Any]] = {"FP32": np.dtype("<f4"), "INT64": np.dtype("<i8")}
+
+
+def metadata_shape(tensor: TensorSpec) -> list[int]:
+    """The contract's shape as v2 metadata gives it: -1 for a dynamic dimension."""
+    return [d if isinstance(d, int) else -1 for d in tensor.shape]
 
 
 class TensorInput(BaseModel):
@@ -43,7 +44,7 @@ class RequestedOutput(BaseModel):
 
 class InferenceRequest(BaseModel):
     """``inputs``: x FP32 [N, F], edge_index INT64 [2, E], edge_type INT64 [E], graph_sizes
-    INT64 [B]."""
+    INT64 [B]; for a temporal model also state FP32 [B, S] (see the model's metadata)."""
 
     id: str | None = Field(default=None, max_length=256)
     parameters: dict[str, Any] | None = None

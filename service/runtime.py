@@ -27,13 +27,17 @@ from scene_graph import (
     InputSpec,
     Keyframe,
     Node,
+    Sequence,
     batch_graphs,
     featurize_window,
 )
-
-INPUTS = ("x", "edge_index", "edge_type", "graph_sizes")
-HEAD_OUTPUTS = {"recognition": "recognition_probs", "prediction": "prediction_probs"}
-EMBEDDING = "embedding"
+from scene_graph.contract import (
+    EMBEDDING,
+    HEAD_OUTPUTS,
+    GraphContract,
+    read_contract,
+)
+from service.predictors import Predictor, WindowedPredictor, make_predictor
 
 
 def in_chunks(graphs: SequenceOf[GraphArrays], size: int) -> list[GraphArrays]:
@@ -57,34 +61,42 @@ class LoadedModel:
     """Head name → class names, for the heads this model has (recognition first)."""
     session: ort.InferenceSession = field(repr=False)
     encoder: ort.InferenceSession | None = field(repr=False)
+    contract: GraphContract = field(repr=False)
+    """``model.onnx``'s inputs, outputs and state, as the manifest records them."""
+    predictor: Predictor = field(repr=False)
+    """How this version's family answers a sequence, or one keyframe at a time."""
     chunk: int = 16
     """Windows per onnxruntime call in :meth:`predict_windows`."""
 
     @property
-    def output_names(self) -> list[str]:
-        return [HEAD_OUTPUTS[head] for head in self.classes]
+    def family(self) -> str:
+        return self.predictor.family
 
-    def run(self, graph: GraphArrays, outputs: list[str] | None = None) -> dict[str, np.ndarray]:
-        """Output name → array [B, C], one onnxruntime call for the whole batch."""
+    @property
+    def output_names(self) -> list[str]:
+        return self.contract.output_names
+
+    def run(
+        self, feeds: dict[str, np.ndarray], outputs: list[str] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Output name → array, one onnxruntime call on the graph's own tensors (v2)."""
         names = outputs or self.output_names
-        arrays = self.session.run(names, graph.feeds())
+        arrays = self.session.run(names, feeds)
         return dict(zip(names, (np.asarray(a) for a in arrays), strict=True))
 
-    def predict(self, graph: GraphArrays) -> dict[str, np.ndarray]:
-        """Head → probabilities [B, C]."""
-        out = self.run(graph)
-        return {head: out[HEAD_OUTPUTS[head]] for head in self.classes}
+    def predict_windows(
+        self, graphs: SequenceOf[GraphArrays], check: bool = True
+    ) -> dict[str, np.ndarray]:
+        """Head → probabilities [B, C] of B single windows (a windowed model only)."""
+        if not isinstance(self.predictor, WindowedPredictor):
+            raise TypeError(f"{self.name}:{self.version} is a {self.family} model, not windowed")
+        return self.predictor.predict_windows(graphs, check)
 
-    def predict_windows(self, graphs: SequenceOf[GraphArrays]) -> dict[str, np.ndarray]:
-        """Head → probabilities [B, C] of B single windows, ``chunk`` windows a call.
-
-        One call per chunk, not one for all: onnxruntime's scatter-add costs more
-        per window in a larger call (64 windows: 39 ms in one call, 24 ms in four
-        of 16, the same bits; benchmarks/README.md), while a chunk of 16 still
-        amortises the per-call overhead.
-        """
-        parts = [self.predict(graph) for graph in in_chunks(graphs, self.chunk)]
-        return {head: np.concatenate([part[head] for part in parts]) for head in self.classes}
+    def predict_sequences(
+        self, sequences: SequenceOf[Sequence], batch: bool = False
+    ) -> dict[str, np.ndarray]:
+        """Head → probabilities [B, C], the answer after each sequence's last keyframe."""
+        return self.predictor.predict_sequences(sequences, batch)
 
     def embed(self, graph: GraphArrays) -> np.ndarray:
         if self.encoder is None:
@@ -95,7 +107,9 @@ class LoadedModel:
 
 def _verified_bytes(found: ResolvedVersion, relative: str) -> bytes:
     data = found.file(relative).read_bytes()
-    entry = found.manifest.files[relative]
+    entry = found.manifest.files.get(relative)
+    if entry is None:
+        raise ModelLoadError(f"{found.name}:{found.version}: {relative} is not in the manifest")
     if len(data) != entry.size or hashlib.sha256(data).hexdigest() != entry.sha256:
         raise ModelLoadError(f"{found.name}:{found.version}: {relative} changed after verification")
     return data
@@ -110,22 +124,28 @@ def _session(data: bytes, threads: int) -> ort.InferenceSession:
     return ort.InferenceSession(data, sess_options=options, providers=["CPUExecutionProvider"])
 
 
-def _check_session(session: ort.InferenceSession, outputs: list[str], where: str) -> None:
-    have_inputs = [i.name for i in session.get_inputs()]
-    if sorted(have_inputs) != sorted(INPUTS):
-        raise ModelLoadError(f"{where}: inputs {have_inputs}, expected {list(INPUTS)}")
+_ORT_TYPES = {"float32": "tensor(float)", "int64": "tensor(int64)"}
+
+
+def _check_session(session: ort.InferenceSession, contract: GraphContract, where: str) -> None:
+    """The session's inputs are exactly the contract's (names and dtypes); its outputs cover it."""
+    have = {i.name: i.type for i in session.get_inputs()}
+    want = {t.name: _ORT_TYPES[t.dtype] for t in contract.inputs}
+    if have != want:
+        raise ModelLoadError(f"{where}: inputs {have}, the manifest says {want}")
     have_outputs = {o.name for o in session.get_outputs()}
-    if missing := [o for o in outputs if o not in have_outputs]:
+    if missing := [o for o in contract.output_names if o not in have_outputs]:
         raise ModelLoadError(f"{where}: outputs {missing} missing (has {sorted(have_outputs)})")
 
 
-def manifest_classes(manifest: Manifest) -> dict[str, list[str]]:
-    """Head → class names, for the heads ``model.onnx`` outputs (the manifest says which)."""
-    onnx = manifest.onnx.get("model") or {}
-    outputs = list(onnx.get("outputs") or [HEAD_OUTPUTS["recognition"]])
+def manifest_classes(manifest: Manifest, contract: GraphContract) -> dict[str, list[str]]:
+    """Head → class names, for the heads ``model.onnx`` outputs (the contract says which)."""
     by_output = {v: k for k, v in HEAD_OUTPUTS.items()}
+    state_outputs = {s.output for s in contract.state}
     classes: dict[str, list[str]] = {}
-    for output in outputs:
+    for output in contract.output_names:
+        if output in state_outputs:
+            continue
         head = by_output.get(output)
         if head is None:
             raise ModelLoadError(f"unknown model output {output!r}")
@@ -137,26 +157,49 @@ def manifest_classes(manifest: Manifest) -> dict[str, list[str]]:
     return classes
 
 
-def warm_up_graph(spec: InputSpec) -> GraphArrays:
-    """A small, valid window for this spec: two objects related in each of W keyframes."""
+def model_contracts(
+    manifest: Manifest,
+) -> tuple[InputSpec, GraphContract, GraphContract | None, dict[str, list[str]]]:
+    """The spec, ``model.onnx``'s and ``encoder.onnx``'s contracts, and the heads' classes."""
+    where = f"{manifest.name}:{manifest.version}"
+    try:
+        spec = InputSpec.model_validate(manifest.input_spec)
+        contract = read_contract(dict(manifest.onnx.get("model") or {}), spec, "model.onnx")
+        encoder_entry = manifest.onnx.get("encoder")
+        encoder = None
+        if isinstance(encoder_entry, dict) and encoder_entry.get("file"):
+            encoder = read_contract(encoder_entry, spec, "encoder.onnx")
+        classes = manifest_classes(manifest, contract)
+    except (ValueError, ModelLoadError) as error:
+        raise ModelLoadError(f"{where}: manifest unusable: {error}") from error
+    return spec, contract, encoder, classes
+
+
+def warm_up_sequence(spec: InputSpec) -> Sequence:
+    """A small, valid sequence for this spec: two objects related in each of W keyframes."""
     labels, relation = spec.object_labels, spec.relations[0]
     keyframe = Keyframe(
         nodes=[Node(id=0, label=labels[0]), Node(id=1, label=labels[-1])],
         edges=[Edge(source=0, target=1, relation=relation)],
     )
-    return featurize_window([keyframe] * spec.window, spec)
+    return Sequence(keyframes=[keyframe] * spec.window)
+
+
+def warm_up_graph(spec: InputSpec) -> GraphArrays:
+    """The window of :func:`warm_up_sequence`."""
+    return featurize_window(warm_up_sequence(spec).keyframes, spec)
 
 
 def _warm_up(model: LoadedModel) -> None:
-    graph = warm_up_graph(model.spec)
-    for head, probs in model.predict(graph).items():
+    sequence = warm_up_sequence(model.spec)
+    for head, probs in model.predict_sequences([sequence]).items():
         expected = (1, len(model.classes[head]))
         if probs.shape != expected or not np.all(np.isfinite(probs)):
             raise ModelLoadError(f"warm-up: {head} gave shape {probs.shape}, expected {expected}")
         if abs(float(probs.sum()) - 1.0) > 1e-3:
             raise ModelLoadError(f"warm-up: {head} probabilities sum to {float(probs.sum())}")
     if model.encoder is not None:
-        embedding = model.embed(graph)
+        embedding = model.embed(warm_up_graph(model.spec))
         if embedding.ndim != 2 or embedding.shape[0] != 1 or not np.all(np.isfinite(embedding)):
             raise ModelLoadError(f"warm-up: embedding of shape {embedding.shape}")
 
@@ -168,19 +211,19 @@ def load_model(
     found = store.load(name, version=version)
     manifest = found.manifest
     where = f"{name}:{version}"
-    try:
-        spec = InputSpec.model_validate(manifest.input_spec)
-        model_onnx = dict(manifest.onnx.get("model") or {"file": "model.onnx"})
-        classes = manifest_classes(manifest)
-    except (ValueError, ModelLoadError) as error:
-        raise ModelLoadError(f"{where}: manifest unusable: {error}") from error
-    session = _session(_verified_bytes(found, str(model_onnx.get("file", "model.onnx"))), threads)
-    _check_session(session, [HEAD_OUTPUTS[h] for h in classes], f"{where} model")
+    spec, contract, encoder_contract, classes = model_contracts(manifest)
+    session = _session(_verified_bytes(found, contract.file), threads)
+    _check_session(session, contract, f"{where} model")
     encoder = None
-    encoder_onnx = manifest.onnx.get("encoder")
-    if isinstance(encoder_onnx, dict) and encoder_onnx.get("file"):
-        encoder = _session(_verified_bytes(found, str(encoder_onnx["file"])), threads)
-        _check_session(encoder, [EMBEDDING], f"{where} encoder")
-    model = LoadedModel(name, version, manifest, spec, classes, session, encoder, chunk)
+    if encoder_contract is not None:
+        encoder = _session(_verified_bytes(found, encoder_contract.file), threads)
+        _check_session(encoder, encoder_contract, f"{where} encoder")
+    try:
+        predictor = make_predictor(manifest.family, session, spec, classes, contract, chunk, where)
+    except ValueError as error:
+        raise ModelLoadError(f"{where}: {error}") from error
+    model = LoadedModel(
+        name, version, manifest, spec, classes, session, encoder, contract, predictor, chunk
+    )
     _warm_up(model)
     return model

@@ -25,6 +25,7 @@ class HeadResult(BaseModel):
 
 
 class Prediction(BaseModel):
+    keyframes: int = Field(description="Keyframes read: the answer is for the last of them.")
     recognition: HeadResult = Field(description="The action happening in the window.")
     prediction: HeadResult | None = Field(
         default=None, description="The next action; null for a recognition-only model."
@@ -34,6 +35,7 @@ class Prediction(BaseModel):
 class PredictResponse(BaseModel):
     model: str
     version: int = Field(description="The version that produced this answer.")
+    keyframes: int = Field(description="Keyframes read: the answer is for the last of them.")
     recognition: HeadResult = Field(description="The action happening in the window.")
     prediction: HeadResult | None = Field(
         default=None, description="The next action; null for a recognition-only model."
@@ -82,6 +84,7 @@ class InputSpecInfo(BaseModel):
 
 class VersionInfo(BaseModel):
     version: int
+    family: str = Field(description="gnet (windowed, the paper's) or temporal (a sequence model).")
     created_at: datetime
     git_commit: str | None
     aliases: list[str]
@@ -145,11 +148,12 @@ def head_result(classes: list[str], probabilities: np.ndarray) -> HeadResult:
     )
 
 
-def predictions(model: LoadedModel, probabilities: dict[str, np.ndarray]) -> list[Prediction]:
-    """One :class:`Prediction` per graph of a batch."""
-    count = probabilities["recognition"].shape[0]
+def predictions(
+    model: LoadedModel, probabilities: dict[str, np.ndarray], sequences: list[Sequence]
+) -> list[Prediction]:
+    """One :class:`Prediction` per sequence of a batch."""
     results = []
-    for i in range(count):
+    for i, sequence in enumerate(sequences):
         heads = {h: head_result(model.classes[h], p[i]) for h, p in probabilities.items()}
-        results.append(Prediction(**heads))
+        results.append(Prediction(keyframes=len(sequence.keyframes), **heads))
     return results

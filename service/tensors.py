@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from scene_graph import GraphArrays, InputSpec
+from scene_graph.contract import GRAPH_INPUTS, GraphContract, TensorSpec
 from service.errors import ApiError
-from service.oip import EXPECTED, WIRE, InferenceRequest, TensorInput
-from service.runtime import INPUTS
+from service.oip import DATATYPES, WIRE, InferenceRequest, TensorInput
 
 
 def _flatten(values: list[Any], depth: int, where: str) -> list[Any]:
@@ -46,11 +46,12 @@ def _from_json(values: list[Any], datatype: str, rank: int, where: str) -> np.nd
 
 
 def _tensor(
-    tensor: TensorInput, i: int, tail: bytes, offset: int, max_elements: int
+    tensor: TensorInput, want: TensorSpec, i: int, tail: bytes, offset: int, max_elements: int
 ) -> tuple[np.ndarray, int]:
     """Decode input ``i``; returns the array and the new offset into the binary part."""
     where = f"inputs[{i}]"
-    datatype, dtype, rank = EXPECTED[tensor.name]
+    datatype, rank = DATATYPES[want.dtype], len(want.shape)
+    dtype = WIRE[datatype].newbyteorder("=")
     if tensor.datatype != datatype:
         raise ApiError(
             422,
@@ -102,29 +103,37 @@ def _tensor(
     return np.ascontiguousarray(array.reshape(tensor.shape)), offset
 
 
-def decode_graph(
-    request: InferenceRequest, tail: bytes, spec: InputSpec, max_batch: int, max_bytes: int
-) -> GraphArrays:
-    """The four input tensors, checked against each other and the model's spec."""
+def decode_inputs(
+    request: InferenceRequest,
+    tail: bytes,
+    contract: GraphContract,
+    spec: InputSpec,
+    max_batch: int,
+    max_bytes: int,
+) -> dict[str, np.ndarray]:
+    """The contract's input tensors by name, checked against each other and the model's spec."""
+    expected = {t.name: t for t in contract.inputs}
     arrays: dict[str, np.ndarray] = {}
     index: dict[str, int] = {}
     offset = 0
     for i, tensor in enumerate(request.inputs):
-        if tensor.name not in EXPECTED:
+        if tensor.name not in expected:
             raise ApiError(
                 422,
                 "invalid_tensor",
                 f"unknown input {tensor.name!r}",
                 field=f"inputs[{i}].name",
-                allowed=list(INPUTS),
+                allowed=list(expected),
             )
         if tensor.name in arrays:
             raise ApiError(
                 422, "invalid_tensor", f"input {tensor.name} given twice", field=f"inputs[{i}]"
             )
-        arrays[tensor.name], offset = _tensor(tensor, i, tail, offset, max_bytes)
+        arrays[tensor.name], offset = _tensor(
+            tensor, expected[tensor.name], i, tail, offset, max_bytes
+        )
         index[tensor.name] = i
-    if missing := [name for name in INPUTS if name not in arrays]:
+    if missing := [name for name in expected if name not in arrays]:
         raise ApiError(
             422, "invalid_tensor", f"missing input(s) {', '.join(missing)}", field="inputs"
         )
@@ -135,13 +144,36 @@ def decode_graph(
             f"{len(tail) - offset} bytes of binary data belong to no input",
             field="body",
         )
-    return _check_graph(arrays, index, spec, max_batch)
+    graph = _check_graph(arrays, index, spec, max_batch)
+    feeds = graph.feeds()
+    for state in contract.state:
+        feeds[state.input] = _check_state(
+            arrays[state.input], index[state.input], graph, state.shape
+        )
+    return feeds
+
+
+def _check_state(array: np.ndarray, i: int, graph: GraphArrays, shape: list[int]) -> np.ndarray:
+    """A state input: one row of the contract's size per graph, every value finite."""
+    want = [graph.num_graphs, *shape]
+    if list(array.shape) != want:
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"state must be {want} (one row per graph), got {[*array.shape]}",
+            field=f"inputs[{i}].shape",
+        )
+    if not np.all(np.isfinite(array)):
+        raise ApiError(
+            422, "invalid_tensor", "state holds a non-finite value", field=f"inputs[{i}].data"
+        )
+    return array
 
 
 def _check_graph(
     arrays: dict[str, np.ndarray], index: dict[str, int], spec: InputSpec, max_batch: int
 ) -> GraphArrays:
-    x, edges, types, sizes = (arrays[n] for n in INPUTS)
+    x, edges, types, sizes = (arrays[n] for n in GRAPH_INPUTS)
 
     def fail(name: str, part: str, message: str) -> ApiError:
         return ApiError(422, "invalid_tensor", message, field=f"inputs[{index[name]}].{part}")

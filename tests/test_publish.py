@@ -13,10 +13,11 @@ import pytest
 import torch
 
 from model_store import ModelStore
-from scene_graph import batch_graphs
+from scene_graph import InputSpec, batch_graphs
 from training.batching import to_tensors
 from training.experiment import Prepared, RunResult, prepare_maniac, run
-from training.export import ParityError, ProbabilitiesGraph, check_parity, export_onnx
+from training.export import EncoderGraph, ProbabilitiesGraph, export_onnx, gnet_contracts
+from training.parity import ParityError, check_graphs
 from training.publish import publish_run
 from training.recipe import Recipe, recipe_for
 
@@ -52,7 +53,9 @@ def published(
     manifest, parity = publish_run(
         store, "maniac", small, trained, recipe, 0, data_root, alias="production"
     )
-    assert parity.passed and parity.windows == len(small.windows["test"])
+    for key in ("model", "encoder"):  # every exported graph passed the gate, on every window
+        assert parity[key].passed and parity[key].windows == len(small.windows["test"])
+        assert parity[key].max_abs_diff <= 1e-4
     return store, manifest
 
 
@@ -61,8 +64,24 @@ def test_published_version_is_complete_and_verified(published: tuple[ModelStore,
     found = store.load("maniac")  # production → this version, checksums verified
     assert found.version == manifest.version == 1
     assert {"model.onnx", "encoder.onnx", "model.safetensors", "model.json"} <= set(manifest.files)
-    assert manifest.onnx["model"]["inputs"] == ["x", "edge_index", "edge_type", "graph_sizes"]
-    assert manifest.onnx["model"]["outputs"] == ["recognition_probs", "prediction_probs"]
+    assert manifest.family == "gnet"
+    model_onnx = manifest.onnx["model"]
+    assert [t["name"] for t in model_onnx["inputs"]] == [
+        "x",
+        "edge_index",
+        "edge_type",
+        "graph_sizes",
+    ]
+    assert model_onnx["inputs"][0] == {
+        "name": "x",
+        "dtype": "float32",
+        "shape": ["num_nodes", InputSpec.model_validate(manifest.input_spec).num_node_features],
+    }
+    assert [t["shape"] for t in model_onnx["outputs"]] == [["num_graphs", 8]] * 2
+    assert [t["name"] for t in model_onnx["outputs"]] == ["recognition_probs", "prediction_probs"]
+    assert model_onnx["state"] == []
+    assert [t["name"] for t in manifest.onnx["encoder"]["outputs"]] == ["embedding"]
+    assert manifest.metrics["onnx_parity"]["graphs"]["encoder"]["passed"] is True
     assert manifest.input_spec["window"] == 4
     assert manifest.classes["recognition"][0] == "chopping"
     assert manifest.data_fingerprint.startswith("sha256:")
@@ -102,25 +121,36 @@ def test_gate_fails_on_a_disagreeing_onnx(
 ) -> None:
     other = run(small, recipe, seed=1, out=None, progress=False).trained.model
 
-    def wrong_exporter(
-        module: torch.nn.Module, example: Any, path: Path, outputs: list[str]
-    ) -> dict[str, Any]:
-        if isinstance(module, ProbabilitiesGraph):
-            module = ProbabilitiesGraph(other)  # another model's weights under the same name
-        return export_onnx(module, example, path, outputs)
+    # Each graph is gated on its own.
+    for wrong, file in ((ProbabilitiesGraph, "model.onnx"), (EncoderGraph, "encoder.onnx")):
 
-    store = ModelStore(tmp_path / "store")
-    with pytest.raises(ParityError, match="not published"):
-        publish_run(store, "maniac", small, trained, recipe, 0, data_root, exporter=wrong_exporter)
-    assert store.models() == [] or store.versions("maniac") == []
+        def wrong_exporter(
+            module: torch.nn.Module,
+            example: Any,
+            path: Path,
+            contract: Any,
+            wrong: type[torch.nn.Module] = wrong,
+        ) -> dict[str, Any]:
+            if isinstance(module, wrong):  # another model's weights under the same name
+                module = wrong(other)
+            return export_onnx(module, example, path, contract)
+
+        store = ModelStore(tmp_path / f"store-{wrong.__name__}")
+        with pytest.raises(ParityError, match=f"^{file} disagrees.*not published"):
+            publish_run(
+                store, "maniac", small, trained, recipe, 0, data_root, exporter=wrong_exporter
+            )
+        assert store.models() == [] or store.versions("maniac") == []
 
     # And the check itself, on the file the wrong exporter writes.
     path = tmp_path / "other.onnx"
+    contract, _ = gnet_contracts(other, small.spec, small.classes)
     export_onnx(
         ProbabilitiesGraph(other),
         batch_graphs([small.windows["test"][0].graph] * 2),
         path,
-        ["recognition_probs", "prediction_probs"],
+        contract,
     )
-    report = check_parity(trained.trained.model, path, [w.graph for w in small.windows["test"]])
+    graphs = [w.graph for w in small.windows["test"]]
+    report = check_graphs(ProbabilitiesGraph(trained.trained.model), path, contract, graphs)
     assert not report.passed and report.max_abs_diff > 1e-4

@@ -15,12 +15,13 @@ import service.batching
 from model_store import ModelStore
 from scene_graph import (
     FeaturizationError,
-    GraphArrays,
     Sequence,
     batch_graphs,
     featurize_last_window,
 )
+from scene_graph.contract import HEAD_OUTPUTS
 from service.batching import MicroBatcher
+from service.predictors import WindowedPredictor
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
 from tests.service_fixtures import (
@@ -121,7 +122,7 @@ def test_batches_respect_the_limit_and_the_wait(
     rows = asyncio.run(run(MicroBatcher(max_batch=4, wait_s=0.01), sequences))
     assert max(batch_sizes) == 4 and sum(batch_sizes) == 10
     for sequence, row in zip(sequences, rows, strict=True):
-        alone = model.predict(featurize_last_window(sequence, model.spec))
+        alone = model.predict_windows([featurize_last_window(sequence, model.spec)])
         for head, p in alone.items():
             np.testing.assert_allclose(row[head], p[0], atol=1e-6, rtol=0)
     del batch_sizes[:]
@@ -142,17 +143,21 @@ def test_large_batches_run_in_chunks_with_the_same_results(
         featurize_last_window(Sequence.model_validate(window_request(offline, i)), model.spec)
         for i in range(23)
     ]
-    whole = model.predict(batch_graphs(graphs))
+    whole = model.run(batch_graphs(graphs).feeds())
     calls: list[int] = []
-    real = LoadedModel.predict
+    predictor = model.predictor
+    assert isinstance(predictor, WindowedPredictor)
+    real = predictor.session
 
-    def counted(self: LoadedModel, graph: GraphArrays) -> dict[str, np.ndarray]:
-        calls.append(len(graph.graph_sizes))
-        return real(self, graph)
+    class Counted:
+        def run(self, names: list[str], feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+            calls.append(len(feeds["graph_sizes"]))
+            return list(real.run(names, feeds))
 
-    monkeypatch.setattr(LoadedModel, "predict", counted)
+    monkeypatch.setattr(predictor, "session", Counted())
     chunked = model.predict_windows(graphs)
     assert calls == [5, 5, 5, 5, 3]
-    for head, p in whole.items():
+    for head, output in HEAD_OUTPUTS.items():
+        p = whole[output]
         assert chunked[head].shape == p.shape
         np.testing.assert_allclose(chunked[head], p, atol=1e-6, rtol=0)

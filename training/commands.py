@@ -68,11 +68,12 @@ def _train(args: argparse.Namespace) -> int:
             alias=args.alias,
         )
         where = f" as {args.alias}" if args.alias else ""
-        print(
-            f"published {manifest.name}:{manifest.version}{where} to {store.root} "
-            f"(ONNX parity on {parity.windows} test windows: max |Δp| {parity.max_abs_diff:.1e}, "
-            f"argmax agreement {100 * parity.argmax_agreement:.1f} %)"
+        gates = ", ".join(
+            f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
+            f"argmax agreement {100 * r.argmax_agreement:.1f} %"
+            for key, r in parity.items()
         )
+        print(f"published {manifest.name}:{manifest.version}{where} to {store.root} ({gates})")
     return 0
 
 

@@ -1,47 +1,126 @@
 """Export a trained model and publish it to the model store, behind the parity gate.
 
-The version holds ``model.safetensors`` and ``model.json`` (the checkpoint),
-``model.onnx`` (both heads), ``encoder.onnx`` (the graph embedding) and the
-training report under ``report/``. Nothing is published unless the ONNX graph
-matches torch on the whole test split: max |Δp| ≤ 1e-4 and 100 % argmax
-agreement, on batches whose sizes differ from the export example.
+A version holds the checkpoint (``model.safetensors`` + ``model.json``),
+``model.onnx``, ``encoder.onnx`` where the model has one, and the training
+report under ``report/``; its manifest names the family and every graph's
+tensor contract. Nothing is published unless every exported graph matches
+torch (:mod:`training.parity`): the windowed GNet's ``model.onnx`` and
+``encoder.onnx`` on the whole test split, a temporal model's step on every
+step of every test demo.
+
+:func:`publish_exported` is the one way in; :func:`publish_run` fills it for
+a GNet, and a temporal model's trainer fills it with :class:`Export` items of
+its own (``StepGraph``, ``training.parity.check_steps``).
 """
 
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from torch import nn
+
 from model_store import Manifest, ModelStore
-from scene_graph import batch_graphs
-from training.checkpoint import DESCRIPTION, WEIGHTS, save_checkpoint
+from scene_graph import GraphArrays, InputSpec, batch_graphs
+from scene_graph.contract import GraphContract
+from training.checkpoint import save_checkpoint
 from training.experiment import Prepared, RunResult
 from training.export import (
-    ENCODER_OUTPUTS,
     EncoderGraph,
-    ParityError,
-    ParityReport,
     ProbabilitiesGraph,
-    check_parity,
     export_onnx,
-    output_names,
+    gnet_contracts,
+    head_classes,
 )
+from training.parity import ParityError, ParityReport, check_graphs
 from training.provenance import data_fingerprint, git_commit
 from training.recipe import Recipe
 
 REPORT_FILES = ("metrics.json", "report.md", "*.png")
+Exporter = Callable[[nn.Module, Any, Path, GraphContract], dict[str, Any]]
 
 
-def _headline_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The three figures per split and head (the full report travels in report/)."""
+@dataclass(frozen=True)
+class Export:
+    """One graph to export under ``contract`` and the gate it must pass."""
+
+    key: str
+    """Its entry in ``manifest.onnx`` (``model``, ``encoder``)."""
+    module: nn.Module
+    example: GraphArrays | dict[str, Any]
+    contract: GraphContract
+    check: Callable[[Path], ParityReport]
+
+
+def headline_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The headline figures per split and head (the full report travels in report/)."""
+    keys = ("window", "balanced", "demo", "window_balanced", "demo_balanced", "early")
     return {
-        split: {
-            head: {k: m[k] for k in ("window", "balanced", "demo")} for head, m in heads.items()
-        }
+        split: {head: {k: m[k] for k in keys if k in m} for head, m in heads.items()}
         for split, heads in metrics["splits"].items()
     }
+
+
+def publish_exported(
+    store: ModelStore,
+    name: str,
+    *,
+    family: str,
+    spec: InputSpec,
+    classes: dict[str, list[str]],
+    exports: list[Export],
+    write_checkpoint: Callable[[Path], None],
+    training: Mapping[str, Any],
+    metrics: Mapping[str, Any],
+    dataset: str,
+    data_root: Path,
+    report_dir: Path | None = None,
+    alias: str | None = None,
+    exporter: Exporter = export_onnx,
+) -> tuple[Manifest, dict[str, ParityReport]]:
+    """Export every graph, gate each, then publish; ``ParityError`` and nothing published if any
+    graph disagrees with torch."""
+    with tempfile.TemporaryDirectory(prefix="gnet-export-") as scratch:
+        folder = Path(scratch)
+        write_checkpoint(folder)
+        files = {p.name: p for p in sorted(folder.iterdir())}
+        onnx: dict[str, Any] = {}
+        parity: dict[str, ParityReport] = {}
+        for item in exports:
+            path = folder / item.contract.file
+            onnx[item.key] = exporter(item.module, item.example, path, item.contract)
+            parity[item.key] = report = item.check(path)
+            if not report.passed:
+                raise ParityError(
+                    f"{item.contract.file} disagrees with torch (max |Δp| "
+                    f"{report.max_abs_diff:.2e}, argmax agreement "
+                    f"{100 * report.argmax_agreement:.2f} % over {report.windows} rows): "
+                    "not published"
+                )
+            files[path.name] = path
+        if report_dir is not None:
+            for pattern in REPORT_FILES:
+                for found in sorted(report_dir.glob(pattern)):
+                    files[f"report/{found.name}"] = found
+        gate = {**parity["model"].to_dict(), "graphs": {k: r.to_dict() for k, r in parity.items()}}
+        manifest = store.publish(
+            name,
+            files,
+            family=family,
+            training=dict(training),
+            data_fingerprint=data_fingerprint(dataset, data_root),
+            input_spec=spec.model_dump(),
+            classes=classes,
+            metrics={**dict(metrics), "onnx_parity": gate},
+            onnx=onnx,
+            git_commit=git_commit(),
+        )
+    if alias is not None:
+        store.set_alias(name, alias, manifest.version)
+    return manifest, parity
 
 
 def publish_run(
@@ -54,55 +133,52 @@ def publish_run(
     data_root: Path,
     report_dir: Path | None = None,
     alias: str | None = None,
-    exporter: Callable[..., dict[str, Any]] = export_onnx,
-) -> tuple[Manifest, ParityReport]:
-    """Export, gate and publish one trained model; return its manifest and parity."""
+    exporter: Exporter = export_onnx,
+) -> tuple[Manifest, dict[str, ParityReport]]:
+    """Export, gate and publish one trained GNet (family ``gnet``)."""
     model = result.trained.model
     test_graphs = [w.graph for w in data.windows["test"]]
     # A two-graph example: the gate then checks other graph counts and sizes.
     example = batch_graphs(test_graphs[:2])
-    with tempfile.TemporaryDirectory(prefix="gnet-export-") as scratch:
-        folder = Path(scratch)
-        save_checkpoint(folder, model, data.spec, data.classes, {"dataset": data.dataset})
-        onnx = {
-            "model": exporter(
-                ProbabilitiesGraph(model), example, folder / "model.onnx", output_names(model)
-            ),
-            "encoder": exporter(
-                EncoderGraph(model), example, folder / "encoder.onnx", ENCODER_OUTPUTS
-            ),
-        }
-        parity = check_parity(model, folder / "model.onnx", test_graphs)
-        if not parity.passed:
-            raise ParityError(
-                f"ONNX disagrees with torch on the test split (max |Δp| "
-                f"{parity.max_abs_diff:.2e}, argmax agreement {100 * parity.argmax_agreement:.2f} "
-                "%): not published"
-            )
-        files = {n: folder / n for n in (WEIGHTS, DESCRIPTION, "model.onnx", "encoder.onnx")}
-        if report_dir is not None:
-            for pattern in REPORT_FILES:
-                for path in sorted(report_dir.glob(pattern)):
-                    files[f"report/{path.name}"] = path
-        heads = ["recognition", "prediction"][: len(output_names(model))]
-        manifest = store.publish(
-            name,
-            files,
-            training={
-                "dataset": data.dataset,
-                "seed": seed,
-                "recipe": recipe.to_dict(),
-                "model": model.config.to_dict(),
-                "best_epoch": result.trained.best_epoch,
-                "seconds": result.trained.seconds,
-            },
-            data_fingerprint=data_fingerprint(data.dataset, data_root),
-            input_spec=data.spec.model_dump(),
-            classes={head: list(data.classes) for head in heads},
-            metrics={**_headline_metrics(result.metrics), "onnx_parity": parity.to_dict()},
-            onnx=onnx,
-            git_commit=git_commit(),
-        )
-    if alias is not None:
-        store.set_alias(name, alias, manifest.version)
-    return manifest, parity
+    model_c, encoder_c = gnet_contracts(model, data.spec, data.classes)
+    exports = [
+        Export(
+            "model",
+            ProbabilitiesGraph(model),
+            example,
+            model_c,
+            lambda path: check_graphs(ProbabilitiesGraph(model), path, model_c, test_graphs),
+        ),
+        Export(
+            "encoder",
+            EncoderGraph(model),
+            example,
+            encoder_c,
+            lambda path: check_graphs(EncoderGraph(model), path, encoder_c, test_graphs),
+        ),
+    ]
+    return publish_exported(
+        store,
+        name,
+        family="gnet",
+        spec=data.spec,
+        classes=head_classes(model, data.classes),
+        exports=exports,
+        write_checkpoint=lambda folder: save_checkpoint(
+            folder, model, data.spec, data.classes, {"dataset": data.dataset}
+        ),
+        training={
+            "dataset": data.dataset,
+            "seed": seed,
+            "recipe": recipe.to_dict(),
+            "model": model.config.to_dict(),
+            "best_epoch": result.trained.best_epoch,
+            "seconds": result.trained.seconds,
+        },
+        metrics=headline_metrics(result.metrics),
+        dataset=data.dataset,
+        data_root=data_root,
+        report_dir=report_dir,
+        alias=alias,
+        exporter=exporter,
+    )

@@ -51,6 +51,7 @@ def model_info(registry: ModelRegistry, served: Served) -> ModelInfo:
     versions = [
         VersionInfo(
             version=v,
+            family=m.family,
             created_at=m.created_at,
             git_commit=m.git_commit,
             aliases=sorted(by_version.get(v, [])),

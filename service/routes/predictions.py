@@ -17,16 +17,11 @@ import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter
 
-from scene_graph import (
-    FeaturizationError,
-    GraphArrays,
-    Sequence,
-    batch_graphs,
-    featurize_last_window,
-)
+from scene_graph import Sequence, featurize_last_window
 from service.bodies import BatchBody, SequenceBody, body_doc
 from service.deps import ModelDep, StateDep
 from service.errors import ApiError, responses
+from service.predictors import NonFiniteOutput
 from service.runtime import LoadedModel
 from service.schemas import (
     BatchRequest,
@@ -40,9 +35,11 @@ from service.settings import Settings
 router = APIRouter(prefix="/v1/models", tags=["predictions"])
 
 WINDOW = (
-    "The last W keyframes of the sequence form the window (W is the model's "
-    "`input_spec.window`, see `GET /v1/models/{name}`); a sequence of fewer than W "
-    "keyframes is merged as given, its newest keyframe in the last slot. Every keyframe "
+    "The answer is for the sequence's last keyframe (`keyframes` says how many were read). "
+    "A windowed model (family `gnet`, see `GET /v1/models/{name}`) reads the last W "
+    "keyframes as one window (W is its `input_spec.window`; fewer are merged as given, the "
+    "newest in the last slot); a sequence model (family `temporal`) runs its step over "
+    "every keyframe in turn, each step reading the window that ends there. Every keyframe "
     "is validated, also those before the window. Object labels and relations must be in "
     "the model's vocabularies (422 names the value and lists the allowed ones). The "
     "version is chosen by `?version=N` or `?alias=A`; by default `production` if set, "
@@ -69,31 +66,13 @@ def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> No
             )
 
 
-def featurize_all(
-    model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
-) -> list[GraphArrays]:
-    graphs = []
-    for i, sequence in enumerate(sequences):
-        try:
-            graphs.append(featurize_last_window(sequence, model.spec))
-        except FeaturizationError as error:
-            if not batch:
-                raise
-            raise FeaturizationError(
-                f"instances[{i}].{error.field}", error.message, error.allowed
-            ) from error
-    return graphs
-
-
 def _probabilities(
     model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
 ) -> dict[str, np.ndarray]:
-    probabilities = model.predict_windows(featurize_all(model, sequences, batch))
-    if not all(np.all(np.isfinite(p)) for p in probabilities.values()):
-        raise ApiError(
-            500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
-        )
-    return probabilities
+    try:
+        return model.predict_sequences(sequences, batch)
+    except NonFiniteOutput as error:
+        raise ApiError(500, "internal_error", str(error)) from error
 
 
 @router.post(
@@ -105,12 +84,12 @@ def _probabilities(
 )
 async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> PredictResponse:
     check_limits(body, state.settings)
-    if state.batcher is not None:  # with its concurrent neighbours (service/batching.py)
+    if state.batcher is not None and model.family == "gnet":  # with its neighbours (batching.py)
         row = await state.batcher.predict(model, body)
         probabilities = {head: p[np.newaxis] for head, p in row.items()}
     else:
         probabilities = await anyio.to_thread.run_sync(_probabilities, model, [body], False)
-    (result,) = predictions(model, probabilities)
+    (result,) = predictions(model, probabilities, [body])
     return PredictResponse(model=model.name, version=model.version, **dict(result))
 
 
@@ -136,12 +115,14 @@ async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> Ba
         check_limits(sequence, state.settings, prefix=f"instances[{i}].")
     probabilities = await anyio.to_thread.run_sync(_probabilities, model, body.instances, True)
     return BatchResponse(
-        model=model.name, version=model.version, results=predictions(model, probabilities)
+        model=model.name,
+        version=model.version,
+        results=predictions(model, probabilities, body.instances),
     )
 
 
 def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
-    embedding = model.embed(batch_graphs(featurize_all(model, [sequence], batch=False)))
+    embedding = model.embed(featurize_last_window(sequence, model.spec))
     if not np.all(np.isfinite(embedding)):
         raise ApiError(
             500, "internal_error", f"{model.name}:{model.version} gave non-finite output"

@@ -18,16 +18,16 @@ import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from model_store import Manifest
-from scene_graph import InputSpec
+from scene_graph.contract import TensorSpec
 from service import oip
 from service.deps import ModelName, StateDep
 from service.errors import ApiError, responses, version_not_found
 from service.middleware import note_model
-from service.runtime import HEAD_OUTPUTS, INPUTS, ModelLoadError, manifest_classes
-from service.tensors import decode_graph
+from service.runtime import ModelLoadError, model_contracts
+from service.tensors import decode_inputs
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
 
@@ -67,6 +67,10 @@ class ModelMetadata(BaseModel):
     platform: str
     inputs: list[TensorMetadata]
     outputs: list[TensorMetadata]
+    parameters: dict[str, Any] = Field(
+        description="The model's family, and its state tensors (fed back from step to step: "
+        "a state output is the next request's state input; zeros before the first keyframe)."
+    )
 
 
 def _gnet_version() -> str:
@@ -95,29 +99,27 @@ async def ready(state: StateDep) -> Ready:
 
 def _metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelMetadata:
     try:
-        spec = InputSpec.model_validate(manifest.input_spec)
-        classes = manifest_classes(manifest)
-    except (ValueError, ModelLoadError) as error:
+        _, contract, _, _ = model_contracts(manifest)
+    except ModelLoadError as error:
         raise ApiError(
             503, "model_unavailable", f"{name}:{manifest.version}: {error}", field="version"
         ) from error
-    shapes = {
-        "x": [-1, spec.num_node_features],
-        "edge_index": [2, -1],
-        "edge_type": [-1],
-        "graph_sizes": [-1],
-    }
+
+    def listed(tensors: list[TensorSpec]) -> list[TensorMetadata]:
+        return [
+            TensorMetadata(
+                name=t.name, datatype=oip.DATATYPES[t.dtype], shape=oip.metadata_shape(t)
+            )
+            for t in tensors
+        ]
+
     return ModelMetadata(
         name=name,
         versions=[str(v) for v in versions],
         platform="onnxruntime_onnx",
-        inputs=[
-            TensorMetadata(name=n, datatype=oip.EXPECTED[n][0], shape=shapes[n]) for n in INPUTS
-        ],
-        outputs=[
-            TensorMetadata(name=HEAD_OUTPUTS[head], datatype="FP32", shape=[-1, len(names)])
-            for head, names in classes.items()
-        ],
+        inputs=listed(contract.inputs),
+        outputs=listed(contract.outputs),
+        parameters={"family": manifest.family, "state": [st.model_dump() for st in contract.state]},
     )
 
 
@@ -189,8 +191,10 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
     raw = await _body(request, settings.max_body_bytes)
     parsed, tail = oip.parse_request(raw, request.headers.get("inference-header-content-length"))
     chosen = oip.select_outputs(parsed, model.output_names)
-    graph = decode_graph(parsed, tail, model.spec, settings.max_batch, settings.max_body_bytes)
-    arrays = await anyio.to_thread.run_sync(model.run, graph, [n for n, _ in chosen])
+    feeds = decode_inputs(
+        parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
+    )
+    arrays = await anyio.to_thread.run_sync(model.run, feeds, [n for n, _ in chosen])
     if not all(np.all(np.isfinite(a)) for a in arrays.values()):
         # Finite but extreme x (near the FP32 maximum) overflows inside the network.
         raise ApiError(
