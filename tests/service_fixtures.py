@@ -99,6 +99,7 @@ def republish(store: ModelStore, name: str, version: int) -> int:
         metrics=m.metrics,
         onnx=m.onnx,
         git_commit=m.git_commit,
+        family=m.family,
     )
     return new.version
 

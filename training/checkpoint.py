@@ -15,18 +15,24 @@ from safetensors.torch import load_file, save_file
 
 from scene_graph import InputSpec
 from training.model import GNet, GNetConfig
+from training.model.temporal import TemporalGNet
 
 WEIGHTS = "model.safetensors"
 DESCRIPTION = "model.json"
 
 
 def save_checkpoint(
-    folder: Path, model: GNet, spec: InputSpec, classes: list[str], extra: dict[str, Any]
+    folder: Path,
+    model: GNet | TemporalGNet,
+    spec: InputSpec,
+    classes: list[str],
+    extra: dict[str, Any],
 ) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     state = {name: tensor.detach().contiguous() for name, tensor in model.state_dict().items()}
     save_file(state, str(folder / WEIGHTS))
     description = {
+        "family": "temporal" if isinstance(model, TemporalGNet) else "gnet",
         "model": model.config.to_dict(),
         "spec": spec.model_dump(),
         "classes": {"recognition": classes, "prediction": classes},

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch
@@ -32,16 +32,9 @@ from torch_geometric.nn import global_mean_pool
 from scene_graph import GraphArrays, InputSpec
 from scene_graph.contract import GraphContract, encoder_contract, model_contract
 from training.model import GNet
+from training.model.temporal import TemporalGNet
 
 OPSET = 18
-
-
-class StepModel(Protocol):
-    """What a temporal model offers the export (``training.model.temporal``)."""
-
-    def step(
-        self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor, state: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]: ...
 
 
 def _batch_vector(graph_sizes: Tensor) -> tuple[Tensor, int]:
@@ -102,16 +95,30 @@ class EncoderGraph(nn.Module):
 class StepGraph(nn.Module):
     """One step of a temporal model: both heads' probabilities and the new state."""
 
-    def __init__(self, model: nn.Module) -> None:
+    def __init__(self, model: TemporalGNet) -> None:
         super().__init__()
         self.model = model
 
     def forward(
         self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor, state: Tensor
     ) -> tuple[Tensor, Tensor, Tensor]:
-        step: StepModel = self.model  # type: ignore[assignment]
-        recognition, prediction, new_state = step.step(x, edge_index, edge_type, graph_sizes, state)
+        recognition, prediction, new_state = self.model.step(
+            x, edge_index, edge_type, graph_sizes, state
+        )
         return recognition.exp(), prediction.exp(), new_state
+
+
+class WindowEncoderGraph(nn.Module):
+    """A temporal model's window encoder: the embedding of each window, before the state."""
+
+    def __init__(self, model: TemporalGNet) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor
+    ) -> Tensor:
+        return self.model.embed_windows(x, edge_index, edge_type, graph_sizes)
 
 
 def feeds_of(example: GraphArrays | dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -22,10 +22,12 @@ import onnxruntime as ort
 import torch
 from torch import nn
 
-from scene_graph import GraphArrays, InputSpec, batch_graphs, featurize_window
+from scene_graph import GraphArrays, InputSpec, batch_graphs
 from scene_graph import Sequence as SceneSequence
 from scene_graph.contract import HEAD_OUTPUTS, STATE_INPUT, STATE_OUTPUT, GraphContract
+from training.data.step_windows import step_windows
 from training.export import StepGraph
+from training.model.temporal import TemporalGNet
 
 Feeds = dict[str, np.ndarray]
 
@@ -113,17 +115,8 @@ def check_graphs(
     return compare(reference, session_of(onnx_path), contract, batches, tolerance)
 
 
-def _windows(sequence: SceneSequence, spec: InputSpec) -> list[GraphArrays]:
-    """The newest window at every keyframe, as the service's step featurizes it."""
-    frames = sequence.keyframes
-    return [
-        featurize_window(frames[max(0, t - spec.window + 1) : t + 1], spec)
-        for t in range(len(frames))
-    ]
-
-
 def check_steps(
-    model: nn.Module,
+    model: TemporalGNet,
     onnx_path: Path,
     contract: GraphContract,
     demos: Sequence[SceneSequence],
@@ -140,7 +133,7 @@ def check_steps(
     folded_worst = 0.0
     for demo in demos:
         torch_state = ort_state = state_spec.initial_value()[np.newaxis]
-        for graph in _windows(demo, spec):
+        for graph in step_windows(demo.keyframes, spec):
             rows.append((graph, {STATE_INPUT: torch_state}))
             want = _torch_outputs(reference, {**graph.feeds(), STATE_INPUT: torch_state}, contract)
             have = session.run(names, {**graph.feeds(), STATE_INPUT: ort_state})

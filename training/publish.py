@@ -21,21 +21,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from torch import nn
 
 from model_store import Manifest, ModelStore
-from scene_graph import GraphArrays, InputSpec, batch_graphs
-from scene_graph.contract import GraphContract
+from scene_graph import GraphArrays, InputSpec, Sequence, batch_graphs
+from scene_graph.contract import STATE_INPUT, GraphContract, encoder_contract, model_contract
 from training.checkpoint import save_checkpoint
+from training.data.step_windows import step_windows
 from training.experiment import Prepared, RunResult
 from training.export import (
+    OPSET,
     EncoderGraph,
     ProbabilitiesGraph,
+    StepGraph,
+    WindowEncoderGraph,
     export_onnx,
     gnet_contracts,
     head_classes,
 )
-from training.parity import ParityError, ParityReport, check_graphs
+from training.model.temporal import TemporalGNet
+from training.parity import ParityError, ParityReport, check_graphs, check_steps
 from training.provenance import data_fingerprint, git_commit
 from training.recipe import Recipe
 
@@ -182,3 +188,34 @@ def publish_run(
         alias=alias,
         exporter=exporter,
     )
+
+
+def temporal_exports(
+    model: TemporalGNet, spec: InputSpec, classes: list[str], demos: list[Sequence]
+) -> list[Export]:
+    """A temporal model's step (``model.onnx``) and window encoder (``encoder.onnx``), each
+    gated on every step of every one of ``demos`` (the test split's)."""
+    size = model.config.state_size
+    heads = {"recognition": list(classes), "prediction": list(classes)}
+    step_c = model_contract(spec, heads, state_size=size, opset=OPSET)
+    encoder_c = encoder_contract(spec, model.config.embedding_channels, opset=OPSET)
+    windows = [w for demo in demos for w in step_windows(demo.keyframes, spec)]
+    # Two graphs, as for GNet: the export then fixes no graph count.
+    example = batch_graphs(windows[:2])
+    step_example = {**example.feeds(), STATE_INPUT: np.zeros((2, size), dtype=np.float32)}
+    return [
+        Export(
+            "model",
+            StepGraph(model),
+            step_example,
+            step_c,
+            lambda path: check_steps(model, path, step_c, demos, spec),
+        ),
+        Export(
+            "encoder",
+            WindowEncoderGraph(model),
+            example,
+            encoder_c,
+            lambda path: check_graphs(WindowEncoderGraph(model), path, encoder_c, windows),
+        ),
+    ]
