@@ -55,7 +55,7 @@ clean:
 # Benchmarks (benchmarks/README.md): each script prints a table and saves JSON
 # under benchmarks/results/. wrk is Debian's (apt-get install -y wrk); the
 # bench extra adds py-spy. Run nothing else meanwhile: the machine has 2 cores.
-.PHONY: bench soak
+.PHONY: bench soak bench-peers
 
 $(VENV)/.bench-installed: $(VENV)/.installed
 	$(PY) -m pip install --quiet -e ".[bench]"
@@ -73,6 +73,13 @@ bench: $(VENV)/.bench-installed
 	$(PY) -m benchmarks.footprint
 	$(PY) -m benchmarks.training_time
 	$(PY) -m benchmarks.report
+
+# The same ONNX model under MLServer and KServe (each in its own venv under
+# benchmarks/.peers-venv, made on first use and kept), side by side with this service.
+bench-peers: $(VENV)/.bench-installed
+	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	@command -v taskset >/dev/null || { echo "taskset is missing (util-linux)"; exit 1; }
+	$(PY) -m benchmarks.peers
 
 # Ten minutes at concurrency 16: memory growth and errors (benchmarks/soak.py).
 soak: $(VENV)/.bench-installed

@@ -49,12 +49,24 @@ def write_bodies() -> dict[str, Path]:
     return {"predict": single, "batch": batch, "msrc9": msrc9}
 
 
-def wrk(url: str, bodies: Path, connections: int, seconds: int) -> dict[str, Any]:
-    """One wrk run; requests/s, latency percentiles (ms) and every kind of error."""
+def wrk(
+    url: str,
+    bodies: Path,
+    connections: int,
+    seconds: int,
+    script: Path = WRK_SCRIPT,
+    cpus: str | None = None,
+) -> dict[str, Any]:
+    """One wrk run; requests/s, latency percentiles (ms) and every kind of error.
+
+    ``script`` reads ``bodies`` (default ``wrk/bodies.lua``: JSON lines); ``cpus``
+    pins wrk to these CPUs (``taskset -c``)."""
     if shutil.which("wrk") is None:
         sys.exit("wrk is not installed: apt-get install -y wrk")
+    pin = ["taskset", "-c", cpus] if cpus is not None else []
     done = subprocess.run(
         [
+            *pin,
             "wrk",
             "-t1",
             f"-c{connections}",
@@ -62,7 +74,7 @@ def wrk(url: str, bodies: Path, connections: int, seconds: int) -> dict[str, Any
             "--timeout",
             "10s",
             "-s",
-            str(WRK_SCRIPT),
+            str(script),
             url,
             "--",
             str(bodies),

@@ -33,10 +33,12 @@ class Server:
         log_name: str = "server",
         tree: Path | None = None,
         python_path: str | None = None,
+        cpus: str | None = None,
         **settings: str,
     ) -> None:
         """``tree``: serve another checkout's code (``python -m gnet_cli`` from there,
-        ``python_path`` put in front of it), e.g. the code before a change."""
+        ``python_path`` put in front of it), e.g. the code before a change. ``cpus``:
+        pin the server to these CPUs (``taskset -c``), e.g. ``"0"``."""
         WORK.mkdir(parents=True, exist_ok=True)
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
@@ -46,6 +48,8 @@ class Server:
         if tree is not None:
             command = [sys.executable, "-m", "gnet_cli", "serve", "--port", "0"]
             env["PYTHONPATH"] = os.pathsep.join(p for p in (python_path, str(tree)) if p)
+        if cpus is not None:
+            command = ["taskset", "-c", cpus, *command]
         self._log = self.log_path.open("w")
         started = time.perf_counter()
         self.proc = subprocess.Popen(
