@@ -8,7 +8,7 @@ GNET := $(VENV)/bin/gnet
 GNET_STORE ?= store
 export GNET_STORE
 
-.PHONY: install run test test-docker lint typecheck unit clean
+.PHONY: install run test test-docker test-browser lint typecheck unit clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,11 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train and publish a MANIAC model when the store holds none, then serve the
-# store on 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change).
+# Train and publish a MANIAC model when the store holds none, write every
+# MANIAC demo as an example for the /demo page, then serve the store on
+# 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change) with the keyframe images.
+DEMO_EXAMPLES ?= runs/demo-examples
+DATA_DIR ?= $(or $(GNET_DATA_DIR),../shared/datasets)
 run: install
 	@if [ -n "$$(ls -A "$(GNET_STORE)/maniac/versions" 2>/dev/null)" ]; then \
 		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
@@ -28,6 +31,11 @@ run: install
 	else \
 		$(GNET) train --dataset maniac --out runs/maniac --publish maniac --alias production; \
 	fi
+	@[ -n "$$(ls -A "$(DEMO_EXAMPLES)" 2>/dev/null)" ] || \
+		$(GNET) export-demo --all --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"
+	@echo "the demo page: http://$${GNET_HOST:-127.0.0.1}:$${GNET_PORT:-8000}/demo"
+	GNET_DEMO_EXAMPLES="$(DEMO_EXAMPLES)" \
+	GNET_DEMO_IMAGES="$$([ -d "$(DATA_DIR)/maniac_keyframes" ] && echo "$(DATA_DIR)/maniac_keyframes")" \
 	$(GNET) serve
 
 lint: install
@@ -42,6 +50,13 @@ unit: install
 	$(PY) -m pytest
 
 test: lint typecheck unit
+
+# The /demo page in Debian's headless chromium (selenium + chromedriver) against
+# a real `gnet serve` (tests/test_browser.py); screenshots go to tests/artifacts/.
+test-browser: install
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+		{ echo "chromium is missing: apt-get install -y chromium chromium-driver"; exit 1; }
+	$(PY) -m pytest -m browser -v tests/test_browser.py
 
 # The second test command (CI runs both): build the service image with the
 # private daemon of ../shared/tools/docker-local, run it against a store that

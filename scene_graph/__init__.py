@@ -14,7 +14,7 @@ from scene_graph.featurize import (
     featurize_window,
     sliding_windows,
 )
-from scene_graph.schema import Edge, Keyframe, Node, Sequence
+from scene_graph.schema import Edge, Keyframe, Node, Sequence, Source
 from scene_graph.spec import FeaturizationError, InputSpec
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "Keyframe",
     "Node",
     "Sequence",
+    "Source",
     "batch_graphs",
     "featurize_last_window",
     "featurize_window",

@@ -64,9 +64,40 @@ class Keyframe(BaseModel):
         return self
 
 
+class Source(BaseModel):
+    """Where a recorded sequence comes from: what ``gnet export-demo`` notes beside it.
+
+    Never featurized, so a model answers the same with or without it; it lets a
+    viewer (the service's ``/demo`` page) name the true action and show the
+    recorded image of each keyframe.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    dataset: Label = Field(description="e.g. 'maniac'.")
+    demo: Label = Field(description="The recording's name, e.g. 'Chopping_14'.")
+    split: Label | None = Field(default=None, description="'training', 'validation' or 'test'.")
+    action: Label | None = Field(default=None, description="The action shown, e.g. 'chopping'.")
+    keyframe_ids: list[Annotated[int, Field(ge=0, le=2**31 - 1)]] | None = Field(
+        default=None, description="The recording's id of each keyframe, in order."
+    )
+
+
 class Sequence(BaseModel):
     """Consecutive keyframes of one scene, oldest first."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     keyframes: list[Keyframe] = Field(min_length=1)
+    source: Source | None = Field(
+        default=None, description="Optional provenance (ignored by the models)."
+    )
+
+    @model_validator(mode="after")
+    def _one_id_per_keyframe(self) -> Sequence:
+        ids = self.source.keyframe_ids if self.source else None
+        if ids is not None and len(ids) != len(self.keyframes):
+            raise ValueError(
+                f"source.keyframe_ids has {len(ids)} ids for {len(self.keyframes)} keyframes"
+            )
+        return self

@@ -19,6 +19,7 @@ from fastapi import FastAPI
 
 from model_store import ModelStore
 from service.batching import MicroBatcher
+from service.demo_files import DemoFiles
 from service.deps import AppState
 from service.errors import install_error_handlers
 from service.metrics import Metrics
@@ -26,7 +27,7 @@ from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
 from service.registry import ModelRegistry
 from service.reload import watch_store
-from service.routes import bench, health, models, predictions, v2
+from service.routes import bench, demo, health, models, predictions, v2
 from service.settings import Settings
 
 DESCRIPTION = """\
@@ -68,8 +69,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     install_error_handlers(app)
-    for router in (health.router, models.router, predictions.router, v2.router):
+    for router in (health.router, models.router, predictions.router, v2.router, demo.router):
         app.include_router(router)
+    app.state.demo_files = DemoFiles(settings.demo_examples, settings.demo_images)
     if settings.bench_echo:
         app.include_router(bench.router)
     # Added innermost first: the request context wraps the body limit, so a 413 has an id.

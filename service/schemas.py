@@ -108,6 +108,21 @@ class ModelList(BaseModel):
     models: list[ModelInfo]
 
 
+class AliasHistoryEntry(BaseModel):
+    time: datetime
+    alias: str
+    from_: int | None = Field(alias="from", description="The version before (null: unset).")
+    to: int | None = Field(description="The version after (null: removed).")
+    who: str
+
+    model_config = ConfigDict(populate_by_name=True)
+
+
+class AliasHistory(BaseModel):
+    model: str
+    changes: list[AliasHistoryEntry] = Field(description="Every alias change, oldest first.")
+
+
 class AliasUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 

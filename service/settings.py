@@ -75,6 +75,30 @@ class Settings(BaseSettings):
         "(benchmarks only).",
     )
 
+    demo_examples: Path | None = Field(
+        default=None,
+        description="Folder of sequence JSON files (`gnet export-demo --all`) offered by /demo.",
+    )
+    demo_images: Path | None = Field(
+        default=None,
+        description="The dataset's maniac_keyframes folder: /demo shows each keyframe's image.",
+    )
+
+    @field_validator("demo_examples", "demo_images", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, value: object) -> object:
+        return None if isinstance(value, str) and not value.strip() else value
+
+    @field_validator("demo_examples", "demo_images")
+    @classmethod
+    def _existing_folder(cls, value: Path | None) -> Path | None:
+        """A folder that exists, resolved once (what is served is listed from it)."""
+        if value is None:
+            return None
+        if not value.is_dir():
+            raise ValueError(f"{value} is not a folder")
+        return value.resolve()
+
     @field_validator("models", mode="before")
     @classmethod
     def _split(cls, value: object) -> object:

@@ -154,7 +154,12 @@ def test_export_demo_round_trips(tmp_path: Path, data_root: Path) -> None:
     )
     sequence = Sequence.model_validate_json(target.read_text())
     demo = next(d for d in load_maniac(data_root)["test"] if d.name == "Stirring_14")
-    assert sequence == demo.sequence
+    assert sequence.keyframes == demo.sequence.keyframes
+    assert sequence.source is not None
+    assert (sequence.source.demo, sequence.source.split) == ("Stirring_14", "test")
+    assert sequence.source.action == "stirring"
+    assert sequence.source.keyframe_ids == list(demo.keyframe_ids)
+    assert len(demo.keyframe_ids) == len(demo.sequence.keyframes)
     spec = prepare_maniac(data_root, recipe_for("maniac")).spec
     a = featurize_window(sequence.keyframes[:4], spec)
     b = featurize_window(demo.sequence.keyframes[:4], spec)

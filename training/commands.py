@@ -94,6 +94,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _export_demo(args: argparse.Namespace) -> int:
+    from scene_graph import Sequence, Source
     from training.data.maniac import load_maniac
 
     demos = [d for split in load_maniac(args.data_dir or data_dir()).values() for d in split]
@@ -115,7 +116,17 @@ def _export_demo(args: argparse.Namespace) -> int:
     if several:
         args.out.mkdir(parents=True, exist_ok=True)
     for demo in chosen:
-        body = demo.sequence.model_dump(mode="json")
+        # The source rides along (the models ignore it): the demo page names the true
+        # action from it and finds each keyframe's image by its recorded id.
+        source = Source(
+            dataset="maniac",
+            demo=demo.name,
+            split=demo.split,
+            action=demo.label,
+            keyframe_ids=list(demo.keyframe_ids),
+        )
+        sequence = Sequence(keyframes=demo.sequence.keyframes, source=source)
+        body = sequence.model_dump(mode="json")
         text = json.dumps(body, indent=2 if args.pretty else None) + "\n"
         target = args.out / f"{demo.name}.json" if several else args.out
         if str(target) == "-":

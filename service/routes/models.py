@@ -27,6 +27,8 @@ from service.errors import ApiError, responses, version_not_found
 from service.registry import ModelRegistry, Served
 from service.schemas import (
     AliasChanged,
+    AliasHistory,
+    AliasHistoryEntry,
     AliasUpdate,
     InputSpecInfo,
     ModelInfo,
@@ -87,6 +89,23 @@ async def list_models(state: StateDep) -> ModelList:
 )
 async def get_model(name: ModelName, state: StateDep) -> ModelInfo:
     return model_info(state.registry, state.registry.served(name))
+
+
+@router.get(
+    "/{name}/history",
+    summary="Every alias change of a model, oldest first (the store's history.jsonl)",
+    responses=responses(404, 503),
+)
+async def alias_history(name: ModelName, state: StateDep) -> AliasHistory:
+    state.registry.served(name)  # 404 for a model this service does not serve
+    try:
+        changes = await anyio.to_thread.run_sync(state.store.history, name)
+    except (NotFoundError, IntegrityError, OSError) as error:
+        raise ApiError(503, "unavailable", f"alias history unreadable: {error}") from error
+    return AliasHistory(
+        model=name,
+        changes=[AliasHistoryEntry.model_validate(c.to_dict()) for c in changes],
+    )
 
 
 @router.put(
