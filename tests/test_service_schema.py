@@ -31,7 +31,9 @@ def test_live_server_publishes_this_schema(server: Server) -> None:
     assert httpx.get(f"{server.url}/openapi.json").json() == OPENAPI
     paths = set(OPENAPI["paths"])
     assert {"/v1/models/{name}/predict", "/v2/models/{name}/versions/{version}/infer"} <= paths
-    assert len(paths) == 18
+    assert {"/v1/models/{name}/history", "/demo/examples", "/demo/examples/{name}"} <= paths
+    assert "/demo/images/{demo}/{keyframe_id}.png" in paths
+    assert len(paths) == 22
 
 
 @schema.parametrize()

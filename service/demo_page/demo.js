@@ -212,9 +212,6 @@ function useSequence(text, what, name) {
   $("truth").textContent = truth
     ? `True action: ${truth.replaceAll("_", " ")} (${src.demo ?? name}${src.split ? `, ${src.split} split` : ""})`
     : `${name}: the file names no action`;
-  $("tl-sub").textContent = truth
-    ? "The top class after every keyframe: green is right, red is wrong"
-    : "The top class after every keyframe";
   renderTimelineLegend();
   const scrub = $("scrubber");
   scrub.max = String(seq.keyframes.length - 1);
@@ -559,7 +556,7 @@ function renderTimelineLegend() {
   const legend = $("tl-legend");
   legend.replaceChildren();
   if (!truth) return;
-  for (const [cls, text] of [["right", `top class is ${truth.replaceAll("_", " ")} (right)`], ["wrong", "another class (wrong)"]]) {
+  for (const [cls, text] of [["right", `${truth.replaceAll("_", " ")} (right)`], ["wrong", "another action (wrong)"]]) {
     const li = document.createElement("li");
     li.innerHTML = `<span class="swatch ${cls}" aria-hidden="true"></span>`;
     li.append(text);
