@@ -12,13 +12,37 @@ import argparse
 import importlib.util
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from model_store.cli import register as register_store
+from scene_graph import FeaturizationError
 from service.cli import register as register_service
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (exit 2), not the usage block.
+
+    Subcommands' parsers are made by ``add_subparsers``, which takes the parent's
+    class, so every ``gnet`` command answers a bad flag alike.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def user_errors() -> tuple[type[BaseException], ...]:
+    """What a command's input can cause (a bad path, a missing or malformed dataset): each is
+    answered with its message on one line and exit 2, never a traceback."""
+    errors: list[type[BaseException]] = [OSError, FeaturizationError]
+    if importlib.util.find_spec("training") is not None:
+        from training.data.errors import DatasetError
+
+        errors.append(DatasetError)
+    return tuple(errors)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser: argparse.ArgumentParser = Parser(
         prog="gnet",
         description="GNet: manipulation action recognition and prediction from scene graphs.",
     )
@@ -40,4 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except user_errors() as error:
+        message = " ".join(str(error).split())  # one line, whatever the message held
+        print(f"gnet {args.command}: error: {message}", file=sys.stderr)
+        return 2
     return code

@@ -48,7 +48,11 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         settings = Settings(**{k: v for k, v in given.items() if v is not None})
     except ValidationError as error:
-        print(f"gnet serve: invalid settings: {error}", file=sys.stderr)
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'settings'}: {e['msg']}"
+            for e in error.errors()
+        )
+        print(f"gnet serve: error: invalid settings: {problems}", file=sys.stderr)
         return 2
     configure_logging(settings.log_level)
     try:
