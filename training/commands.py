@@ -93,6 +93,39 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cv(args: argparse.Namespace) -> int:
+    from training.cv import cross_validate
+    from training.cv_models import MODELS
+    from training.data.errors import DatasetError
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    unknown = [m for m in models if m not in MODELS]
+    if not models or unknown:
+        print(
+            f"--models: unknown {unknown or 'empty list'}; choose from {','.join(MODELS)}",
+            file=sys.stderr,
+        )
+        return 2
+    options: dict[str, dict[str, Any]] = {}
+    if args.epochs is not None:
+        options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
+    try:
+        cross_validate(
+            models,
+            args.folds,
+            args.seeds,
+            args.out,
+            args.data_dir or data_dir(),
+            options=options,
+            progress=not args.no_progress,
+        )
+    except (DatasetError, ValueError) as error:
+        print(f"gnet cv: {error}", file=sys.stderr)
+        return 2
+    print((args.out / "results.md").read_text())
+    return 0
+
+
 def _export_demo(args: argparse.Namespace) -> int:
     from scene_graph import Sequence, Source
     from training.data.maniac import load_maniac
@@ -184,6 +217,19 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "--folds", type=int, default=10, help="MSRC-9 cross-validation folds (0 = skip)"
     )
     reproduce.set_defaults(handler=_reproduce)
+
+    cv = commands.add_parser(
+        "cv", help="leave-demos-out cross-validation of several models on every MANIAC demo"
+    )
+    cv.add_argument("--dataset", choices=("maniac",), default="maniac")
+    cv.add_argument("--models", default="temporal,gnet,wl,sec", help="comma-separated")
+    cv.add_argument("--folds", type=int, default=5)
+    cv.add_argument("--seeds", type=int, default=3, help="seeds 0 … N-1 per fold")
+    cv.add_argument("--out", type=Path, required=True, help="results folder (resumable)")
+    cv.add_argument("--epochs", type=int, help="override the epochs of temporal and gnet")
+    cv.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_data_dir(cv)
+    cv.set_defaults(handler=_cv)
 
     export = commands.add_parser(
         "export-demo", help="write MANIAC demos as request JSON for the service"

@@ -1,0 +1,123 @@
+"""``gnet cv``: leave-demos-out cross-validation of several models on all MANIAC demos.
+
+Every (model, fold, seed) unit is trained on the fold's training demos, chosen
+on its validation demos and answered on its test demos; its answers are written
+at once to ``DIR/units/<model>/fold<k>-seed<s>.json`` (through a temporary file
+and a rename, so a unit is on disk whole or not at all). A unit whose file
+exists is not trained again, so an interrupted run resumes where it stopped.
+The figures of each unit are then summarised as mean and sample standard
+deviation over folds × seeds, in percent (``DIR/results.json``), with a table
+(``results.md``) and plots (:mod:`training.cv_report`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from training.cv_models import CLASSES, MODELS, RUNNERS
+from training.data.maniac import load_maniac
+from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
+from training.folds import demo_folds
+
+
+def _stat(values: Sequence[float]) -> dict[str, float]:
+    runs = [100 * float(v) for v in values]
+    return {
+        "mean": float(np.mean(runs)),
+        "std": float(np.std(runs, ddof=1)) if len(runs) > 1 else 0.0,
+    }
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(path.suffix + ".tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def unit_path(out: Path, model: str, fold: int, seed: int) -> Path:
+    return out / "units" / model / f"fold{fold}-seed{seed}.json"
+
+
+def summarise(units: Sequence[list[DemoAnswers]]) -> dict[str, Any]:
+    """``{head: {window, window_balanced, demo, demo_balanced: {mean, std}, early: {f: …}}}``."""
+    out: dict[str, Any] = {}
+    for head in HEADS:
+        per_unit = [head_figures(u, head, len(CLASSES)) for u in units]
+        figures: dict[str, Any] = {
+            k: _stat([f[k] for f in per_unit])
+            for k in ("window", "window_balanced", "demo", "demo_balanced")
+        }
+        figures["early"] = {f: _stat([u["early"][f] for u in per_unit]) for f in FRACTIONS}
+        out[head] = figures
+    return out
+
+
+def cross_validate(
+    models: Sequence[str],
+    folds: int,
+    seeds: int,
+    out: Path,
+    data_root: Path,
+    options: dict[str, dict[str, Any]] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) every unit, then write ``results.json``, ``results.md`` and plots."""
+    from training.cv_report import write_cv_report
+
+    unknown = [m for m in models if m not in RUNNERS]
+    if unknown:
+        raise ValueError(f"unknown model(s) {unknown}; choose from {list(MODELS)}")
+    if seeds < 1:
+        raise ValueError(f"need at least one seed, got {seeds}")
+    options = options or {}
+    demos = [d for split in load_maniac(data_root).values() for d in split]
+    splits = demo_folds(demos, folds)
+    todo = [(m, f.index, s) for m in models for f in splits for s in range(seeds)]
+    bar = tqdm(todo, desc="cv", unit="unit", disable=not progress)
+    for model, fold, seed in bar:
+        bar.set_postfix(model=model, fold=fold, seed=seed)
+        path = unit_path(out, model, fold, seed)
+        if path.is_file():
+            continue
+        started = time.perf_counter()
+        answers = RUNNERS[model](splits[fold].as_splits(), seed, options.get(model, {}))
+        record = {
+            "model": model,
+            "fold": fold,
+            "seed": seed,
+            "seconds": time.perf_counter() - started,
+            "options": options.get(model, {}),
+            "demos": [a.to_dict() for a in answers],
+        }
+        _write_atomically(path, json.dumps(record) + "\n")
+
+    results: dict[str, Any] = {"dataset": "maniac", "folds": folds, "seeds": seeds, "models": {}}
+    seconds: dict[str, float] = {}
+    confusion: dict[str, dict[str, list[list[int]]]] = {}
+    for model in models:
+        records = [
+            json.loads(unit_path(out, model, f, s).read_text())
+            for f in range(folds)
+            for s in range(seeds)
+        ]
+        units = [[DemoAnswers.from_dict(d) for d in r["demos"]] for r in records]
+        results["models"][model] = summarise(units)
+        seconds[model] = float(sum(r["seconds"] for r in records))
+        pooled = [a for u in units for a in u]
+        confusion[model] = {h: demo_confusion(pooled, h, len(CLASSES)).tolist() for h in HEADS}
+    results["seconds"] = seconds
+    _write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
+    # Demo-level confusion, summed over folds × seeds, beside (not in) results.json.
+    matrices = {"classes": CLASSES, "models": confusion}
+    _write_atomically(out / "confusion.json", json.dumps(matrices, indent=2) + "\n")
+    write_cv_report(out, results, matrices)
+    return results

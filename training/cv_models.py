@@ -1,0 +1,154 @@
+"""The models ``gnet cv`` compares, each run on one fold's splits with one seed.
+
+Every runner trains (or fits) on the fold's training demos, chooses what it
+chooses on the validation demos, and returns its :class:`DemoAnswers` on the
+test demos:
+
+* ``temporal``: :class:`~training.model.temporal.TemporalGNet` (recipe
+  :data:`~training.train_temporal.TemporalRecipe`), answer = its last step;
+* ``gnet``: the windowed GNet of today's default recipe, answer = majority vote
+  of its windows;
+* ``wl``: the Weisfeiler-Lehman subtree kernel + SVM over the same windows
+  (recognition only; its answer is reported for the prediction head too);
+* ``sec``: semantic event chains, 1-nearest neighbour (recognition only, idem).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from scene_graph import GraphArrays, batch_graphs
+from training.baselines.sec import SECClassifier
+from training.baselines.wl import wl_svm
+from training.batching import to_tensors
+from training.data.labelled import LabelledSequence
+from training.data.maniac import ACTIONS, maniac_spec
+from training.data.step_windows import make_step_sequences, step_windows
+from training.data.windows import make_windows
+from training.demo_answers import (
+    FRACTIONS,
+    HEADS,
+    DemoAnswers,
+    seen_after,
+    sequence_answers,
+    windowed_answers,
+)
+from training.model import GNet
+from training.recipe import recipe_for
+from training.train import train
+from training.train_temporal import TemporalRecipe, predict_steps, train_temporal
+
+Splits = dict[str, list[LabelledSequence]]
+CLASSES = list(ACTIONS)
+MODELS = ("temporal", "gnet", "wl", "sec")
+
+
+def _label(demo: LabelledSequence) -> int:
+    return CLASSES.index(demo.label)
+
+
+def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+    recipe = TemporalRecipe().with_overrides(**options)
+    spec = maniac_spec(
+        position_features=recipe.position_features, relation_changes=recipe.relation_changes
+    )
+    data = {k: make_step_sequences(v, spec, CLASSES, recipe.horizon) for k, v in splits.items()}
+    trained = train_temporal(
+        recipe, spec, CLASSES, data["training"], data["validation"], seed, progress=False
+    )
+    probabilities = predict_steps(trained.model, data["test"])
+    return [
+        sequence_answers(d.name, _label(d), {h: p[h].argmax(axis=1) for h in HEADS})
+        for d, p in zip(splits["test"], probabilities, strict=True)
+    ]
+
+
+@torch.inference_mode()
+def _gnet_classes(model: GNet, graphs: Sequence[GraphArrays]) -> dict[str, np.ndarray]:
+    model.eval()
+    x, edge_index, edge_type, batch, num_graphs = to_tensors(batch_graphs(list(graphs)))
+    out = model(x, edge_index, edge_type, batch, num_graphs)
+    assert out.prediction is not None
+    return {
+        "recognition": out.recognition.argmax(dim=1).numpy(),
+        "prediction": out.prediction.argmax(dim=1).numpy(),
+    }
+
+
+def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+    recipe = recipe_for("maniac").with_overrides(**options)
+    spec = maniac_spec(
+        temporal_edges=recipe.temporal_edges,
+        position_features=recipe.position_features,
+        relation_changes=recipe.relation_changes,
+    )
+    windows = {k: make_windows(splits[k], spec, CLASSES, recipe.horizon) for k in splits}
+    trained = train(
+        recipe, spec, CLASSES, windows["training"], windows["validation"], seed, progress=False
+    )
+    return [
+        windowed_answers(
+            d.name,
+            _label(d),
+            _gnet_classes(trained.model, step_windows(d.sequence.keyframes, spec)),
+            spec.window,
+            len(CLASSES),
+        )
+        for d in splits["test"]
+    ]
+
+
+def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+    spec = maniac_spec()
+    train_windows = make_windows(splits["training"] + splits["validation"], spec, CLASSES)
+    newest = [step_windows(d.sequence.keyframes, spec) for d in splits["test"]]
+    result = wl_svm(
+        [w.graph for w in train_windows],
+        np.array([w.recognition for w in train_windows]),
+        [g for graphs in newest for g in graphs],
+        seed=seed,
+    )
+    out, offset = [], 0
+    for demo, graphs in zip(splits["test"], newest, strict=True):
+        classes = result.predicted[offset : offset + len(graphs)]
+        offset += len(graphs)
+        out.append(
+            windowed_answers(
+                demo.name,
+                _label(demo),
+                {h: classes for h in HEADS},
+                spec.window,
+                len(CLASSES),
+            )
+        )
+    return out
+
+
+def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+    references = splits["training"] + splits["validation"]
+    classifier = SECClassifier(
+        [d.sequence.keyframes for d in references], [_label(d) for d in references]
+    )
+    out = []
+    for demo in splits["test"]:
+        keyframes = demo.sequence.keyframes
+        total = len(keyframes)
+        # One answer per prefix length that the steps and the fractions need.
+        lengths = set(range(1, total + 1)) | {seen_after(float(f), total) for f in FRACTIONS}
+        by_length = {n: classifier.predict(keyframes[:n], n / total) for n in sorted(lengths)}
+        steps = np.array([by_length[n] for n in range(1, total + 1)])
+        out.append(sequence_answers(demo.name, _label(demo), {h: steps for h in HEADS}))
+    return out
+
+
+RUNNERS: dict[str, Callable[[Splits, int, dict[str, Any]], list[DemoAnswers]]] = {
+    "temporal": run_temporal,
+    "gnet": run_gnet,
+    "wl": run_wl,
+    "sec": run_sec,
+}
+HAS_PREDICTION_HEAD = {"temporal": True, "gnet": True, "wl": False, "sec": False}

@@ -1,0 +1,104 @@
+"""``gnet cv``'s table and plots: results.md, early.png, confusion-<model>-<head>.png."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # no display on servers and CI
+import matplotlib.pyplot as plt
+import numpy as np
+
+from training.cv_models import HAS_PREDICTION_HEAD
+from training.demo_answers import FRACTIONS, HEADS
+from training.report import _plot_confusion
+
+DEMO_RULE = {
+    "temporal": "last step",
+    "gnet": "majority vote of windows",
+    "wl": "majority vote of windows",
+    "sec": "last prefix",
+}
+STEP = {"temporal": "keyframe", "gnet": "window", "wl": "window", "sec": "keyframe"}
+
+
+def _cell(figure: dict[str, float]) -> str:
+    return f"{figure['mean']:.1f} ± {figure['std']:.1f}"
+
+
+def cv_markdown(results: dict[str, Any]) -> str:
+    folds, seeds = results["folds"], results["seeds"]
+    lines = [
+        f"# Leave-demos-out cross-validation on MANIAC ({folds} folds × {seeds} seeds)",
+        "",
+        f"All 120 demos, each in one test fold (stratified by action); mean ± sample std over "
+        f"the {folds * seeds} fold × seed runs, in %. `window`: per step (a keyframe for a "
+        "sequence model, a window for a windowed one); `demo`: the answer at the end of each "
+        "demo, by the model's rule; `*_bal.`: mean per-class recall; `early f`: demos right "
+        "after a fraction f of their keyframes.",
+        "",
+        "| model | head | step | window | window_bal. | demo | demo_bal. | early 0.1 | early 0.5 "
+        "| demo rule | seconds |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for model, heads in results["models"].items():
+        for head in HEADS:
+            f = heads[head]
+            name = head
+            if head == "prediction" and not HAS_PREDICTION_HEAD.get(model, True):
+                name = "prediction (= recognition; no prediction head)"
+            lines.append(
+                f"| {model} | {name} | {STEP.get(model, '?')} | {_cell(f['window'])} "
+                f"| {_cell(f['window_balanced'])} | {_cell(f['demo'])} "
+                f"| {_cell(f['demo_balanced'])} | {_cell(f['early']['0.1'])} "
+                f"| {_cell(f['early']['0.5'])} | {DEMO_RULE.get(model, '?')} "
+                f"| {results['seconds'][model]:.0f} |"
+            )
+    lines += ["", "## Early curves (demo accuracy after a fraction of each demo, %)", ""]
+    lines.append("| model | head | " + " | ".join(FRACTIONS) + " |")
+    lines.append("|---|---|" + "---|" * len(FRACTIONS))
+    for model, heads in results["models"].items():
+        for head in HEADS:
+            early = heads[head]["early"]
+            row = " | ".join(f"{early[f]['mean']:.1f}" for f in FRACTIONS)
+            lines.append(f"| {model} | {head} | {row} |")
+    lines += [
+        "",
+        "`seconds`: all units of the model together (training + evaluation), on this machine.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _plot_early_curves(results: dict[str, Any], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    x = [100 * float(f) for f in FRACTIONS]
+    for ax, head in zip(axes, HEADS, strict=True):
+        for model, heads in results["models"].items():
+            early = heads[head]["early"]
+            mean = np.array([early[f]["mean"] for f in FRACTIONS])
+            std = np.array([early[f]["std"] for f in FRACTIONS])
+            ax.plot(x, mean, marker="o", label=model)
+            ax.fill_between(x, mean - std, mean + std, alpha=0.12)
+        ax.set(xlabel="% of the demo observed", title=head, ylim=(0, 102))
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("demos right (%)")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_cv_report(out: Path, results: dict[str, Any], confusion: dict[str, Any]) -> None:
+    (out / "results.md").write_text(cv_markdown(results))
+    _plot_early_curves(results, out / "early.png")
+    for model, heads in confusion["models"].items():
+        for head, matrix in heads.items():
+            _plot_confusion(
+                np.array(matrix),
+                confusion["classes"],
+                f"{model}, {head}: demos over folds × seeds",
+                out / f"confusion-{model}-{head}.png",
+            )
