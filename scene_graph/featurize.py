@@ -81,6 +81,7 @@ def featurize_window(
 
     classes: list[int] = []
     slots: list[int] = []
+    positions: list[tuple[float, float, float]] = []
     sources: list[int] = []
     targets: list[int] = []
     types: list[int] = []
@@ -98,6 +99,13 @@ def featurize_window(
                     f"unknown object label {node.label!r}",
                     allowed=list(spec.object_labels),
                 )
+            if spec.node_positions:
+                if node.position is None:
+                    raise FeaturizationError(
+                        f"{where}.nodes[{j}].position",
+                        "this model needs every node's position [x, y, z]",
+                    )
+                positions.append(node.position)
             current[node.id] = len(classes)
             classes.append(label_index[node.label])
             slots.append(first_slot + k)
@@ -144,6 +152,10 @@ def featurize_window(
     x[np.arange(len(classes)), classes] = 1.0
     if spec.position_features:
         x[np.arange(len(classes)), len(spec.object_labels) + np.array(slots)] = 1.0
+    if spec.node_positions:
+        # Relative to the window's mean, so where the camera stands does not matter.
+        xyz = np.array(positions, dtype=np.float64)
+        x[:, -3:] = (xyz - xyz.mean(axis=0)).astype(np.float32)
     edges = np.array([sources, targets, types], dtype=np.int64).reshape(3, -1)
     if spec.symmetric:
         spatial = edges[:, edges[2] < temporal_next]

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Label = Annotated[str, Field(min_length=1, max_length=64)]
 TrackId = Annotated[int, Field(ge=0, le=2**31 - 1)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class Node(BaseModel):
@@ -24,6 +25,11 @@ class Node(BaseModel):
 
     id: TrackId = Field(description="Track id, stable across the keyframes of a sequence.")
     label: Label = Field(description="Object class, e.g. 'Hand' or 'Knife'.")
+    position: tuple[FiniteFloat, FiniteFloat, FiniteFloat] | None = Field(
+        default=None,
+        description="The object's 3D position [x, y, z] (MANIAC: the segment's centre, "
+        "camera frame, metres); required by models whose input spec has node_positions.",
+    )
 
 
 class Edge(BaseModel):

@@ -30,7 +30,8 @@ class InputSpec(BaseModel):
     Node features are the one-hot object class over ``object_labels``, then,
     when ``position_features`` is on, a one-hot of the node's keyframe slot in
     the window, counted so that the newest keyframe is always slot ``W - 1``
-    (a short window fills the last slots). Edge
+    (a short window fills the last slots), then, when ``node_positions`` is on,
+    the node's position relative to the mean position of the window's nodes. Edge
     types are numbered: the spatial ``relations`` first (0 … R-1), then, when
     ``temporal_edges`` is on, ``R`` for an edge from a node to the same track in
     the next keyframe and ``R + 1`` for the way back; then, when
@@ -60,6 +61,12 @@ class InputSpec(BaseModel):
         description="Append a one-hot of each node's keyframe slot in the window (W features).",
     )
 
+    node_positions: bool = Field(
+        default=False,
+        description="Append each node's position [x, y, z], less the mean position of the "
+        "window's nodes (3 features); every node must then carry 'position'.",
+    )
+
     @model_validator(mode="after")
     def _check_vocabularies(self) -> InputSpec:
         for name, values in (
@@ -72,7 +79,11 @@ class InputSpec(BaseModel):
 
     @property
     def num_node_features(self) -> int:
-        return len(self.object_labels) + (self.window if self.position_features else 0)
+        return (
+            len(self.object_labels)
+            + (self.window if self.position_features else 0)
+            + (3 if self.node_positions else 0)
+        )
 
     @property
     def num_edge_types(self) -> int:

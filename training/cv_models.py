@@ -54,7 +54,9 @@ def _label(demo: LabelledSequence) -> int:
 def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
     recipe = TemporalRecipe().with_overrides(**options)
     spec = maniac_spec(
-        position_features=recipe.position_features, relation_changes=recipe.relation_changes
+        position_features=recipe.position_features,
+        relation_changes=recipe.relation_changes,
+        node_positions=recipe.node_positions,
     )
     data = {k: make_step_sequences(v, spec, CLASSES, recipe.horizon) for k, v in splits.items()}
     trained = train_temporal(

@@ -26,9 +26,10 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from scene_graph import InputSpec
-from training.data.step_windows import StepSequence, collate_sequences
+from training.data.step_windows import StepSequence, collate_sequences, make_step_sequences
 from training.metrics import balanced_accuracy
 from training.model.temporal import TemporalConfig, TemporalGNet
+from training.perturb import add_spurious_object, resample_keyframes
 from training.train import seed_everything
 
 HEADS = ("recognition", "prediction")
@@ -42,7 +43,12 @@ class TemporalRecipe:
     weight_decay: float = 1e-4
     position_features: bool = True
     relation_changes: bool = True
+    node_positions: bool = False  # node [x, y, z] relative to the window's mean
     horizon: int = 1
+    # Augmentation, drawn afresh for every training demo in every epoch:
+    augment_drop: float = 0.0  # each keyframe dropped with this probability
+    augment_repeat: float = 0.0  # each keyframe repeated with this probability
+    augment_spurious: float = 0.0  # probability of a spurious object in every keyframe
     model: dict[str, Any] = field(default_factory=dict)  # TemporalConfig overrides
 
     def to_dict(self) -> dict[str, Any]:
@@ -115,6 +121,27 @@ def _loss(model: TemporalGNet, sequences: Sequence[StepSequence]) -> torch.Tenso
     return loss + (F.nll_loss(prediction, batch.prediction, reduction="none") * weight).sum()
 
 
+def _augmented(
+    recipe: TemporalRecipe,
+    spec: InputSpec,
+    classes: list[str],
+    sequences: Sequence[StepSequence],
+    rng: np.random.Generator,
+) -> list[StepSequence]:
+    if not (recipe.augment_drop or recipe.augment_repeat or recipe.augment_spurious):
+        return list(sequences)
+    out = []
+    for sequence in sequences:
+        demo = sequence.source
+        if demo is None:
+            raise ValueError(f"{sequence.name}: augmentation needs the source sequence")
+        demo = resample_keyframes(demo, rng, recipe.augment_drop, recipe.augment_repeat)
+        if rng.random() < recipe.augment_spurious:
+            demo = add_spurious_object(demo, rng, spec.object_labels, spec.relations[0])
+        out += make_step_sequences([demo], spec, classes, recipe.horizon)
+    return out
+
+
 def build_temporal(recipe: TemporalRecipe, spec: InputSpec, classes: list[str]) -> TemporalGNet:
     config = TemporalConfig(
         in_channels=spec.num_node_features,
@@ -151,7 +178,13 @@ def train_temporal(
         order = rng.permutation(len(train_sequences))
         total = 0.0
         for first in range(0, len(order), recipe.batch_size):
-            chosen = [train_sequences[i] for i in order[first : first + recipe.batch_size]]
+            chosen = _augmented(
+                recipe,
+                spec,
+                classes,
+                [train_sequences[i] for i in order[first : first + recipe.batch_size]],
+                rng,
+            )
             loss = _loss(model, chosen)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

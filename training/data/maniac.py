@@ -5,7 +5,8 @@ object classes; segments mapped to ``null`` are noise and are dropped with
 their edges. Relations are renamed to the contract's snake case
 (``Touching`` → ``touching``, ``NoConnection`` → ``no_connection``); the
 latter stays in the keyframe as given and featurization drops it, so a demo
-written out as request JSON is the data as recorded.
+written out as request JSON is the data as recorded. Each node carries its
+segment's 3D position (``pos_X/pos_Y/pos_Z``), filled in where depth is missing.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import numpy as np
 from pydantic import ValidationError
 
 from scene_graph import Edge, InputSpec, Keyframe, Node, Sequence
@@ -63,6 +65,7 @@ def maniac_spec(
     temporal_edges: bool = True,
     position_features: bool = False,
     relation_changes: bool = False,
+    node_positions: bool = False,
 ) -> InputSpec:
     """The input spec of a MANIAC model."""
     return InputSpec(
@@ -74,6 +77,7 @@ def maniac_spec(
         symmetric=True,
         position_features=position_features,
         relation_changes=relation_changes,
+        node_positions=node_positions,
     )
 
 
@@ -89,6 +93,47 @@ def _int_attribute(element: ET.Element, name: str, path: Path) -> int:
         return int(value)
     except ValueError:
         raise DatasetError(path, f"<{element.tag} {name}={value!r}> is not an integer") from None
+
+
+def _position(element: ET.Element, path: Path) -> tuple[float, float, float] | None:
+    """``pos_X, pos_Y, pos_Z`` of a ``<Node>``, or None when it has none."""
+    values = [element.get(f"pos_{axis}") for axis in "XYZ"]
+    if all(v is None for v in values):
+        return None
+    try:
+        x, y, z = (float(v) for v in values if v is not None)
+    except ValueError:
+        raise DatasetError(path, f"<Node> position {values} is not three numbers") from None
+    return x, y, z
+
+
+def _fill_positions(keyframes: list[Keyframe]) -> list[Keyframe]:
+    """Give every node recorded with a position a measured one.
+
+    A segment without depth is recorded with ``pos_Z = 0`` and its *pixel*
+    coordinates in ``pos_X``/``pos_Y`` (16 % of MANIAC's nodes); it takes the
+    same track's nearest measured position in time, else the mean measured
+    position of its keyframe, else the origin.
+    """
+    measured: dict[int, list[tuple[int, tuple[float, float, float]]]] = {}
+    for k, keyframe in enumerate(keyframes):
+        for node in keyframe.nodes:
+            if node.position is not None and node.position[2] > 0:
+                measured.setdefault(node.id, []).append((k, node.position))
+    filled = []
+    for k, keyframe in enumerate(keyframes):
+        valid = [n.position for n in keyframe.nodes if n.position and n.position[2] > 0]
+        mean = np.mean(valid, axis=0) if valid else np.zeros(3)
+        fallback = (float(mean[0]), float(mean[1]), float(mean[2]))
+        nodes = []
+        for node in keyframe.nodes:
+            position = node.position
+            if position is not None and position[2] <= 0:
+                track = measured.get(node.id)
+                position = min(track, key=lambda m: abs(m[0] - k))[1] if track else fallback
+            nodes.append(node.model_copy(update={"position": position}))
+        filled.append(keyframe.model_copy(update={"nodes": nodes}))
+    return filled
 
 
 def load_demo(path: Path, split: str, action: str) -> LabelledSequence:
@@ -125,7 +170,9 @@ def _demo_from_root(root: ET.Element, path: Path, split: str, action: str) -> La
             if segment not in classes:
                 raise DatasetError(path, f"segment {segment} is missing from <ReplaceObject>")
             if classes[segment] != NULL_OBJECT:
-                nodes.append(Node(id=segment, label=classes[segment]))
+                nodes.append(
+                    Node(id=segment, label=classes[segment], position=_position(element, path))
+                )
         kept = {node.id for node in nodes}
         edges = []
         for element in frame.iter("Edge"):
@@ -143,7 +190,7 @@ def _demo_from_root(root: ET.Element, path: Path, split: str, action: str) -> La
     return LabelledSequence(
         name=path.parent.name,
         split=split,
-        sequence=Sequence(keyframes=keyframes),
+        sequence=Sequence(keyframes=_fill_positions(keyframes)),
         labels=(action,) * len(keyframes),
         keyframe_ids=tuple(keyframe_ids),
     )

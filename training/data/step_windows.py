@@ -28,6 +28,7 @@ class StepSequence:
     recognition: np.ndarray  # [K] class index of keyframe t's action
     prediction: np.ndarray  # [K] class index of keyframe t + horizon's action (clamped)
     name: str
+    source: LabelledSequence | None = None  # what it was made from (for augmentation)
 
     @property
     def label(self) -> int:
@@ -61,6 +62,7 @@ def make_step_sequences(
                 targets,
                 targets[ahead],
                 labelled.name,
+                labelled,
             )
         )
     return out
