@@ -42,6 +42,8 @@ def _train(args: argparse.Namespace) -> int:
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
         return 2
+    if args.model == "temporal":
+        return _train_temporal(args)
     from training.experiment import prepare, run
 
     recipe = _recipe(args)
@@ -72,6 +74,41 @@ def _train(args: argparse.Namespace) -> int:
             f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
             f"argmax agreement {100 * r.argmax_agreement:.1f} %"
             for key, r in parity.items()
+        )
+        print(f"published {manifest.name}:{manifest.version}{where} to {store.root} ({gates})")
+    return 0
+
+
+def _train_temporal(args: argparse.Namespace) -> int:
+    from training.data.errors import DatasetError
+    from training.temporal_experiment import publish_temporal, run_temporal_training
+    from training.train_temporal import TEMPORAL_DEFAULT
+
+    if args.dataset != "maniac":
+        print("--model temporal trains on MANIAC demos only (--dataset maniac)", file=sys.stderr)
+        return 2
+    recipe = TEMPORAL_DEFAULT.with_overrides(
+        epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
+    )
+    root = args.data_dir or data_dir()
+    out = args.out or Path("runs") / f"maniac-temporal-seed{args.seed}"
+    try:
+        run = run_temporal_training(root, recipe, args.seed, out, progress=not args.no_progress)
+    except DatasetError as error:
+        print(f"gnet train: {error}", file=sys.stderr)
+        return 2
+    print((out / "report.md").read_text())
+    print(f"report and checkpoint: {out}")
+    if args.publish:
+        from model_store import ModelStore
+
+        store = ModelStore(args.store)
+        manifest, parity = publish_temporal(
+            store, args.publish, run, root, report_dir=out, alias=args.alias
+        )
+        where = f" as {args.alias}" if args.alias else ""
+        gates = ", ".join(
+            f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
         )
         print(f"published {manifest.name}:{manifest.version}{where} to {store.root} ({gates})")
     return 0
@@ -185,6 +222,12 @@ def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
 def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     train = commands.add_parser("train", help="train one model and write its report folder")
     _add_recipe_options(train)
+    train.add_argument(
+        "--model",
+        choices=("gnet", "temporal"),
+        default="gnet",
+        help="gnet: the windowed GNet (default recipe); temporal: the sequence model",
+    )
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
         "--out",

@@ -15,16 +15,13 @@ test demos:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import torch
 
-from scene_graph import GraphArrays, batch_graphs
 from training.baselines.sec import SECClassifier
 from training.baselines.wl import wl_svm
-from training.batching import to_tensors
 from training.data.labelled import LabelledSequence
 from training.data.maniac import ACTIONS, maniac_spec
 from training.data.step_windows import make_step_sequences, step_windows
@@ -37,10 +34,10 @@ from training.demo_answers import (
     sequence_answers,
     windowed_answers,
 )
-from training.model import GNet
+from training.evaluate import gnet_demo_answers
 from training.recipe import recipe_for
 from training.train import train
-from training.train_temporal import TemporalRecipe, predict_steps, train_temporal
+from training.train_temporal import TEMPORAL_DEFAULT, predict_steps, train_temporal
 
 Splits = dict[str, list[LabelledSequence]]
 CLASSES = list(ACTIONS)
@@ -52,7 +49,7 @@ def _label(demo: LabelledSequence) -> int:
 
 
 def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
-    recipe = TemporalRecipe().with_overrides(**options)
+    recipe = TEMPORAL_DEFAULT.with_overrides(**options)
     spec = maniac_spec(
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
@@ -69,18 +66,6 @@ def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[Dem
     ]
 
 
-@torch.inference_mode()
-def _gnet_classes(model: GNet, graphs: Sequence[GraphArrays]) -> dict[str, np.ndarray]:
-    model.eval()
-    x, edge_index, edge_type, batch, num_graphs = to_tensors(batch_graphs(list(graphs)))
-    out = model(x, edge_index, edge_type, batch, num_graphs)
-    assert out.prediction is not None
-    return {
-        "recognition": out.recognition.argmax(dim=1).numpy(),
-        "prediction": out.prediction.argmax(dim=1).numpy(),
-    }
-
-
 def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
     recipe = recipe_for("maniac").with_overrides(**options)
     spec = maniac_spec(
@@ -92,16 +77,7 @@ def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAns
     trained = train(
         recipe, spec, CLASSES, windows["training"], windows["validation"], seed, progress=False
     )
-    return [
-        windowed_answers(
-            d.name,
-            _label(d),
-            _gnet_classes(trained.model, step_windows(d.sequence.keyframes, spec)),
-            spec.window,
-            len(CLASSES),
-        )
-        for d in splits["test"]
-    ]
+    return gnet_demo_answers(trained.model, splits["test"], spec, CLASSES)
 
 
 def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:

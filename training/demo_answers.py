@@ -75,6 +75,16 @@ def head_figures(demos: Sequence[DemoAnswers], head: str, num_classes: int) -> d
     }
 
 
+def extra_figures(demos: Sequence[DemoAnswers], num_classes: int) -> dict[str, dict[str, Any]]:
+    """``window_balanced``, ``demo_balanced`` and ``early`` of every head the answers have."""
+    keys = ("window_balanced", "demo_balanced", "early")
+    return {
+        head: {k: v for k, v in head_figures(demos, head, num_classes).items() if k in keys}
+        for head in HEADS
+        if demos and head in demos[0].steps
+    }
+
+
 def demo_confusion(demos: Sequence[DemoAnswers], head: str, num_classes: int) -> np.ndarray:
     truth = np.array([d.label for d in demos])
     return confusion_matrix(truth, np.array([d.answers["1.0"][head] for d in demos]), num_classes)

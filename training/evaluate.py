@@ -12,7 +12,9 @@ import torch
 from scene_graph import InputSpec, batch_graphs, featurize_window
 from training.batching import iterate_batches, to_tensors
 from training.data.labelled import LabelledSequence
+from training.data.step_windows import step_windows
 from training.data.windows import Window
+from training.demo_answers import DemoAnswers, windowed_answers
 from training.metrics import HeadMetrics, head_metrics
 from training.model import GNet
 
@@ -102,3 +104,28 @@ def early_prediction(
             accuracy = float(np.mean(logp.argmax(dim=1).numpy() == np.array(truth)))
             curves[head].append({"fraction": float(fraction), "accuracy": accuracy})
     return {head: curve for head, curve in curves.items() if curve}
+
+
+@torch.inference_mode()
+def gnet_demo_answers(
+    model: GNet, demos: Sequence[LabelledSequence], spec: InputSpec, classes: list[str]
+) -> list[DemoAnswers]:
+    """GNet's answers on whole demos: its windows, and its majority vote after each fraction.
+
+    The model is run on the newest window at every keyframe; see
+    :func:`training.demo_answers.windowed_answers` for what is read from that.
+    """
+    model.eval()
+    out = []
+    for demo in demos:
+        graphs = step_windows(demo.sequence.keyframes, spec)
+        x, edge_index, edge_type, batch, num_graphs = to_tensors(batch_graphs(graphs))
+        result = model(x, edge_index, edge_type, batch, num_graphs)
+        heads = {"recognition": result.recognition, "prediction": result.prediction}
+        newest = {h: v.argmax(dim=1).numpy() for h, v in heads.items() if v is not None}
+        out.append(
+            windowed_answers(
+                demo.name, classes.index(demo.label), newest, spec.window, len(classes)
+            )
+        )
+    return out

@@ -21,7 +21,8 @@ from training.data.labelled import LabelledSequence
 from training.data.maniac import ACTIONS, load_maniac, maniac_spec
 from training.data.msrc9 import CLASSES, load_msrc9, msrc9_spec
 from training.data.windows import Window, make_windows
-from training.evaluate import Predictions, early_prediction, predict
+from training.demo_answers import extra_figures
+from training.evaluate import Predictions, early_prediction, gnet_demo_answers, predict
 from training.recipe import Recipe
 from training.report import write_report
 from training.train import TrainedModel, train
@@ -143,13 +144,21 @@ def run(
     )
     predictions = {split: predict(trained.model, data.windows[split]) for split in SPLITS}
     early = None
+    extra: dict[str, dict[str, dict[str, Any]]] = {}
     if data.dataset == "maniac":
+        extra = {
+            split: extra_figures(
+                gnet_demo_answers(trained.model, data.sequences[split], data.spec, data.classes),
+                len(data.classes),
+            )
+            for split in SPLITS
+        }
         early = early_prediction(
             trained.model, data.sequences["test"], data.spec, data.classes, recipe.horizon
         )
     metrics: dict[str, Any]
     if out is not None:
-        metrics = write_report(out, data.dataset, trained, predictions, early)
+        metrics = write_report(out, data.dataset, trained, predictions, early, extra)
         save_checkpoint(
             out / "checkpoint",
             trained.model,
@@ -160,7 +169,10 @@ def run(
     else:
         metrics = {
             "splits": {
-                split: {h: m.to_dict() for h, m in p.metrics(len(data.classes)).items()}
+                split: {
+                    h: {**m.to_dict(), **extra.get(split, {}).get(h, {})}
+                    for h, m in p.metrics(len(data.classes)).items()
+                }
                 for split, p in predictions.items()
             },
             "early_prediction": early or {},

@@ -109,12 +109,19 @@ def write_report(
     trained: TrainedModel,
     predictions: dict[str, Predictions],
     early: dict[str, list[dict[str, float]]] | None = None,
+    extra: dict[str, dict[str, dict[str, Any]]] | None = None,
 ) -> dict[str, Any]:
-    """Write the report folder and return what went into ``metrics.json``."""
+    """Write the report folder and return what went into ``metrics.json``.
+
+    ``extra[split][head]`` (the demo-level figures) joins each split and head's entry.
+    """
     out.mkdir(parents=True, exist_ok=True)
     classes = trained.classes
     splits = {
-        split: {head: m.to_dict() for head, m in p.metrics(len(classes)).items()}
+        split: {
+            head: {**m.to_dict(), **(extra or {}).get(split, {}).get(head, {})}
+            for head, m in p.metrics(len(classes)).items()
+        }
         for split, p in predictions.items()
     }
     metrics = {

@@ -58,6 +58,11 @@ class TemporalRecipe:
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
 
+# The recipe `gnet train --model temporal` and `gnet cv` use (chosen on the folds'
+# validation demos; see the README's training section).
+TEMPORAL_DEFAULT = TemporalRecipe()
+
+
 @dataclass
 class TrainedTemporal:
     model: TemporalGNet

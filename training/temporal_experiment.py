@@ -1,0 +1,167 @@
+"""``gnet train --model temporal``: one temporal model on the folder layout of ``--data-dir``.
+
+Trains on ``training/``, keeps the best epoch on ``validation/``, and writes
+the report folder: ``metrics.json`` (for every split and head the figures of
+:mod:`training.demo_answers`, with ``balanced`` kept as the old name of
+``window_balanced``), ``report.md``, the learning curves, and the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from scene_graph import InputSpec
+from training.checkpoint import save_checkpoint
+from training.data.labelled import LabelledSequence
+from training.data.maniac import ACTIONS, load_maniac, maniac_spec
+from training.data.step_windows import StepSequence, make_step_sequences
+from training.demo_answers import HEADS, DemoAnswers, demo_confusion, head_figures, sequence_answers
+from training.experiment import SPLITS
+from training.train_temporal import TemporalRecipe, TrainedTemporal, predict_steps, train_temporal
+
+CLASSES = list(ACTIONS)
+
+
+@dataclass(frozen=True)
+class TemporalRun:
+    trained: TrainedTemporal
+    sequences: dict[str, list[LabelledSequence]]
+    answers: dict[str, list[DemoAnswers]]
+    metrics: dict[str, Any]
+
+
+def temporal_spec(recipe: TemporalRecipe) -> InputSpec:
+    return maniac_spec(
+        position_features=recipe.position_features,
+        relation_changes=recipe.relation_changes,
+        node_positions=recipe.node_positions,
+    )
+
+
+def answers_of(
+    trained: TrainedTemporal, demos: list[LabelledSequence], steps: list[StepSequence]
+) -> list[DemoAnswers]:
+    probabilities = predict_steps(trained.model, steps)
+    return [
+        sequence_answers(d.name, CLASSES.index(d.label), {h: p[h].argmax(axis=1) for h in HEADS})
+        for d, p in zip(demos, probabilities, strict=True)
+    ]
+
+
+def split_metrics(answers: list[DemoAnswers]) -> dict[str, Any]:
+    """``{head: {window, window_balanced, balanced, demo, demo_balanced, early, confusion}}``."""
+    out = {}
+    for head in HEADS:
+        figures = head_figures(answers, head, len(CLASSES))
+        figures["balanced"] = figures["window_balanced"]  # the name metrics.json had
+        figures["confusion"] = demo_confusion(answers, head, len(CLASSES)).tolist()
+        out[head] = figures
+    return out
+
+
+def _markdown(metrics: dict[str, Any]) -> str:
+    lines = [
+        f"# Temporal GNet on maniac: seed {metrics['seed']}, best epoch {metrics['best_epoch']}",
+        "",
+        f"Trained in {metrics['seconds']:.1f} s. `window`: every keyframe's answer; `demo`: the "
+        "answer after the last keyframe; `early f`: demos right after a fraction f.",
+        "",
+        "| head | split | window | window_bal. | demo | demo_bal. | early 0.1 | early 0.5 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for split, heads in metrics["splits"].items():
+        for head, m in heads.items():
+            cells = [m["window"], m["window_balanced"], m["demo"], m["demo_balanced"]]
+            cells += [m["early"]["0.1"], m["early"]["0.5"]]
+            lines.append(
+                f"| {head} | {split} | " + " | ".join(f"{100 * c:.1f}" for c in cells) + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def run_temporal_training(
+    data_root: Path, recipe: TemporalRecipe, seed: int, out: Path, progress: bool = True
+) -> TemporalRun:
+    from training.report import _plot_learning_curves
+
+    spec = temporal_spec(recipe)
+    sequences = load_maniac(data_root)
+    steps = {s: make_step_sequences(sequences[s], spec, CLASSES, recipe.horizon) for s in SPLITS}
+    trained = train_temporal(
+        recipe, spec, CLASSES, steps["training"], steps["validation"], seed, progress=progress
+    )
+    answers = {s: answers_of(trained, sequences[s], steps[s]) for s in SPLITS}
+    metrics = {
+        "dataset": "maniac",
+        "family": "temporal",
+        "seed": seed,
+        "classes": CLASSES,
+        "recipe": recipe.to_dict(),
+        "model": trained.config.to_dict(),
+        "spec": spec.model_dump(),
+        "best_epoch": trained.best_epoch,
+        "seconds": trained.seconds,
+        "seconds_to_best": float(
+            next(h["seconds"] for h in trained.history if h["epoch"] == trained.best_epoch)
+        ),
+        "splits": {s: split_metrics(a) for s, a in answers.items()},
+        "history": trained.history,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "report.md").write_text(_markdown(metrics))
+    history = [
+        {**h, **{k.replace("_window_balanced", "_balanced"): v for k, v in h.items()}}
+        for h in trained.history
+    ]
+    _plot_learning_curves(history, out / "learning_curves.png")
+    save_checkpoint(
+        out / "checkpoint",
+        trained.model,
+        spec,
+        CLASSES,
+        {"dataset": "maniac", "seed": seed, "recipe": recipe.to_dict()},
+    )
+    return TemporalRun(trained, sequences, answers, metrics)
+
+
+def publish_temporal(
+    store: Any,
+    name: str,
+    run: TemporalRun,
+    data_root: Path,
+    report_dir: Path,
+    alias: str | None = None,
+) -> tuple[Any, dict[str, Any]]:
+    """Export the step and encoder, gate them on every test demo, publish (family temporal)."""
+    from training.publish import headline_metrics, publish_exported, temporal_exports
+
+    trained = run.trained
+    demos = [d.sequence for d in run.sequences["test"]]
+    return publish_exported(
+        store,
+        name,
+        family="temporal",
+        spec=trained.spec,
+        classes={"recognition": CLASSES, "prediction": CLASSES},
+        exports=temporal_exports(trained.model, trained.spec, CLASSES, demos),
+        write_checkpoint=lambda folder: save_checkpoint(
+            folder, trained.model, trained.spec, CLASSES, {"dataset": "maniac"}
+        ),
+        training={
+            "dataset": "maniac",
+            "seed": trained.seed,
+            "recipe": trained.recipe.to_dict(),
+            "model": trained.config.to_dict(),
+            "best_epoch": trained.best_epoch,
+            "seconds": trained.seconds,
+        },
+        metrics=headline_metrics(run.metrics),
+        dataset="maniac",
+        data_root=data_root,
+        report_dir=report_dir,
+        alias=alias,
+    )
