@@ -81,8 +81,16 @@ def parse_request(raw: bytes, header_length: str | None) -> tuple[InferenceReque
                 field="Inference-Header-Content-Length",
             )
         size = int(header_length)
+    header = raw[:size]
     try:
-        document = json.loads(raw[:size])
+        # pydantic-core parses and validates in one pass, 2-3x faster than json.loads and
+        # then model_validate (benchmarks/README.md). Anything it refuses goes the old way,
+        # which gives the exact old error (or accepts what only json.loads accepts).
+        return InferenceRequest.model_validate_json(header), raw[size:]
+    except ValidationError:
+        pass
+    try:
+        document = json.loads(header)
     except (ValueError, UnicodeDecodeError) as error:
         raise ApiError(
             422, "invalid_request", f"body is not valid JSON: {error}", field="body"
