@@ -65,7 +65,9 @@ def main() -> None:
             (result,) = predictor.run(prepared[-1:])
             state = result.state
     outputs = step.contract.output_names
-    feeds = [{**p.graph.feeds(), STATE_INPUT: p.before.tensor[np.newaxis]} for p in prepared]
+    feeds = [
+        {**p.graph.feeds(), STATE_INPUT: np.asarray(p.before.tensor)[np.newaxis]} for p in prepared
+    ]
     position = [0]
 
     def onnx_alone() -> object:
