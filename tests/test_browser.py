@@ -242,17 +242,16 @@ def test_short_demo_plays_to_the_end_and_survives_a_lost_connection(
     choose_example(page, SHORT)
     Select(page.find_element(By.ID, "speed")).select_by_value("8")
     page.find_element(By.ID, "play").click()
-    wait_shown(page, 2)
+    WebDriverWait(page, 30, poll_frequency=0.02).until(
+        lambda d: int(js(d, "return document.body.dataset.shown || -1")) >= 2
+    )
     js(page, "window.gnetDemo.dropConnection()")
-    WebDriverWait(page, 10).until(
-        lambda d: (
-            "Lost the connection" in d.find_element(By.ID, "message").text
-            or "restored" in d.find_element(By.ID, "message").text
-        )
+    WebDriverWait(page, 15, poll_frequency=0.05).until(
+        lambda d: "Connection restored" in d.find_element(By.ID, "message").text,
+        "the page did not say it reconnected",
     )
     wait_shown(page, n - 1)
     WebDriverWait(page, 10).until(lambda d: js(d, "return !document.body.dataset.playing"))
-    assert "restored" in page.find_element(By.ID, "message").text
     assert marks(page, "recognition") == [e["recognition"] for e in expected]
     assert marks(page, "prediction") == [e["prediction"] for e in expected]
     assert page.find_element(By.ID, "rec-top").text == expected[-1]["recognition"]
@@ -278,9 +277,10 @@ def test_short_demo_plays_to_the_end_and_survives_a_lost_connection(
         ),
         (
             json.dumps({"keyframes": [{"nodes": [{"id": 1, "label": "Dog"}]}]}),
-            "keyframes[0].nodes[0].label",
+            'keyframes[0].nodes[0].label: unknown object label "Dog"',
         ),
     ],
+    ids=["not-json", "unknown-field", "bad-node-id", "unknown-label"],
 )
 def test_a_malformed_file_names_the_field(
     page: webdriver.Chrome, tmp_path: Path, content: str, words: str

@@ -40,11 +40,16 @@ const S = {
 
 // ---------------------------------------------------------------- messages
 
+let messageTimer = null;
+
 function showMessage(text, kind = "error") {
   const box = $("message");
   box.textContent = text;
   box.className = `message ${kind}`;
+  box.setAttribute("role", kind === "error" ? "alert" : "status");
   box.hidden = !text;
+  clearTimeout(messageTimer);
+  if (kind === "info") messageTimer = setTimeout(() => showMessage(""), 6000);
 }
 
 function setConn(state, text) {
@@ -253,8 +258,15 @@ function restartStream() {
   closeSocket();
   S.sent = 0;
   S.pending = [];
-  $("tl-recognition").replaceChildren();
-  $("tl-prediction").replaceChildren();
+  for (const head of ["recognition", "prediction"]) {
+    // one empty slot per keyframe; a slot becomes a mark when its answer comes
+    $(`tl-${head}`).replaceChildren(...(S.seq?.keyframes ?? []).map((_, t) => {
+      const li = document.createElement("li");
+      li.className = "slot";
+      li.dataset.index = String(t);
+      return li;
+    }));
+  }
   renderHeads(null);
   if (!S.seq || !S.model) return;
   connect();
