@@ -116,7 +116,7 @@ def main() -> None:
     store = ModelStore(build_store())
     inputs = load_inputs()
     sequences = [Sequence.model_validate(b) for b in inputs.maniac_bodies]
-    served_dir = store.load("maniac").path
+    served_dir = store.load("maniac").file("model.onnx").parent
     eager, spec, _ = load_checkpoint(served_dir)
     served = load_model(store, "maniac", store.load("maniac").version, threads=1)
     # The torch and service paths must agree before their speeds mean anything.

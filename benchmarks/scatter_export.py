@@ -90,7 +90,7 @@ def _scatter_nd_race(folder: Path) -> dict[str, float]:
 
 def main() -> None:
     store = ModelStore(build_store())
-    model, spec, classes = load_checkpoint(store.load("maniac").path)
+    model, spec, classes = load_checkpoint(store.load("maniac").file("model.onnx").parent)
     graphs = [w.graph for w in load_inputs().maniac_windows]
     contract, _ = gnet_contracts(model, spec, classes)
     outputs = contract.output_names

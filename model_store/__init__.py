@@ -1,6 +1,8 @@
 """The versioned model store: the only contract between training and serving.
 
-A store is a plain folder (``$GNET_STORE``, default ``store/``). Training
+A store is a plain folder (``$GNET_STORE``, default ``store/``) or a bucket
+(``s3://bucket/prefix``); ``open_store(url)`` returns either, behind one
+protocol (``Store``). Training
 publishes a folder of files as the next version of a model; serving resolves
 a version (by number, by alias such as ``production``, or ``latest``),
 verifies every file against the manifest, and loads it. It imports only the
@@ -10,12 +12,12 @@ standard library and pydantic, so the service never pulls in torch.
 
     from model_store import ModelStore
 
-    store = ModelStore()                                   # $GNET_STORE or store/
+    store = open_store()                                   # $GNET_STORE or store/; s3://…
     m = store.publish("maniac", run / "export", training=..., data_fingerprint=...,
                       input_spec=..., classes=..., metrics=..., onnx=...)
     store.promote("maniac", m.version, alias="production")
     found = store.load("maniac")                           # production, else latest
-    onnx_path = found.file("model.onnx")
+    onnx_bytes = store.read_bytes(found, "model.onnx")    # hashed as it is read
 
 Guarantees: a version becomes visible by one atomic rename after its files
 are fsynced, so a killed publisher never leaves a partial version;
@@ -37,6 +39,8 @@ Errors, one hierarchy (every message names the model, version, alias or file)::
      │    ├── MissingFileError
      │    ├── UnexpectedFileError
      │    └── CorruptManifestError    manifest does not parse or names another version
+     ├── StoreUnavailableError     object store unreachable, bucket missing, access denied
+     ├── ConflictError             an alias kept moving under a conditional write
      ├── AliasError                setting 'latest', nothing to roll back to
      ├── VersionInUseError         deleting an aliased version without force
      └── PublishError              bad input files, reserved names, I/O failure
@@ -47,6 +51,7 @@ from model_store._exceptions import (
     AliasError,
     AliasNotFoundError,
     ChecksumMismatchError,
+    ConflictError,
     CorruptManifestError,
     FileNotListedError,
     IntegrityError,
@@ -56,14 +61,17 @@ from model_store._exceptions import (
     NotFoundError,
     PublishError,
     StoreError,
+    StoreUnavailableError,
     UnexpectedFileError,
     VersionInUseError,
     VersionNotFoundError,
 )
+from model_store._factory import default_store_url, open_store
 from model_store._history import AliasChange
 from model_store._layout import default_store_root
 from model_store._manifest import MANIFEST, MANIFEST_DIGEST, FileEntry, Manifest
 from model_store._names import LATEST, PRODUCTION, Tag
+from model_store._protocol import Store
 from model_store._resolved import ResolvedVersion
 from model_store._staging import GcReport
 from model_store._store import ModelStore
@@ -78,6 +86,7 @@ __all__ = [
     "AliasError",
     "AliasNotFoundError",
     "ChecksumMismatchError",
+    "ConflictError",
     "CorruptManifestError",
     "FileEntry",
     "FileNotListedError",
@@ -92,12 +101,16 @@ __all__ = [
     "Problem",
     "PublishError",
     "ResolvedVersion",
+    "Store",
     "StoreError",
+    "StoreUnavailableError",
     "Tag",
     "UnexpectedFileError",
     "VerifyReport",
     "VersionInUseError",
     "VersionNotFoundError",
     "default_store_root",
+    "default_store_url",
     "default_who",
+    "open_store",
 ]

@@ -39,6 +39,7 @@ from model_store._names import (
     validate_name,
     validate_version,
 )
+from model_store._verify import FolderReader, verify_version
 
 
 def default_who() -> str:
@@ -102,7 +103,7 @@ class AliasOps(StoreBase):
         validate_version(version)
         model_dir = self._model_dir(name)
         with locked(model_dir):
-            self._version_dir(name, version)
+            self._check_target(name, version)
             return self._change(name, alias, version, who)
 
     def promote(
@@ -144,8 +145,13 @@ class AliasOps(StoreBase):
                     name=name,
                     alias=alias,
                 )
-            self._version_dir(name, target)
+            self._check_target(name, target)
             return self._change(name, alias, target, who)
+
+    def _check_target(self, name: str, version: int) -> None:
+        """An alias only ever moves to a version that exists and verifies (every file)."""
+        folder = self._version_dir(name, version)
+        verify_version(FolderReader(folder), name, version)[0].raise_for_problems()
 
     def _set_aliases(self, name: str) -> dict[str, int]:
         """The alias map as the history says (the truth); the caller holds the lock."""

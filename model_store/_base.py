@@ -23,6 +23,15 @@ class StoreBase:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({str(self.root)!r})"
 
+    @property
+    def url(self) -> str:
+        """Where the store is, as given to ``open_store`` (here: the folder)."""
+        return str(self.root)
+
+    def exists(self) -> bool:
+        """Whether the store's folder exists (a missing one reads as empty)."""
+        return self.root.is_dir()
+
     def models(self) -> list[str]:
         """Names of the models in the store, sorted."""
         try:

@@ -89,5 +89,13 @@ class VersionInUseError(StoreError):
     """Deleting a version an alias points at, without ``force``."""
 
 
+class StoreUnavailableError(StoreError):
+    """The store cannot be reached or read (object storage down, bucket missing, no access)."""
+
+
+class ConflictError(StoreError):
+    """A conditional write lost its race too many times (another writer kept moving it)."""
+
+
 class PublishError(StoreError):
     """Publishing failed: bad input files, a reserved file name, or an I/O error."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -107,9 +106,9 @@ def digest_line(manifest_bytes: bytes) -> bytes:
     return f"{hashlib.sha256(manifest_bytes).hexdigest()}  {MANIFEST}\n".encode()
 
 
-def read_digest(path: Path) -> str | None:
+def parse_digest(content: bytes) -> str | None:
     """The hex digest recorded in a ``manifest.sha256`` file, or None if malformed."""
-    text = path.read_text(errors="replace").strip()
+    text = content.decode(errors="replace").strip()
     digest, _, filename = text.partition("  ")
     if filename != MANIFEST or len(digest) != 64:
         return None

@@ -11,22 +11,28 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import timedelta
 from typing import Any
 
 from model_store._aliases import AliasOps
-from model_store._exceptions import CorruptManifestError, InvalidNameError, VersionInUseError
-from model_store._fs import fsync_dir, locked
+from model_store._exceptions import (
+    CorruptManifestError,
+    InvalidNameError,
+    MissingFileError,
+    VersionInUseError,
+)
+from model_store._fs import CHUNK, fsync_dir, locked
 from model_store._history import AliasChange
 from model_store._layout import VERSIONS, raise_counter
 from model_store._manifest import Manifest
 from model_store._names import LATEST, PRODUCTION, validate_name, validate_version
 from model_store._publish import Sources, check_fields, collect_sources
 from model_store._publish import publish as _publish
+from model_store._reading import read_verified
 from model_store._resolved import ResolvedVersion
 from model_store._staging import GcReport, collect, trash_path
-from model_store._verify import VerifyReport, read_manifest, verify_folder
+from model_store._verify import FolderReader, VerifyReport, read_manifest, verify_version
 
 
 class ModelStore(AliasOps):
@@ -55,14 +61,14 @@ class ModelStore(AliasOps):
             version = self.version_of(name, alias)
         folder = self._version_dir(name, validate_version(version))
         if verify:
-            report, manifest = verify_folder(folder, name, version)
+            report, manifest = verify_version(FolderReader(folder), name, version)
             report.raise_for_problems()
         else:
-            manifest, problems = read_manifest(folder, name, version)
+            manifest, problems = read_manifest(FolderReader(folder), name, version)
             VerifyReport(name, version, problems=problems).raise_for_problems()
         if manifest is None:  # pragma: no cover - a report without problems has a manifest
             raise CorruptManifestError(f"{name}:{version}: no manifest", name=name)
-        return ResolvedVersion(manifest, folder, alias)
+        return ResolvedVersion(manifest, str(folder), alias, path=folder)
 
     def load(
         self, name: str, version: int | None = None, alias: str | None = None
@@ -77,7 +83,28 @@ class ModelStore(AliasOps):
     def verify(self, name: str, version: int) -> VerifyReport:
         """Re-hash every file of one version against its manifest; collect every problem."""
         validate_name(name)
-        return verify_folder(self._version_dir(name, validate_version(version)), name, version)[0]
+        folder = self._version_dir(name, validate_version(version))
+        return verify_version(FolderReader(folder), name, version)[0]
+
+    def read_bytes(self, found: ResolvedVersion, relative: str) -> bytes:
+        """One listed file of a resolved version, hashed as it is read (refused if it changed)."""
+        entry = found.entry(relative)
+        folder = self._version_dir(found.name, found.version)
+
+        def chunks() -> Iterator[bytes]:
+            with open(folder / relative, "rb") as source:
+                while chunk := source.read(CHUNK):
+                    yield chunk
+
+        try:
+            return read_verified(chunks(), found.name, found.version, relative, entry)
+        except FileNotFoundError as error:
+            raise MissingFileError(
+                f"{found.name}:{found.version}: {relative}: listed in the manifest but missing",
+                name=found.name,
+                version=found.version,
+                file=relative,
+            ) from error
 
     def publish(
         self,

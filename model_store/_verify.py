@@ -1,4 +1,4 @@
-"""Checking a version folder against its manifest, file by file.
+"""Checking a version against its manifest, file by file, whatever the backend.
 
 A version is sound when ``manifest.json`` matches the digest in
 ``manifest.sha256``, parses, names this model and version, and the folder
@@ -9,10 +9,11 @@ all the damage; ``raise_for_problems`` turns the first into an exception.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 from pydantic import ValidationError
 
@@ -24,7 +25,7 @@ from model_store._exceptions import (
     UnexpectedFileError,
 )
 from model_store._fs import hash_file
-from model_store._manifest import MANIFEST, MANIFEST_DIGEST, RESERVED_FILES, Manifest, read_digest
+from model_store._manifest import MANIFEST, MANIFEST_DIGEST, RESERVED_FILES, Manifest, parse_digest
 
 ProblemKind = Literal["checksum", "size", "missing", "unexpected", "manifest"]
 _ERRORS: dict[ProblemKind, type[IntegrityError]] = {
@@ -81,33 +82,61 @@ class VerifyReport:
         }
 
 
-def _files_on_disk(folder: Path) -> dict[str, bool]:
-    """Every non-folder entry under ``folder`` → whether it is a regular file (not a link)."""
-    found: dict[str, bool] = {}
-    for top, dirs, files in os.walk(folder):
-        rel = Path(top).relative_to(folder)
-        for entry in [*files, *(d for d in dirs if (Path(top) / d).is_symlink())]:
-            path = Path(top) / entry
-            found[(rel / entry).as_posix()] = path.is_file() and not path.is_symlink()
-    return found
+class VersionReader(Protocol):
+    """How a backend shows one version to the checks: its objects, listed and hashed."""
+
+    def read(self, relative: str) -> bytes | None:
+        """The whole content of a small file (the manifest), None when it does not exist."""
+
+    def listing(self) -> dict[str, bool]:
+        """Every entry of the version → whether it is a regular file (not a link)."""
+
+    def hash(self, relative: str) -> tuple[int, str]:
+        """``(size, sha256)`` of one file, hashed as it is read."""
 
 
-def read_manifest(folder: Path, name: str, version: int) -> tuple[Manifest | None, list[Problem]]:
+class FolderReader:
+    """A version folder on a POSIX filesystem."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def read(self, relative: str) -> bytes | None:
+        try:
+            return (self.folder / relative).read_bytes()
+        except FileNotFoundError:
+            return None
+
+    def listing(self) -> dict[str, bool]:
+        found: dict[str, bool] = {}
+        for top, dirs, files in os.walk(self.folder):
+            rel = Path(top).relative_to(self.folder)
+            for entry in [*files, *(d for d in dirs if (Path(top) / d).is_symlink())]:
+                path = Path(top) / entry
+                found[(rel / entry).as_posix()] = path.is_file() and not path.is_symlink()
+        return found
+
+    def hash(self, relative: str) -> tuple[int, str]:
+        return hash_file(self.folder / relative)
+
+
+def read_manifest(
+    reader: VersionReader, name: str, version: int
+) -> tuple[Manifest | None, list[Problem]]:
     """Parse ``manifest.json`` and check it against ``manifest.sha256`` and its location."""
     problems: list[Problem] = []
-    try:
-        raw = (folder / MANIFEST).read_bytes()
-    except FileNotFoundError:
+    raw = reader.read(MANIFEST)
+    if raw is None:
         return None, [Problem("missing", MANIFEST, "manifest.json is missing")]
-    try:
-        recorded = read_digest(folder / MANIFEST_DIGEST)
-    except FileNotFoundError:
+    digest = reader.read(MANIFEST_DIGEST)
+    if digest is None:
         problems.append(Problem("missing", MANIFEST_DIGEST, "the manifest's checksum is missing"))
     else:
+        recorded = parse_digest(digest)
         if recorded is None:
             problems.append(Problem("manifest", MANIFEST_DIGEST, "malformed checksum line"))
         else:
-            actual = hash_file(folder / MANIFEST)[1]
+            actual = hashlib.sha256(raw).hexdigest()
             if actual != recorded:
                 problems.append(
                     Problem(
@@ -128,21 +157,23 @@ def read_manifest(folder: Path, name: str, version: int) -> tuple[Manifest | Non
     return manifest, problems
 
 
-def verify_folder(folder: Path, name: str, version: int) -> tuple[VerifyReport, Manifest | None]:
+def verify_version(
+    reader: VersionReader, name: str, version: int
+) -> tuple[VerifyReport, Manifest | None]:
     """Recompute every file's size and sha256; report missing, changed and extra files."""
     report = VerifyReport(name, version)
-    manifest, report.problems = read_manifest(folder, name, version)
-    on_disk = _files_on_disk(folder)
+    manifest, report.problems = read_manifest(reader, name, version)
+    present = reader.listing()
     listed = manifest.files if manifest else {}
     for rel, entry in sorted(listed.items()):
-        regular = on_disk.get(rel)
+        regular = present.get(rel)
         if regular is None:
             report.problems.append(Problem("missing", rel, "listed in the manifest but missing"))
             continue
         if not regular:
             report.problems.append(Problem("unexpected", rel, "not a regular file"))
             continue
-        size, sha256 = hash_file(folder / rel)
+        size, sha256 = reader.hash(rel)
         report.checked += 1
         if size != entry.size:
             report.problems.append(
@@ -153,6 +184,6 @@ def verify_folder(folder: Path, name: str, version: int) -> tuple[VerifyReport, 
                 Problem("checksum", rel, f"sha256 {sha256}, manifest says {entry.sha256}")
             )
     if manifest is not None:
-        for rel in sorted(set(on_disk) - set(listed) - RESERVED_FILES):
+        for rel in sorted(set(present) - set(listed) - RESERVED_FILES):
             report.problems.append(Problem("unexpected", rel, "not listed in the manifest"))
     return report, manifest

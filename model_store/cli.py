@@ -1,10 +1,12 @@
 """``gnet store …``: inspect and manage the model store from the shell.
 
-Every subcommand takes ``--store DIR`` (default ``$GNET_STORE``, else
-``store/``) and ``--json`` (one JSON document on stdout, for scripts). A
-store error prints one line to stderr and exits 1; a malformed argument
-(an invalid name or tag included) is a usage error and exits 2, as argparse
-does. ``verify`` exits 1 when any version has a problem, naming the file.
+Every subcommand takes ``--store DIR|s3://bucket/prefix`` (default
+``$GNET_STORE``, else ``store/``) and ``--json`` (one JSON document on
+stdout, for scripts). A store error prints one line to stderr and exits 1;
+a malformed argument (an invalid name or tag included) is a usage error and
+exits 2, as argparse does, and so is a ``promote`` or ``rollback`` to a
+version that does not verify (nothing is changed). ``verify`` exits 1 when
+any version has a problem, naming the file.
 """
 
 from __future__ import annotations
@@ -14,15 +16,15 @@ import json
 import sys
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
-from pathlib import Path
 from typing import Any
 
 from model_store._exceptions import IntegrityError, StoreError
+from model_store._factory import open_store
 from model_store._names import PRODUCTION, Tag, validate_alias, validate_name, validate_version
-from model_store._store import ModelStore
+from model_store._protocol import Store
 from model_store._verify import Problem, VerifyReport
 
-Action = Callable[[ModelStore, argparse.Namespace], int]
+Action = Callable[[Store, argparse.Namespace], int]
 
 
 def _arg(check: Callable[[str], Any]) -> Callable[[str], Any]:
@@ -60,16 +62,24 @@ def _emit(args: argparse.Namespace, data: Any, lines: list[str]) -> None:
 def _run(action: Action) -> Callable[[argparse.Namespace], int]:
     def handler(args: argparse.Namespace) -> int:
         try:
-            return action(ModelStore(args.store), args)
+            return action(open_store(args.store), args)
+        except IntegrityError as error:
+            if args.store_command not in ("promote", "rollback"):
+                return _fail(args, error, 1)
+            return _fail(args, error, 2, "refused: the target version is corrupt: ")
         except (StoreError, OSError) as error:
-            message = " ".join(str(error).split())  # one line, whatever the error holds
-            print(f"gnet store {args.store_command}: error: {message}", file=sys.stderr)
-            return 1
+            return _fail(args, error, 1)
 
     return handler
 
 
-def _list(store: ModelStore, args: argparse.Namespace) -> int:
+def _fail(args: argparse.Namespace, error: Exception, code: int, why: str = "") -> int:
+    message = " ".join(str(error).split())  # one line, whatever the error holds
+    print(f"gnet store {args.store_command}: error: {why}{message}", file=sys.stderr)
+    return code
+
+
+def _list(store: Store, args: argparse.Namespace) -> int:
     if args.name is None:
         models = []
         for name in store.models():
@@ -78,8 +88,8 @@ def _list(store: ModelStore, args: argparse.Namespace) -> int:
         lines = [
             f"{m['name']}: versions {m['versions'] or 'none'}, aliases {m['aliases'] or 'none'}"
             for m in models
-        ] or [f"no models in {store.root}"]
-        _emit(args, {"store": str(store.root), "models": models}, lines)
+        ] or [f"no models in {store.url}"]
+        _emit(args, {"store": store.url, "models": models}, lines)
         return 0
     aliases = store.aliases(args.name)
     rows: list[dict[str, Any]] = []
@@ -104,14 +114,14 @@ def _list(store: ModelStore, args: argparse.Namespace) -> int:
     return 0
 
 
-def _show(store: ModelStore, args: argparse.Namespace) -> int:
+def _show(store: Store, args: argparse.Namespace) -> int:
     tag: Tag = args.tag
     found = store.resolve(tag.name, tag.version, tag.alias, verify=args.verify)
     aliases = sorted(a for a, v in store.aliases(tag.name).items() if v == found.version)
     manifest = found.manifest.model_dump(mode="json")
-    data = {"path": str(found.path), "aliases": aliases, "verified": args.verify, **manifest}
+    data = {"path": found.location, "aliases": aliases, "verified": args.verify, **manifest}
     lines = [
-        f"{found.name}:{found.version}  ({', '.join(aliases) or 'no alias'})  {found.path}",
+        f"{found.name}:{found.version}  ({', '.join(aliases) or 'no alias'})  {found.location}",
         f"created {manifest['created_at']}, commit {manifest['git_commit']}, "
         f"data {manifest['data_fingerprint']}",
         f"classes: { {head: len(names) for head, names in found.manifest.classes.items()} }",
@@ -122,19 +132,19 @@ def _show(store: ModelStore, args: argparse.Namespace) -> int:
     return 0
 
 
-def _promote(store: ModelStore, args: argparse.Namespace) -> int:
+def _promote(store: Store, args: argparse.Namespace) -> int:
     change = store.set_alias(args.name, args.alias, args.version, who=args.who)
     _emit(args, change.to_dict(), [f"{args.name}: {args.alias} {change.from_} → {change.to}"])
     return 0
 
 
-def _rollback(store: ModelStore, args: argparse.Namespace) -> int:
+def _rollback(store: Store, args: argparse.Namespace) -> int:
     change = store.rollback(args.name, args.alias, who=args.who)
     _emit(args, change.to_dict(), [f"{args.name}: {args.alias} {change.from_} → {change.to}"])
     return 0
 
 
-def _history(store: ModelStore, args: argparse.Namespace) -> int:
+def _history(store: Store, args: argparse.Namespace) -> int:
     entries = store.history(args.name, args.alias)
     if args.at is None:
         lines = [
@@ -150,7 +160,7 @@ def _history(store: ModelStore, args: argparse.Namespace) -> int:
     return 0
 
 
-def _verify(store: ModelStore, args: argparse.Namespace) -> int:
+def _verify(store: Store, args: argparse.Namespace) -> int:
     tag: Tag | None = args.tag
     if tag is None:
         targets = [(name, v) for name in store.models() for v in store.versions(name)]
@@ -175,7 +185,7 @@ def _verify(store: ModelStore, args: argparse.Namespace) -> int:
     return 0
 
 
-def _delete(store: ModelStore, args: argparse.Namespace) -> int:
+def _delete(store: Store, args: argparse.Namespace) -> int:
     changes = store.delete(args.name, args.version, force=args.force, who=args.who)
     removed = [c.alias for c in changes]
     data = {"name": args.name, "version": args.version, "deleted": True, "aliases_removed": removed}
@@ -184,7 +194,7 @@ def _delete(store: ModelStore, args: argparse.Namespace) -> int:
     return 0
 
 
-def _gc(store: ModelStore, args: argparse.Namespace) -> int:
+def _gc(store: Store, args: argparse.Namespace) -> int:
     report = store.gc(timedelta(minutes=args.older_than_minutes))
     data = {"older_than_minutes": args.older_than_minutes, **report.to_dict()}
     lines = [f"removed {name}" for name in report.removed] + [
@@ -199,7 +209,9 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     common.add_argument(
-        "--store", type=Path, default=None, help="store folder (default: $GNET_STORE, else store/)"
+        "--store",
+        default=None,
+        help="store folder or s3://bucket/prefix (default: $GNET_STORE, else store/)",
     )
     store = commands.add_parser("store", help="the versioned model store: list, promote, verify …")
     sub = store.add_subparsers(dest="store_command", required=True, metavar="SUBCOMMAND")

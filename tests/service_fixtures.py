@@ -88,7 +88,7 @@ def republish(store: ModelStore, name: str, version: int) -> int:
     """Publish the files of an existing version again, as the next version."""
     found = store.load(name, version=version)
     m = found.manifest
-    files = {path: found.path / path for path in m.files}
+    files = {path: found.file(path) for path in m.files}
     new = store.publish(
         name,
         files,
@@ -218,6 +218,7 @@ def evaluate_offline(store: Path, data_root: Path, name: str = "maniac") -> dict
     from training.evaluate import predict
 
     found = ModelStore(store).load(name)
+    assert found.path is not None  # a folder store
     model, spec, _ = load_checkpoint(found.path)
     assert spec == InputSpec(**found.manifest.input_spec)
     sequences = load_maniac(data_root)["test"]

@@ -1,6 +1,11 @@
 """The model store in one process: publish/resolve, integrity, aliases, names, delete, gc.
 
-The multi-process guarantees (concurrent publishers, SIGKILL at random
+Every test that is about the store's guarantees runs on both backends (the
+``backend`` fixture: a folder, and a bucket of a real SeaweedFS server);
+damage is done through the backend's raw object access, never by editing a
+folder behind the test's back. Tests of one backend's own layout (the
+folder's history file, staging folders; S3's alias object) say so. The
+multi-process guarantees (concurrent publishers, SIGKILL at random
 points) are in ``test_model_store_processes.py``, the CLI in
 ``test_model_store_cli.py``; both reuse the helpers defined here.
 """
@@ -36,14 +41,17 @@ from model_store import (
     ModelStore,
     NotFoundError,
     PublishError,
+    Store,
     StoreError,
     Tag,
     UnexpectedFileError,
     VersionInUseError,
     VersionNotFoundError,
     default_store_root,
+    open_store,
 )
 from model_store._staging import STAGING, host_tag, process_start
+from tests.store_backends import Backend, FolderBackend, S3Backend, flipped, version_key
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -80,7 +88,7 @@ def make_payload(folder: Path, seed: int = 0, sizes: dict[str, int] | None = Non
     return folder
 
 
-def publish(store: ModelStore, source: Path, name: str = "maniac", **overrides: Any) -> Manifest:
+def publish(store: Store, source: Path, name: str = "maniac", **overrides: Any) -> Manifest:
     return store.publish(name, source, **{**FIELDS, **overrides})
 
 
@@ -88,8 +96,23 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@pytest.fixture(params=["folder", "s3"])
+def backend(request: pytest.FixtureRequest, tmp_path: Path) -> Backend:
+    """The folder store, and the S3 store on the session's SeaweedFS server."""
+    if request.param == "folder":
+        return FolderBackend(tmp_path)
+    request.getfixturevalue("seaweedfs")
+    return S3Backend()
+
+
 @pytest.fixture
-def store(tmp_path: Path) -> ModelStore:
+def store(backend: Backend) -> Store:
+    return backend.new()
+
+
+@pytest.fixture
+def folder_store(tmp_path: Path) -> ModelStore:
+    """The folder store alone, for tests of its own on-disk layout."""
     return ModelStore(tmp_path / "store")
 
 
@@ -98,19 +121,17 @@ def source(tmp_path: Path) -> Path:
     return make_payload(tmp_path / "run")
 
 
-def flip_byte(path: Path) -> None:
-    data = bytearray(path.read_bytes())
-    if not data:
-        data.extend(b"x")  # an empty file "flipped" gains a byte
-    else:
-        data[len(data) // 2] ^= 0xFF
-    path.write_bytes(bytes(data))
+def flip(backend: Backend, store: Store, key: str) -> None:
+    """Change one byte of one stored object, through the backend."""
+    data = backend.get(store, key)
+    assert data is not None, key
+    backend.put(store, key, flipped(data))
 
 
 # -- publish and resolve -----------------------------------------------------------------
 
 
-def test_publish_and_resolve_round_trip(store: ModelStore, source: Path) -> None:
+def test_publish_and_resolve_round_trip(backend: Backend, store: Store, source: Path) -> None:
     before = datetime.now(UTC)
     manifest = publish(store, source)
     assert (manifest.name, manifest.version) == ("maniac", 1)
@@ -125,21 +146,24 @@ def test_publish_and_resolve_round_trip(store: ModelStore, source: Path) -> None
 
     found = store.resolve("maniac")
     assert found.manifest == manifest
-    assert found.path == store.root / "maniac" / "versions" / "1"
+    assert found.location == f"{store.url}/maniac/versions/1"
     assert found.alias == LATEST
     for rel in FILES:
-        assert found.file(rel).read_bytes() == (source / rel).read_bytes()
-    on_disk = json.loads((found.path / MANIFEST).read_text())
+        assert store.read_bytes(found, rel) == (source / rel).read_bytes()
+    raw = backend.get(store, version_key("maniac", 1, MANIFEST))
+    assert raw is not None
+    on_disk = json.loads(raw)
     assert Manifest.model_validate(on_disk) == manifest
     assert on_disk["created_at"].endswith("Z")
-    assert (found.path / MANIFEST_DIGEST).read_text().split()[0] == sha256(found.path / MANIFEST)
+    digest = backend.get(store, version_key("maniac", 1, MANIFEST_DIGEST))
+    assert digest is not None and digest.split()[0].decode() == hashlib.sha256(raw).hexdigest()
     assert store.verify("maniac", 1).ok
     assert store.models() == ["maniac"]
     assert store.versions("maniac") == [1]
-    assert not list((store.root / STAGING).iterdir())
+    assert backend.leftovers(store) == []
 
 
-def test_publish_from_a_mapping(store: ModelStore, source: Path) -> None:
+def test_publish_from_a_mapping(store: Store, source: Path) -> None:
     manifest = store.publish(
         "maniac",
         {
@@ -150,27 +174,54 @@ def test_publish_from_a_mapping(store: ModelStore, source: Path) -> None:
     )
     assert sorted(manifest.files) == ["m.onnx", "weights/model.safetensors"]
     found = store.load("maniac", 1)
-    assert found.file("m.onnx").read_bytes() == (source / "model.onnx").read_bytes()
+    assert store.read_bytes(found, "m.onnx") == (source / "model.onnx").read_bytes()
 
 
-def test_resolved_file_refuses_unlisted_paths(store: ModelStore, source: Path) -> None:
+def test_resolved_file_refuses_unlisted_paths(store: Store, source: Path) -> None:
     found = store.resolve(publish(store, source).name, 1)
     with pytest.raises(FileNotListedError, match=re.escape("nope.onnx")):
-        found.file("nope.onnx")
-    for bad in ("../aliases.json", "/etc/passwd", "report/../model.onnx"):
+        store.read_bytes(found, "nope.onnx")
+    for bad in ("../aliases.json", "/etc/passwd", "report/../model.onnx", "../../x/claims/1"):
         with pytest.raises(InvalidNameError):
-            found.file(bad)
+            store.read_bytes(found, bad)
     with pytest.raises(FileNotListedError):
-        found.file(MANIFEST)
+        store.read_bytes(found, MANIFEST)
 
 
-def test_versions_increase_and_resolve_by_number(store: ModelStore, tmp_path: Path) -> None:
+def test_read_bytes_hashes_as_it_reads(backend: Backend, store: Store, source: Path) -> None:
+    found = store.load(publish(store, source).name, 1)  # verified ...
+    flip(backend, store, version_key("maniac", 1, "model.onnx"))  # ... then changed
+    with pytest.raises(ChecksumMismatchError, match=r"model\.onnx.*as read"):
+        store.read_bytes(found, "model.onnx")
+    assert store.read_bytes(found, "encoder.onnx") == (source / "encoder.onnx").read_bytes()
+
+
+def test_versions_increase_and_resolve_by_number(store: Store, tmp_path: Path) -> None:
     for seed in range(3):
         publish(store, make_payload(tmp_path / f"run{seed}", seed))
     assert store.versions("maniac") == [1, 2, 3]
     assert store.resolve("maniac").version == 3
     second = store.resolve("maniac", 2)
-    assert second.file("model.onnx").read_bytes() == (tmp_path / "run1/model.onnx").read_bytes()
+    assert store.read_bytes(second, "model.onnx") == (tmp_path / "run1/model.onnx").read_bytes()
+
+
+def test_exact_keys_model_1_is_not_model_10(store: Store, tmp_path: Path) -> None:
+    """kserve#3776: a prefix match on ``model-1`` also finds ``model-10``. Not here."""
+    publish(store, make_payload(tmp_path / "a", 1), name="model-10")
+    assert store.models() == ["model-10"]
+    with pytest.raises(ModelNotFoundError, match="model-1'"):
+        store.versions("model-1")
+    publish(store, make_payload(tmp_path / "b", 2), name="model-1")
+    assert store.models() == ["model-1", "model-10"]
+    assert store.load("model-1").manifest.name == "model-1"
+    for seed in range(9):  # versions 2 .. 10 of model-1
+        publish(store, make_payload(tmp_path / f"c{seed}", seed, {"m.onnx": 10}), name="model-1")
+    assert store.versions("model-1") == list(range(1, 11))
+    store.delete("model-1", 1)
+    assert store.versions("model-1") == list(range(2, 11))
+    with pytest.raises(VersionNotFoundError):
+        store.resolve("model-1", 1)
+    assert store.resolve("model-1", 10).version == 10
 
 
 @pytest.mark.parametrize(
@@ -189,22 +240,23 @@ def test_versions_increase_and_resolve_by_number(store: ModelStore, tmp_path: Pa
     ],
 )
 def test_publish_refuses_bad_files_before_writing(
-    store: ModelStore, source: Path, files: dict[str, str], error: type, message: str
+    backend: Backend, store: Store, source: Path, files: dict[str, str], error: type, message: str
 ) -> None:
     with pytest.raises(error, match=message):
         store.publish("maniac", {k: source / v for k, v in files.items()}, **FIELDS)
-    assert not store.root.exists()
+    assert backend.keys(store) == []
 
 
-def test_publish_refuses_bad_manifest_fields(store: ModelStore, source: Path) -> None:
+def test_publish_refuses_bad_manifest_fields(backend: Backend, store: Store, source: Path) -> None:
     with pytest.raises(PublishError, match="classes"):
         publish(store, source, classes={"recognition": "not a list"})
     with pytest.raises(PublishError, match="data_fingerprint"):
         publish(store, source, data_fingerprint=None)
-    assert not store.root.exists()
+    assert backend.keys(store) == []
 
 
-def test_manifest_forbids_unknown_fields(store: ModelStore, source: Path) -> None:
+def test_manifest_forbids_unknown_fields(folder_store: ModelStore, source: Path) -> None:
+    store = folder_store
     body = publish(store, source).model_dump(mode="json")
     with pytest.raises(ValueError, match="surprise"):
         Manifest.model_validate({**body, "surprise": 1})
@@ -229,6 +281,12 @@ def test_store_imports_no_heavy_stack() -> None:
 
 
 def test_default_store_root(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    assert isinstance(open_store(tmp_path / "x"), ModelStore)
+    with pytest.raises(InvalidNameError, match="unsupported store URL"):
+        open_store("gs://bucket/x")
+    for bad in ("s3://", "s3://A_B/x", "s3://bucket/../x", "s3://bucket/a//b"):
+        with pytest.raises(InvalidNameError, match="store URL"):
+            open_store(bad)
     monkeypatch.delenv("GNET_STORE", raising=False)
     assert default_store_root() == Path("store")
     monkeypatch.setenv("GNET_STORE", str(tmp_path / "elsewhere"))
@@ -240,9 +298,9 @@ def test_default_store_root(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> 
 
 
 @pytest.mark.parametrize("rel", FILES)
-def test_flipped_byte_is_caught(store: ModelStore, source: Path, rel: str) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    flip_byte(folder / rel)
+def test_flipped_byte_is_caught(backend: Backend, store: Store, source: Path, rel: str) -> None:
+    publish(store, source)
+    flip(backend, store, version_key("maniac", 1, rel))
     report = store.verify("maniac", 1)
     assert not report.ok
     assert [(p.kind in ("checksum", "size"), p.file) for p in report.problems] == [(True, rel)]
@@ -253,9 +311,23 @@ def test_flipped_byte_is_caught(store: ModelStore, source: Path, rel: str) -> No
         store.load("maniac")
 
 
-def test_missing_file_is_caught(store: ModelStore, source: Path) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    (folder / "report/plots/confusion.png").unlink()
+def test_flipped_manifest_byte_is_caught(backend: Backend, store: Store, source: Path) -> None:
+    publish(store, source)
+    for own in (MANIFEST, MANIFEST_DIGEST):
+        key = version_key("maniac", 1, own)
+        original = backend.get(store, key)
+        assert original is not None
+        flip(backend, store, key)
+        assert not store.verify("maniac", 1).ok
+        with pytest.raises(IntegrityError):
+            store.load("maniac", 1)
+        backend.put(store, key, original)
+    assert store.verify("maniac", 1).ok
+
+
+def test_missing_file_is_caught(backend: Backend, store: Store, source: Path) -> None:
+    publish(store, source)
+    backend.delete(store, version_key("maniac", 1, "report/plots/confusion.png"))
     report = store.verify("maniac", 1)
     assert [(p.kind, p.file) for p in report.problems] == [
         ("missing", "report/plots/confusion.png")
@@ -265,30 +337,31 @@ def test_missing_file_is_caught(store: ModelStore, source: Path) -> None:
 
 
 @pytest.mark.parametrize("extra", ["extra.bin", "report/plots/extra.png", "new/folder/x"])
-def test_extra_file_is_caught(store: ModelStore, source: Path, extra: str) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    (folder / extra).parent.mkdir(parents=True, exist_ok=True)
-    (folder / extra).write_bytes(b"smuggled")
+def test_extra_file_is_caught(backend: Backend, store: Store, source: Path, extra: str) -> None:
+    publish(store, source)
+    backend.put(store, version_key("maniac", 1, extra), b"smuggled")
     report = store.verify("maniac", 1)
     assert [(p.kind, p.file) for p in report.problems] == [("unexpected", extra)]
     with pytest.raises(UnexpectedFileError, match=re.escape(extra)):
         store.load("maniac", 1)
 
 
-def test_symlinked_file_is_caught(store: ModelStore, source: Path) -> None:
+def test_symlinked_file_is_caught(folder_store: ModelStore, source: Path) -> None:
+    store = folder_store
     folder = store.resolve(publish(store, source).name).path
+    assert folder is not None
     (folder / "model.onnx").unlink()
     (folder / "model.onnx").symlink_to(source / "model.onnx")  # same bytes, not immutable
     with pytest.raises(UnexpectedFileError, match=r"model\.onnx.*not a regular file"):
         store.load("maniac", 1)
 
 
-def test_tampered_manifest_is_caught(store: ModelStore, source: Path) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    path = folder / MANIFEST
-    body = json.loads(path.read_text())
+def test_tampered_manifest_is_caught(backend: Backend, store: Store, source: Path) -> None:
+    publish(store, source)
+    key = version_key("maniac", 1, MANIFEST)
+    body = json.loads(backend.get(store, key) or b"")
     body["metrics"]["test"]["recognition"]["accuracy"] = 0.99
-    path.write_text(json.dumps(body, indent=2) + "\n")
+    backend.put(store, key, (json.dumps(body, indent=2) + "\n").encode())
     report = store.verify("maniac", 1)
     assert [(p.kind, p.file) for p in report.problems] == [("checksum", MANIFEST)]
     # even a look without re-hashing the files refuses a manifest that was edited
@@ -296,19 +369,28 @@ def test_tampered_manifest_is_caught(store: ModelStore, source: Path) -> None:
         store.resolve("maniac", 1, verify=False)
 
 
-def rewrite_manifest(folder: Path, body: dict[str, Any] | str) -> None:
+def read_manifest_body(backend: Backend, store: Store) -> dict[str, Any]:
+    raw = backend.get(store, version_key("maniac", 1, MANIFEST))
+    assert raw is not None
+    body: dict[str, Any] = json.loads(raw)
+    return body
+
+
+def rewrite_manifest(backend: Backend, store: Store, body: dict[str, Any] | str) -> None:
     """Replace manifest.json *and* its digest: a consistent edit only the content check sees."""
     text = body if isinstance(body, str) else json.dumps(body)
-    (folder / MANIFEST).write_text(text)
+    backend.put(store, version_key("maniac", 1, MANIFEST), text.encode())
     digest = hashlib.sha256(text.encode()).hexdigest()
-    (folder / MANIFEST_DIGEST).write_text(f"{digest}  {MANIFEST}\n")
+    backend.put(
+        store, version_key("maniac", 1, MANIFEST_DIGEST), f"{digest}  {MANIFEST}\n".encode()
+    )
 
 
-def test_manifest_that_drops_a_file_is_caught(store: ModelStore, source: Path) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    body = json.loads((folder / MANIFEST).read_text())
+def test_manifest_that_drops_a_file_is_caught(backend: Backend, store: Store, source: Path) -> None:
+    publish(store, source)
+    body = read_manifest_body(backend, store)
     del body["files"]["encoder.onnx"]
-    rewrite_manifest(folder, body)
+    rewrite_manifest(backend, store, body)
     with pytest.raises(UnexpectedFileError, match=re.escape("encoder.onnx")):
         store.load("maniac", 1)
 
@@ -322,18 +404,18 @@ def test_manifest_that_drops_a_file_is_caught(store: ModelStore, source: Path) -
     ],
 )
 def test_corrupt_manifest_is_caught(
-    store: ModelStore, source: Path, edit: Any, message: str
+    backend: Backend, store: Store, source: Path, edit: Any, message: str
 ) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    rewrite_manifest(folder, edit(json.loads((folder / MANIFEST).read_text())))
+    publish(store, source)
+    rewrite_manifest(backend, store, edit(read_manifest_body(backend, store)))
     assert any(p.file == MANIFEST for p in store.verify("maniac", 1).problems)
     with pytest.raises(CorruptManifestError, match=message):
         store.resolve("maniac", 1, verify=False)
 
 
-def test_missing_manifest_digest_is_caught(store: ModelStore, source: Path) -> None:
-    folder = store.resolve(publish(store, source).name).path
-    (folder / MANIFEST_DIGEST).unlink()
+def test_missing_manifest_digest_is_caught(backend: Backend, store: Store, source: Path) -> None:
+    publish(store, source)
+    backend.delete(store, version_key("maniac", 1, MANIFEST_DIGEST))
     with pytest.raises(MissingFileError, match=MANIFEST_DIGEST):
         store.load("maniac", 1)
 
@@ -342,14 +424,14 @@ def test_missing_manifest_digest_is_caught(store: ModelStore, source: Path) -> N
 
 
 @pytest.fixture
-def three(store: ModelStore, tmp_path: Path) -> ModelStore:
+def three(store: Store, tmp_path: Path) -> Store:
     """A store holding maniac versions 1, 2, 3."""
     for seed in range(3):
         publish(store, make_payload(tmp_path / f"run{seed}", seed, {"model.onnx": 100}))
     return store
 
 
-def test_alias_history_and_point_in_time(three: ModelStore) -> None:
+def test_alias_history_and_point_in_time(three: Store) -> None:
     t0 = datetime.now(UTC)
     first = three.promote("maniac", 1, who="alice@ci")
     t1 = datetime.now(UTC)
@@ -370,8 +452,7 @@ def test_alias_history_and_point_in_time(three: ModelStore) -> None:
     with pytest.raises(ValueError, match="naive"):
         three.alias_at("maniac", "production", datetime.now())
 
-    lines = (three.root / "maniac" / "history.jsonl").read_text().splitlines()
-    rows = [json.loads(line) for line in lines]
+    rows = [e.to_dict() for e in three.history("maniac")]
     assert [list(row) for row in rows] == [["time", "alias", "from", "to", "who"]] * 4
     assert [(r["alias"], r["from"], r["to"]) for r in rows] == [
         ("production", None, 1),
@@ -380,18 +461,18 @@ def test_alias_history_and_point_in_time(three: ModelStore) -> None:
         ("production", 2, 3),
     ]
     assert rows[1]["who"] == "bob@laptop"
-    assert "@" in rows[3]["who"]
+    assert "@" in str(rows[3]["who"])
     assert [e.to for e in three.history("maniac", "production")] == [1, 2, 3]
 
 
-def test_setting_the_same_version_is_not_logged(three: ModelStore) -> None:
+def test_setting_the_same_version_is_not_logged(three: Store) -> None:
     three.promote("maniac", 2)
     again = three.promote("maniac", 2)
     assert (again.from_, again.to) == (2, 2)
     assert len(three.history("maniac")) == 1
 
 
-def test_rollback(three: ModelStore) -> None:
+def test_rollback(three: Store) -> None:
     three.promote("maniac", 1)
     three.promote("maniac", 3)
     back = three.rollback("maniac", "production", who="oncall")
@@ -402,7 +483,7 @@ def test_rollback(three: ModelStore) -> None:
     assert three.aliases("maniac") == {"production": 3}
 
 
-def test_rollback_refusals(three: ModelStore) -> None:
+def test_rollback_refusals(three: Store) -> None:
     with pytest.raises(AliasNotFoundError, match="production"):
         three.rollback("maniac")
     three.promote("maniac", 2)
@@ -411,7 +492,7 @@ def test_rollback_refusals(three: ModelStore) -> None:
     assert three.aliases("maniac") == {"production": 2}
 
 
-def test_rollback_after_removal_restores_it(three: ModelStore) -> None:
+def test_rollback_after_removal_restores_it(three: Store) -> None:
     three.promote("maniac", 2)
     three.remove_alias("maniac", "production")
     assert three.aliases("maniac") == {}
@@ -419,7 +500,7 @@ def test_rollback_after_removal_restores_it(three: ModelStore) -> None:
     assert three.aliases("maniac") == {"production": 2}
 
 
-def test_latest_and_default_resolution(three: ModelStore) -> None:
+def test_latest_and_default_resolution(three: Store) -> None:
     assert three.resolve("maniac").version == 3  # no production: latest
     assert three.resolve("maniac", alias=LATEST).version == 3
     three.promote("maniac", 1)
@@ -436,7 +517,21 @@ def test_latest_and_default_resolution(three: ModelStore) -> None:
         three.resolve("maniac", 1, "production")
 
 
-def test_alias_to_missing_version_is_refused(three: ModelStore) -> None:
+def test_alias_to_corrupt_version_is_refused(backend: Backend, three: Store) -> None:
+    """The folder-store defect: promote and rollback verify their target first."""
+    three.promote("maniac", 1)
+    three.promote("maniac", 2)
+    flip(backend, three, version_key("maniac", 3, "model.onnx"))
+    with pytest.raises(ChecksumMismatchError, match=r"maniac:3: model\.onnx"):
+        three.promote("maniac", 3)
+    flip(backend, three, version_key("maniac", 1, "model.onnx"))
+    with pytest.raises(ChecksumMismatchError, match=r"maniac:1: model\.onnx"):
+        three.rollback("maniac")
+    assert three.aliases("maniac") == {"production": 2}
+    assert [e.to for e in three.history("maniac")] == [1, 2]
+
+
+def test_alias_to_missing_version_is_refused(backend: Backend, three: Store) -> None:
     with pytest.raises(VersionNotFoundError) as caught:
         three.promote("maniac", 7)
     assert str(caught.value) == "model maniac has no version 7; versions: [1, 2, 3]"
@@ -444,10 +539,13 @@ def test_alias_to_missing_version_is_refused(three: ModelStore) -> None:
     assert three.history("maniac") == []
     with pytest.raises(ModelNotFoundError, match="bert"):
         three.promote("bert", 1)
-    assert not (three.root / "bert").exists()
+    assert not [k for k in backend.keys(three) if k.startswith("bert")]
 
 
-def test_torn_history_line_is_ignored_then_repaired(three: ModelStore) -> None:
+def test_torn_history_line_is_ignored_then_repaired(folder_store: ModelStore, source: Path) -> None:
+    three = folder_store
+    publish(three, source)
+    publish(three, source)
     three.promote("maniac", 1)
     history = three.root / "maniac" / "history.jsonl"
     with open(history, "ab") as out:
@@ -458,7 +556,9 @@ def test_torn_history_line_is_ignored_then_repaired(three: ModelStore) -> None:
     assert history.read_text().count("\n") == 2
 
 
-def test_corrupt_history_line_is_an_error(three: ModelStore) -> None:
+def test_corrupt_history_line_is_an_error(folder_store: ModelStore, source: Path) -> None:
+    three = folder_store
+    publish(three, source)
     three.promote("maniac", 1)
     history = three.root / "maniac" / "history.jsonl"
     history.write_text("garbage\n" + history.read_text())
@@ -466,7 +566,10 @@ def test_corrupt_history_line_is_an_error(three: ModelStore) -> None:
         three.history("maniac")
 
 
-def test_aliases_json_is_healed_from_the_history(three: ModelStore) -> None:
+def test_aliases_json_is_healed_from_the_history(folder_store: ModelStore, tmp_path: Path) -> None:
+    three = folder_store
+    for seed in range(3):
+        publish(three, make_payload(tmp_path / f"run{seed}", seed, {"model.onnx": 100}))
     three.promote("maniac", 1)
     # a crash after the history append but before aliases.json was rewritten
     entry = {"time": "2099-01-01T00:00:00Z", "alias": "production", "from": 1, "to": 2}
@@ -501,7 +604,7 @@ BAD_NAMES = [
 
 @pytest.mark.parametrize("bad", BAD_NAMES)
 def test_invalid_model_names_are_refused_before_touching_disk(
-    store: ModelStore, source: Path, bad: str
+    backend: Backend, store: Store, source: Path, bad: str
 ) -> None:
     calls = [
         lambda: store.publish(bad, source, **FIELDS),
@@ -521,12 +624,12 @@ def test_invalid_model_names_are_refused_before_touching_disk(
     for call in calls:
         with pytest.raises(InvalidNameError, match="invalid"):
             call()
-    assert not store.root.exists()
+    assert backend.keys(store) == []
 
 
 @pytest.mark.parametrize("bad", [*BAD_NAMES, "3", "007"])
-def test_invalid_aliases_are_refused(three: ModelStore, bad: str) -> None:
-    before = sorted(p.relative_to(three.root) for p in three.root.rglob("*"))
+def test_invalid_aliases_are_refused(backend: Backend, three: Store, bad: str) -> None:
+    before = backend.keys(three)
     for call in [
         lambda: three.set_alias("maniac", bad, 1),
         lambda: three.rollback("maniac", bad),
@@ -535,18 +638,18 @@ def test_invalid_aliases_are_refused(three: ModelStore, bad: str) -> None:
     ]:
         with pytest.raises(InvalidNameError):
             call()
-    assert sorted(p.relative_to(three.root) for p in three.root.rglob("*")) == before
+    assert backend.keys(three) == before
 
 
 @pytest.mark.parametrize("bad", [0, -1, True, 1.5, "2"])
-def test_invalid_versions_are_refused(three: ModelStore, bad: Any) -> None:
+def test_invalid_versions_are_refused(three: Store, bad: Any) -> None:
     with pytest.raises(InvalidNameError, match="positive integer"):
         three.resolve("maniac", bad)
     with pytest.raises(InvalidNameError, match="positive integer"):
         three.promote("maniac", bad)
 
 
-def test_longest_name_is_accepted(store: ModelStore, source: Path) -> None:
+def test_longest_name_is_accepted(store: Store, source: Path) -> None:
     name = "m." + "a" * 126
     assert publish(store, source, name=name).name == name
     assert store.models() == [name]
@@ -587,7 +690,7 @@ def test_errors_form_one_hierarchy() -> None:
 # -- delete -------------------------------------------------------------------------------
 
 
-def test_delete_refuses_an_aliased_version(three: ModelStore) -> None:
+def test_delete_refuses_an_aliased_version(backend: Backend, three: Store) -> None:
     three.promote("maniac", 2)
     three.set_alias("maniac", "staging", 2)
     with pytest.raises(VersionInUseError, match=r"maniac:2.*production, staging"):
@@ -603,10 +706,11 @@ def test_delete_refuses_an_aliased_version(three: ModelStore) -> None:
     assert three.resolve("maniac").version == 3
     with pytest.raises(VersionNotFoundError, match=r"versions: \[1, 3\]"):
         three.resolve("maniac", 2)
-    assert not list((three.root / STAGING).iterdir())
+    assert backend.leftovers(three) == []
+    assert not [k for k in backend.keys(three) if k.startswith("maniac/versions/2/")]
 
 
-def test_version_numbers_are_not_reused(three: ModelStore, source: Path) -> None:
+def test_version_numbers_are_not_reused(three: Store, source: Path) -> None:
     three.delete("maniac", 3)
     assert publish(three, source).version == 4
     for version in (1, 2, 4):
@@ -619,7 +723,12 @@ def test_version_numbers_are_not_reused(three: ModelStore, source: Path) -> None
         three.delete("maniac", 4)
 
 
-def test_version_counter_survives_a_lost_counter_file(three: ModelStore, source: Path) -> None:
+def test_version_counter_survives_a_lost_counter_file(
+    folder_store: ModelStore, source: Path
+) -> None:
+    three = folder_store
+    for _ in range(3):
+        publish(three, source)
     (three.root / "maniac" / "last_version").unlink()
     assert publish(three, source).version == 4  # falls back on the versions present
 
@@ -627,7 +736,8 @@ def test_version_counter_survives_a_lost_counter_file(three: ModelStore, source:
 # -- gc -----------------------------------------------------------------------------------
 
 
-def test_gc_spares_live_and_recent_folders(store: ModelStore, source: Path) -> None:
+def test_gc_spares_live_and_recent_folders(folder_store: ModelStore, source: Path) -> None:
+    store = folder_store
     publish(store, source)
     staging = store.root / STAGING
     me = os.getpid()

@@ -10,32 +10,37 @@ from typing import Any
 import pytest
 
 from gnet_cli import main
-from model_store import ModelStore
+from model_store import ModelStore, Store, open_store
 from model_store._staging import STAGING
-from tests.test_model_store import flip_byte, make_payload, publish
+from tests.store_backends import Backend, version_key
+from tests.test_model_store import backend, flip, make_payload, publish
+
+__all__ = ["backend"]  # the fixture, parametrized over the folder and S3 backends
 
 
 @pytest.fixture
-def root(tmp_path: Path) -> Path:
-    store = ModelStore(tmp_path / "store")
+def root(backend: Backend, tmp_path: Path) -> Store:
+    store = backend.new()
     for seed in range(3):
         publish(store, make_payload(tmp_path / f"run{seed}", seed, {"m.onnx": 1000, "r/x.json": 0}))
-    return store.root
+    return store
 
 
 class Cli:
-    def __init__(self, capsys: pytest.CaptureFixture[str], root: Path) -> None:
-        self.capsys, self.root = capsys, root
+    def __init__(self, capsys: pytest.CaptureFixture[str], store: Store | str) -> None:
+        self.capsys = capsys
+        self.url = store if isinstance(store, str) else store.url
+        self.store = open_store(self.url)
 
     def __call__(self, *args: str, as_json: bool = True) -> tuple[int, Any, str]:
-        argv = ["store", *args, "--store", str(self.root), *(["--json"] if as_json else [])]
+        argv = ["store", *args, "--store", self.url, *(["--json"] if as_json else [])]
         code = main(argv)
         out, err = self.capsys.readouterr()
         return code, (json.loads(out) if as_json and out else out), err
 
 
 @pytest.fixture
-def cli(capsys: pytest.CaptureFixture[str], root: Path) -> Cli:
+def cli(capsys: pytest.CaptureFixture[str], root: Store) -> Cli:
     return Cli(capsys, root)
 
 
@@ -43,7 +48,7 @@ def test_list(cli: Cli) -> None:
     code, out, err = cli("list")
     assert (code, err) == (0, "")
     assert out == {
-        "store": str(cli.root),
+        "store": cli.url,
         "models": [{"name": "maniac", "versions": [1, 2, 3], "aliases": {}}],
     }
     cli("promote", "maniac", "2")
@@ -54,7 +59,7 @@ def test_list(cli: Cli) -> None:
         (2, ["production"]),
         (3, []),
     ]
-    store = ModelStore(cli.root)
+    store = cli.store
     for row in out["versions"]:
         manifest = store.manifest("maniac", row["version"])
         assert row["size"] == manifest.total_size > 1000
@@ -66,7 +71,7 @@ def test_list(cli: Cli) -> None:
 def test_list_of_a_missing_store_creates_nothing(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    code, out, _ = Cli(capsys, tmp_path / "nowhere")("list")
+    code, out, _ = Cli(capsys, str(tmp_path / "nowhere"))("list")
     assert (code, out["models"]) == (0, [])
     assert not (tmp_path / "nowhere").exists()
 
@@ -75,7 +80,7 @@ def test_show(cli: Cli) -> None:
     code, out, _ = cli("show", "maniac:2")
     assert code == 0
     assert (out["name"], out["version"], out["aliases"]) == ("maniac", 2, [])
-    assert out["path"] == str(cli.root / "maniac" / "versions" / "2")
+    assert out["path"] == f"{cli.url}/maniac/versions/2"
     assert sorted(out["files"]) == ["m.onnx", "r/x.json"]
     assert out["classes"]["recognition"] == ["chopping", "cutting"]
     assert cli("show", "maniac")[1]["version"] == 3  # latest
@@ -99,7 +104,21 @@ def test_promote_and_rollback(cli: Cli) -> None:
     cli("promote", "maniac", "3")
     code, out, _ = cli("rollback", "maniac", "--alias", "production")
     assert (code, out["from"], out["to"]) == (0, 3, 1)
-    assert ModelStore(cli.root).aliases("maniac") == {"production": 1}
+    assert cli.store.aliases("maniac") == {"production": 1}
+
+
+def test_promote_and_rollback_refuse_a_corrupt_version(backend: Backend, cli: Cli) -> None:
+    """The defect: promote moved production to a corrupt version with exit 0."""
+    cli("promote", "maniac", "1")
+    flip(backend, cli.store, version_key("maniac", 2, "m.onnx"))
+    code, out, err = cli("promote", "maniac", "2")
+    assert (code, out) == (2, "")
+    assert err.count("\n") == 1 and "corrupt" in err and "maniac:2: m.onnx" in err
+    cli("promote", "maniac", "3")
+    flip(backend, cli.store, version_key("maniac", 1, "r/x.json"))
+    code, _, err = cli("rollback", "maniac")
+    assert code == 2 and "maniac:1: r/x.json" in err
+    assert cli.store.aliases("maniac") == {"production": 3}
 
 
 @pytest.mark.parametrize(
@@ -135,13 +154,13 @@ def test_errors_are_one_line_and_exit_1(cli: Cli, args: list[str], message: str)
         ["frobnicate"],
     ],
 )
-def test_usage_errors_exit_2(cli: Cli, args: list[str]) -> None:
-    before = sorted(cli.root.rglob("*"))
+def test_usage_errors_exit_2(backend: Backend, cli: Cli, args: list[str]) -> None:
+    before = backend.keys(cli.store)
     with pytest.raises(SystemExit) as caught:
         cli(*args)
     assert caught.value.code == 2
     assert "error" in cli.capsys.readouterr().err
-    assert sorted(cli.root.rglob("*")) == before
+    assert backend.keys(cli.store) == before
 
 
 def test_history(cli: Cli) -> None:
@@ -171,13 +190,13 @@ def test_history(cli: Cli) -> None:
     assert cli("history", "maniac", "--at", naive)[1]["aliases"] == {"production": 2, "staging": 3}
 
 
-def test_verify(cli: Cli) -> None:
+def test_verify(backend: Backend, cli: Cli) -> None:
     code, out, err = cli("verify")
     assert (code, out["ok"], err) == (0, True, "")
     assert [(r["name"], r["version"], r["checked"]) for r in out["reports"]] == [
         ("maniac", v, 2) for v in (1, 2, 3)
     ]
-    flip_byte(cli.root / "maniac" / "versions" / "2" / "r" / "x.json")
+    flip(backend, cli.store, version_key("maniac", 2, "r/x.json"))
     code, out, err = cli("verify", "maniac")
     assert (code, out["ok"]) == (1, False)
     assert [r["ok"] for r in out["reports"]] == [True, False, True]
@@ -210,8 +229,11 @@ def test_delete(cli: Cli) -> None:
     assert [r["version"] for r in cli("list", "maniac")[1]["versions"]] == [1]
 
 
-def test_gc(cli: Cli) -> None:
-    dead = cli.root / STAGING / "publish.otherhost.12345.1.abc"
+def test_gc(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    store = ModelStore(tmp_path / "store")
+    publish(store, make_payload(tmp_path / "run", 0, {"m.onnx": 10}))
+    cli = Cli(capsys, store)
+    dead = store.root / STAGING / "publish.otherhost.12345.1.abc"
     dead.mkdir(parents=True)
     (dead / "model.onnx").write_bytes(b"partial")
     code, out, _ = cli("gc")
@@ -222,8 +244,8 @@ def test_gc(cli: Cli) -> None:
 
 
 def test_store_defaults_to_gnet_store(
-    root: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    root: Store, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv("GNET_STORE", str(root))
+    monkeypatch.setenv("GNET_STORE", root.url)
     assert main(["store", "list", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["models"][0]["versions"] == [1, 2, 3]

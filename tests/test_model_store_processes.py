@@ -1,9 +1,11 @@
 """The store across processes: concurrent publishers, SIGKILL mid-publish, gc of the dead.
 
-Each publisher is a separate ``python -c`` process that reports every publish
-phase on stdout (through ``publish(on_phase=…)``) and can be told to hold at
-a phase until released or killed, so tests can line processes up at the lock
-or kill them at a chosen point as well as at random moments.
+Every test runs on both backends (a folder, and a bucket of the session's
+real SeaweedFS server). Each publisher is a separate ``python -c`` process
+that reports every publish phase on stdout (through ``publish(on_phase=…)``)
+and can be told to hold at a phase until released or killed, so tests can
+line processes up at the lock or kill them at a chosen point as well as at
+random moments.
 """
 
 from __future__ import annotations
@@ -22,14 +24,16 @@ from pathlib import Path
 
 import pytest
 
-from model_store import ModelStore, VersionNotFoundError
-from model_store._staging import STAGING
-from tests.test_model_store import REPO, make_payload, sha256
+from model_store import Store, VersionNotFoundError
+from tests.store_backends import Backend
+from tests.test_model_store import REPO, backend, make_payload, sha256
+
+__all__ = ["backend"]  # the fixture, parametrized over the folder and S3 backends
 
 PUBLISHER = r"""
 import sys
 from pathlib import Path
-from model_store import ModelStore
+from model_store import open_store
 
 root, source, ident, hold_at = sys.argv[1:5]
 
@@ -38,9 +42,10 @@ def phase(name):
     if hold_at and name.startswith(hold_at):
         sys.stdin.readline()
 
+store = open_store(root)  # the S3 client is made here, before the clock starts
 print("ready", flush=True)
 sys.stdin.readline()
-manifest = ModelStore(root).publish(
+manifest = store.publish(
     "maniac", Path(source), training={"publisher": ident}, data_fingerprint=ident,
     input_spec={"window": 4}, classes={"recognition": ["a", "b"]}, on_phase=phase,
 )
@@ -53,10 +58,10 @@ TIMEOUT = 60.0
 class Publisher:
     """One publishing process; its stdout lines arrive on a queue (so reads can time out)."""
 
-    def __init__(self, root: Path, source: Path, ident: str, hold_at: str = "") -> None:
-        env = {**os.environ, "PYTHONPATH": str(REPO)}
+    def __init__(self, store: Store, source: Path, ident: str, hold_at: str = "") -> None:
+        env = {**os.environ, "PYTHONPATH": str(REPO)}  # AWS_* included, for the S3 backend
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", PUBLISHER, str(root), str(source), ident, hold_at],
+            [sys.executable, "-c", PUBLISHER, store.url, str(source), ident, hold_at],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -110,25 +115,20 @@ class Publisher:
         return self.seen[-1] if self.seen else "started"
 
 
-def check_visible_versions(store: ModelStore) -> list[int]:
-    """Every entry of versions/ is a complete version that verifies."""
-    folder = store.root / "maniac" / "versions"
-    names = sorted(p.name for p in folder.iterdir()) if folder.exists() else []
-    assert all(name.isdigit() for name in names), names
-    versions = store.versions("maniac") if names else []
+def check_visible_versions(store: Store) -> list[int]:
+    """Every visible version is complete and verifies."""
+    versions = store.versions("maniac") if "maniac" in store.models() else []
     for version in versions:
         report = store.verify("maniac", version)
         assert report.ok, [report.describe(p) for p in report.problems]
     return versions
 
 
-def test_concurrent_publishers_get_distinct_versions(tmp_path: Path) -> None:
-    store = ModelStore(tmp_path / "store")
+def test_concurrent_publishers_get_distinct_versions(backend: Backend, tmp_path: Path) -> None:
+    store = backend.new()
     sizes = {"model.onnx": 40_000, "encoder.onnx": 10_000, "report/metrics.json": 0}
     sources = {f"p{i}": make_payload(tmp_path / f"run{i}", i, sizes) for i in range(8)}
-    publishers = {
-        ident: Publisher(store.root, src, ident, "lock") for ident, src in sources.items()
-    }
+    publishers = {ident: Publisher(store, src, ident, "lock") for ident, src in sources.items()}
     for p in publishers.values():
         p.wait_for("ready")
     for p in publishers.values():
@@ -146,21 +146,26 @@ def test_concurrent_publishers_get_distinct_versions(tmp_path: Path) -> None:
         assert found.manifest.training == {"publisher": ident}
         for rel in sizes:
             assert found.manifest.files[rel].sha256 == sha256(sources[ident] / rel)
-    assert list((store.root / STAGING).iterdir()) == []
+    assert backend.leftovers(store) == []
 
 
-HOLD_POINTS = [
-    "copy:model.onnx",
-    "sync:encoder.onnx",
-    "sync-folders",
-    "lock",
-    "manifest:",
-    "rename:",
-]
+HOLD_POINTS = {
+    "folder": [
+        "copy:model.onnx",
+        "sync:encoder.onnx",
+        "sync-folders",
+        "lock",
+        "manifest:",
+        "rename:",
+    ],
+    # S3: the number is claimed first, the files uploaded, then the manifest commits
+    "s3": ["lock", "claimed:", "copy:model.onnx", "copy:report/plots", "manifest:", "rename:"],
+}
+RANDOM_KILLS = {"folder": 24, "s3": 12}  # each S3 trial starts boto3: fewer, for make test's time
 
 
-def test_sigkill_never_leaves_a_partial_version(tmp_path: Path) -> None:
-    store = ModelStore(tmp_path / "store")
+def test_sigkill_never_leaves_a_partial_version(backend: Backend, tmp_path: Path) -> None:
+    store = backend.new()
     sizes = {
         "model.safetensors": 2_000_000,
         "model.onnx": 1_500_000,
@@ -171,7 +176,7 @@ def test_sigkill_never_leaves_a_partial_version(tmp_path: Path) -> None:
     source = make_payload(tmp_path / "run", 0, sizes)
 
     # calibrate: how long a publish takes here, from "go" to its last phase
-    calibration = Publisher(store.root, source, "calibration")
+    calibration = Publisher(store, source, "calibration")
     calibration.wait_for("ready")
     start = time.perf_counter()
     calibration.go()
@@ -180,11 +185,12 @@ def test_sigkill_never_leaves_a_partial_version(tmp_path: Path) -> None:
     published = [calibration.finish()]
 
     rng = random.Random(20261212)
-    trials: list[tuple[str, float]] = [(hold, 0.0) for hold in HOLD_POINTS]
-    trials += [("", rng.uniform(0.0, duration)) for _ in range(24)]
+    holds = HOLD_POINTS[backend.kind]
+    trials: list[tuple[str, float]] = [(hold, 0.0) for hold in holds]
+    trials += [("", rng.uniform(0.0, duration)) for _ in range(RANDOM_KILLS[backend.kind])]
     landed: list[str] = []
     for number, (hold, delay) in enumerate(trials):
-        publisher = Publisher(store.root, source, f"trial{number}", hold)
+        publisher = Publisher(store, source, f"trial{number}", hold)
         publisher.wait_for("ready")
         publisher.go()
         if hold:
@@ -199,16 +205,16 @@ def test_sigkill_never_leaves_a_partial_version(tmp_path: Path) -> None:
         assert set(published) <= set(versions)
         assert len(versions) == len(set(versions))
 
-    leftovers = sorted(p.name for p in (store.root / STAGING).iterdir())
+    leftovers = backend.leftovers(store)
     assert leftovers, "no kill landed inside a publish"
     report = store.gc(older_than=timedelta(0))
     assert sorted(report.removed) == leftovers
     assert report.kept_alive == [] and report.failed == []
-    assert list((store.root / STAGING).iterdir()) == []
+    assert backend.leftovers(store) == []
 
     # the store still works: a killed lock holder released its lock with its death
     before = check_visible_versions(store)
-    after = Publisher(store.root, source, "after")
+    after = Publisher(store, source, "after")
     after.wait_for("ready")
     after.go()
     new = after.finish()
@@ -223,13 +229,15 @@ def test_sigkill_never_leaves_a_partial_version(tmp_path: Path) -> None:
         "staging_left_and_collected": len(leftovers),
     }
     print("\nkill trials:", json.dumps(summary))
-    assert landed[: len(HOLD_POINTS)] == [hold.split(":")[0] for hold in HOLD_POINTS]
+    assert landed[: len(holds)] == [hold.split(":")[0] for hold in holds]
 
 
-def test_gc_spares_a_live_publisher_and_partial_work_is_invisible(tmp_path: Path) -> None:
-    store = ModelStore(tmp_path / "store")
+def test_gc_spares_a_live_publisher_and_partial_work_is_invisible(
+    backend: Backend, tmp_path: Path
+) -> None:
+    store = backend.new()
     source = make_payload(tmp_path / "run", 0, {"model.onnx": 10_000, "a/b.json": 0})
-    publisher = Publisher(store.root, source, "slow", "rename:")
+    publisher = Publisher(store, source, "slow", "rename:")
     publisher.wait_for("ready")
     publisher.go()
     publisher.wait_for("rename:")  # fully staged, manifest written, holding the lock
@@ -244,4 +252,4 @@ def test_gc_spares_a_live_publisher_and_partial_work_is_invisible(tmp_path: Path
     publisher.go()
     assert publisher.finish() == 1
     assert store.load("maniac").version == 1
-    assert list((store.root / STAGING).iterdir()) == []
+    assert backend.leftovers(store) == []

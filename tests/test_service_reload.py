@@ -23,7 +23,8 @@ import httpx
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from model_store import ModelStore
+from model_store import ChecksumMismatchError, ModelStore
+from model_store._fs import locked
 from tests.service_fixtures import (
     REPO,
     TOKEN,
@@ -155,7 +156,12 @@ def test_corrupted_version_is_refused_and_the_old_one_keeps_serving(
     failures = {"model": "maniac", "version": str(bad), "reason": "ChecksumMismatchError"}
     assert metric(server, "gnet_model_load_failures_total", **failures) == 0
 
-    store.promote("maniac", bad)  # behind the service's back, as `gnet store promote` would
+    # `gnet store promote` now refuses a corrupt version, so the alias is moved the way a
+    # disk that rots after a promotion would leave it: behind the verification's back
+    with pytest.raises(ChecksumMismatchError):
+        store.promote("maniac", bad)
+    with locked(store.root / "maniac"):
+        store._change("maniac", "production", bad, "rot")
     deadline = time.monotonic() + 20
     while metric(server, "gnet_model_load_failures_total", **failures) < 1:
         assert time.monotonic() < deadline, "the watcher never tried the corrupted version"

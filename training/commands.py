@@ -54,10 +54,10 @@ def _train(args: argparse.Namespace) -> int:
     print((out / "report.md").read_text())
     print(f"report and checkpoint: {out}")
     if args.publish:
-        from model_store import ModelStore
+        from model_store import open_store
         from training.publish import publish_run
 
-        store = ModelStore(args.store)
+        store = open_store(args.store)
         manifest, parity = publish_run(
             store,
             args.publish,
@@ -75,7 +75,7 @@ def _train(args: argparse.Namespace) -> int:
             f"argmax agreement {100 * r.argmax_agreement:.1f} %"
             for key, r in parity.items()
         )
-        print(f"published {manifest.name}:{manifest.version}{where} to {store.root} ({gates})")
+        print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
     return 0
 
 
@@ -100,9 +100,9 @@ def _train_temporal(args: argparse.Namespace) -> int:
     print((out / "report.md").read_text())
     print(f"report and checkpoint: {out}")
     if args.publish:
-        from model_store import ModelStore
+        from model_store import open_store
 
-        store = ModelStore(args.store)
+        store = open_store(args.store)
         manifest, parity = publish_temporal(
             store, args.publish, run, root, report_dir=out, alias=args.alias
         )
@@ -110,7 +110,7 @@ def _train_temporal(args: argparse.Namespace) -> int:
         gates = ", ".join(
             f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
         )
-        print(f"published {manifest.name}:{manifest.version}{where} to {store.root} ({gates})")
+        print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
     return 0
 
 
@@ -247,7 +247,9 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "--publish", metavar="NAME", help="export to ONNX and publish to the store as NAME"
     )
     train.add_argument("--alias", help="point this alias (e.g. production) at the new version")
-    train.add_argument("--store", type=Path, default=None, help="store root (default $GNET_STORE)")
+    train.add_argument(
+        "--store", default=None, help="store folder or s3://bucket/prefix (default $GNET_STORE)"
+    )
     train.set_defaults(handler=_train)
 
     reproduce = commands.add_parser(

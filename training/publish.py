@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from model_store import Manifest, ModelStore
+from model_store import Manifest, Store
 from scene_graph import GraphArrays, InputSpec, Sequence, batch_graphs
 from scene_graph.contract import STATE_INPUT, GraphContract, encoder_contract, model_contract
 from training.checkpoint import save_checkpoint
@@ -71,7 +71,7 @@ def headline_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def publish_exported(
-    store: ModelStore,
+    store: Store,
     name: str,
     *,
     family: str,
@@ -130,7 +130,7 @@ def publish_exported(
 
 
 def publish_run(
-    store: ModelStore,
+    store: Store,
     name: str,
     data: Prepared,
     result: RunResult,

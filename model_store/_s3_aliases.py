@@ -1,0 +1,257 @@
+"""Aliases in object storage: one alias object moved by conditional writes, one object per change.
+
+``<name>/aliases.json`` holds ``{"seq": k, "aliases": {...}, "last": change}``
+and is only ever replaced with ``If-Match: <its ETag>`` (created with
+``If-None-Match: *``), so two writers who read the same state cannot both
+win: the loser re-reads and tries again, up to ``RETRIES`` times, then gets
+a ``ConflictError`` — an alias is never silently overwritten. ``seq``
+grows with every change, so the content (and the ETag) never repeats.
+
+The history is ``<name>/history/<seq, 12 digits>.json``, one object per
+change, created with ``If-None-Match: *`` right after the alias object
+moved. A writer killed between the two leaves the change in ``last``; the
+next change (and every reader) fills the gap from there, as the folder
+store heals ``aliases.json`` from its log. Entries are read by exact key
+(1 … seq), never by listing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import random
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+from model_store._aliases import default_who
+from model_store._exceptions import (
+    AliasError,
+    AliasNotFoundError,
+    ConflictError,
+    IntegrityError,
+    VersionNotFoundError,
+)
+from model_store._history import ALIASES, AliasChange, alias_at
+from model_store._manifest import utc_now
+from model_store._names import LATEST, PRODUCTION, validate_alias, validate_name, validate_version
+from model_store._s3_objects import Objects, PreconditionFailed
+
+RETRIES = 20
+
+
+@dataclass
+class AliasState:
+    seq: int = 0
+    aliases: dict[str, int] = field(default_factory=dict)
+    last: AliasChange | None = None
+
+    def to_json(self) -> bytes:
+        body: dict[str, Any] = {
+            "seq": self.seq,
+            "aliases": dict(sorted(self.aliases.items())),
+            "last": self.last.to_dict() if self.last else None,
+        }
+        return (json.dumps(body, indent=2) + "\n").encode()
+
+
+def history_key(name: str, seq: int) -> str:
+    return f"{name}/history/{seq:012d}.json"
+
+
+class S3AliasOps:
+    """Named pointers to versions in object storage, and their history."""
+
+    objects: Objects
+
+    def _require_model(self, name: str) -> None:  # the store's own look-up
+        raise NotImplementedError
+
+    def versions(self, name: str) -> list[int]:
+        raise NotImplementedError
+
+    def _check_target(self, name: str, version: int) -> None:
+        raise NotImplementedError
+
+    def _state(self, name: str) -> tuple[AliasState, str | None]:
+        found = self.objects.get(f"{name}/{ALIASES}")
+        if found is None:
+            return AliasState(), None
+        try:
+            body = json.loads(found.data)
+            last = body.get("last")
+            state = AliasState(
+                int(body["seq"]),
+                {validate_alias(a): validate_version(v) for a, v in body["aliases"].items()},
+                AliasChange.model_validate(last) if last else None,
+            )
+        except (ValueError, KeyError, TypeError, AttributeError) as error:
+            raise IntegrityError(
+                f"{name}: {ALIASES} is not a valid alias object: {error}", name=name, file=ALIASES
+            ) from error
+        return state, found.etag
+
+    def aliases(self, name: str) -> dict[str, int]:
+        """The set aliases of ``name`` (``latest`` is computed, so not included)."""
+        self._require_model(name)
+        return dict(sorted(self._state(name)[0].aliases.items()))
+
+    def alias_etag(self, name: str) -> str | None:
+        """The alias object's ETag: what a poller compares to see that something moved."""
+        validate_name(name)
+        found = self.objects.get(f"{name}/{ALIASES}")
+        return found.etag if found else None
+
+    def _entries(self, name: str, state: AliasState) -> list[AliasChange]:
+        def one(seq: int) -> AliasChange | None:
+            found = self.objects.get(history_key(name, seq))
+            return AliasChange.model_validate_json(found.data) if found else None
+
+        with ThreadPoolExecutor(8) as pool:
+            entries = list(pool.map(one, range(1, state.seq + 1)))
+        if entries and entries[-1] is None and state.last is not None:
+            entries[-1] = state.last  # the writer died before its history object: heal the view
+        if any(e is None for e in entries):
+            missing = [i + 1 for i, e in enumerate(entries) if e is None]
+            raise IntegrityError(
+                f"{name}: history entries {missing} are missing", name=name, file="history"
+            )
+        return [e for e in entries if e is not None]
+
+    def history(self, name: str, alias: str | None = None) -> list[AliasChange]:
+        """Every alias change of ``name`` (or of one alias), oldest first."""
+        self._require_model(name)
+        if alias is not None:
+            validate_alias(alias)
+        entries = self._entries(name, self._state(name)[0])
+        return [e for e in entries if alias is None or e.alias == alias]
+
+    def alias_at(self, name: str, alias: str, when: datetime) -> int | None:
+        """The version ``alias`` pointed at at time ``when`` (None: it was not set then)."""
+        if when.tzinfo is None:
+            raise ValueError(f"naive datetime {when.isoformat()}: give a timezone (e.g. UTC)")
+        validate_name(name)
+        if validate_alias(alias) == LATEST:
+            raise AliasError(f"{name}: 'latest' is computed, it has no history", name=name)
+        return alias_at(self.history(name, alias), alias, when)
+
+    def version_of(self, name: str, alias: str) -> int:
+        """The version an alias points at now; ``latest`` is the highest version."""
+        validate_name(name)
+        validate_alias(alias)
+        if alias == LATEST:
+            versions = self.versions(name)
+            if not versions:
+                raise VersionNotFoundError(f"model {name} has no versions", name=name)
+            return versions[-1]
+        aliases = self.aliases(name)
+        if alias not in aliases:
+            raise AliasNotFoundError(
+                f"model {name} has no alias {alias!r}; aliases: {sorted(aliases)} (and 'latest')",
+                name=name,
+                alias=alias,
+            )
+        return aliases[alias]
+
+    def set_alias(
+        self, name: str, alias: str, version: int, *, who: str | None = None
+    ) -> AliasChange:
+        """Point ``alias`` at an existing version that verifies (not logged if already there)."""
+        validate_name(name)
+        if validate_alias(alias) == LATEST:
+            raise AliasError(f"{name}: 'latest' is computed and cannot be set", name=name)
+        validate_version(version)
+        self._require_model(name)
+        self._check_target(name, version)
+        return self._move(name, alias, lambda state: version, who)
+
+    def promote(
+        self, name: str, version: int, *, alias: str = PRODUCTION, who: str | None = None
+    ) -> AliasChange:
+        """``set_alias`` with ``production`` as the default alias."""
+        return self.set_alias(name, alias, version, who=who)
+
+    def remove_alias(self, name: str, alias: str, *, who: str | None = None) -> AliasChange:
+        """Unset an alias (logged with ``to: null``; ``rollback`` restores it)."""
+        validate_name(name)
+        validate_alias(alias)
+        self._require_model(name)
+
+        def unset(state: AliasState) -> None:
+            if alias not in state.aliases:
+                raise AliasNotFoundError(f"model {name} has no alias {alias!r}", name=name)
+
+        return self._move(name, alias, unset, who)
+
+    def rollback(
+        self, name: str, alias: str = PRODUCTION, *, who: str | None = None
+    ) -> AliasChange:
+        """Move ``alias`` back to where it pointed before its last change (logged too)."""
+        validate_name(name)
+        validate_alias(alias)
+        self._require_model(name)
+
+        def previous(state: AliasState) -> int:
+            mine = [e for e in self._entries(name, state) if e.alias == alias]
+            if not mine:
+                raise AliasNotFoundError(
+                    f"model {name}: alias {alias!r} was never set", name=name, alias=alias
+                )
+            target = mine[-1].from_
+            if target is None:
+                raise AliasError(
+                    f"model {name}: alias {alias!r} has no earlier version to roll back to "
+                    f"(its last change set it to {mine[-1].to} from nothing)",
+                    name=name,
+                    alias=alias,
+                )
+            self._check_target(name, target)
+            return target
+
+        return self._move(name, alias, previous, who)
+
+    def _move(self, name: str, alias: str, target: Any, who: str | None) -> AliasChange:
+        """Read the alias object, compute the change, write it back only if nobody moved it."""
+        for _ in range(RETRIES):
+            state, etag = self._state(name)
+            self._heal(name, state)
+            to = target(state)
+            change = AliasChange(
+                time=utc_now(),
+                alias=alias,
+                from_=state.aliases.get(alias),
+                to=to,
+                who=who or default_who(),
+            )
+            if change.from_ == to:
+                return change
+            moved = AliasState(state.seq + 1, dict(state.aliases), change)
+            if to is None:
+                moved.aliases.pop(alias, None)
+            else:
+                moved.aliases[alias] = to
+            try:
+                if etag is None:
+                    self.objects.put(f"{name}/{ALIASES}", moved.to_json(), create=True)
+                else:
+                    self.objects.put(f"{name}/{ALIASES}", moved.to_json(), if_match=etag)
+            except PreconditionFailed:
+                time.sleep(random.uniform(0.005, 0.05))  # another writer moved it: re-read
+                continue
+            self._heal(name, moved)
+            return change
+        raise ConflictError(
+            f"model {name}: alias {alias!r} kept moving under {RETRIES} attempts; not changed",
+            name=name,
+            alias=alias,
+        )
+
+    def _heal(self, name: str, state: AliasState) -> None:
+        """Write the history object of the last change if its writer did not get to it."""
+        if state.last is None:
+            return
+        # already there: written by its own writer, or healed before
+        with contextlib.suppress(PreconditionFailed):
+            self.objects.put(history_key(name, state.seq), state.last.to_line(), create=True)

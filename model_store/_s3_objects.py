@@ -1,0 +1,196 @@
+"""The few object-storage calls the S3 backend makes, through boto3, with errors mapped.
+
+Configured the way every AWS tool is: ``AWS_ENDPOINT_URL`` (an S3-compatible
+server such as SeaweedFS or MinIO; unset: AWS itself), ``AWS_ACCESS_KEY_ID``,
+``AWS_SECRET_ACCESS_KEY``, ``AWS_REGION`` (default ``us-east-1``). Path-style
+addressing, so ``http://127.0.0.1:8333`` works without wildcard DNS.
+
+Conditional writes are the only synchronisation: ``If-None-Match: *`` creates
+a key only if it does not exist (version claims, history entries, the
+manifest), ``If-Match: <etag>`` replaces an object only if nobody changed
+it since it was read (the alias object). A refused condition (412, or 409
+when two conditional writes collide) raises :class:`PreconditionFailed`;
+a server that cannot be reached raises ``StoreUnavailableError``.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import boto3
+from botocore.config import Config
+from botocore.exceptions import BotoCoreError, ClientError
+
+from model_store._exceptions import StoreUnavailableError
+
+if TYPE_CHECKING:
+    from mypy_boto3_s3 import S3Client
+
+CHUNK = 1 << 20
+_MISSING = {"404", "NoSuchKey", "NotFound"}
+_PRECONDITION = {"412", "PreconditionFailed", "409", "ConditionalRequestConflict"}
+
+
+class PreconditionFailed(Exception):
+    """A conditional write was refused: the key exists, or its ETag moved."""
+
+
+@dataclass(frozen=True)
+class Obj:
+    data: bytes
+    etag: str
+
+
+def make_client() -> S3Client:
+    """A boto3 S3 client from the standard AWS environment variables (one per setting)."""
+    region = os.environ.get("AWS_REGION") or os.environ.get("AWS_DEFAULT_REGION") or "us-east-1"
+    return _client(
+        os.environ.get("AWS_ENDPOINT_URL") or None,
+        region,
+        os.environ.get("AWS_ACCESS_KEY_ID"),
+        os.environ.get("AWS_SECRET_ACCESS_KEY"),
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _client(endpoint: str | None, region: str, key: str | None, secret: str | None) -> S3Client:
+    """Clients are thread-safe and slow to make (~0.1 s): one per configuration, reused."""
+    config = Config(
+        retries={"max_attempts": 3, "mode": "standard"},
+        connect_timeout=2,
+        read_timeout=15,
+        s3={"addressing_style": "path"},
+        # Only the checksums S3 requires: S3-compatible servers differ on the newer trailers.
+        request_checksum_calculation="when_required",
+        response_checksum_validation="when_required",
+    )
+    client: S3Client = boto3.session.Session().client(
+        "s3",
+        endpoint_url=endpoint,
+        region_name=region,
+        aws_access_key_id=key,
+        aws_secret_access_key=secret,
+        config=config,
+    )
+    return client
+
+
+def _code(error: ClientError) -> str:
+    return str(error.response.get("Error", {}).get("Code", ""))
+
+
+def _status(error: ClientError) -> str:
+    return str(error.response.get("ResponseMetadata", {}).get("HTTPStatusCode", ""))
+
+
+class Objects:
+    """One bucket (and key prefix) of an object store."""
+
+    def __init__(self, client: S3Client, bucket: str, prefix: str) -> None:
+        self.client, self.bucket, self.prefix = client, bucket, prefix
+
+    @property
+    def url(self) -> str:
+        return f"s3://{self.bucket}/{self.prefix}".rstrip("/")
+
+    def _fail(self, error: Exception, key: str) -> StoreUnavailableError:
+        if isinstance(error, ClientError):
+            code = _code(error)
+            if code == "NoSuchBucket":
+                return StoreUnavailableError(f"bucket {self.bucket!r} does not exist ({self.url})")
+            return StoreUnavailableError(f"{self.url}: {key}: {code or _status(error)}: {error}")
+        return StoreUnavailableError(f"object store {self.url} unavailable: {error}")
+
+    def _call(self, key: str, method: str, **kwargs: Any) -> Any:
+        try:
+            return getattr(self.client, method)(Bucket=self.bucket, **kwargs)
+        except ClientError as error:
+            if _code(error) in _PRECONDITION or _status(error) in _PRECONDITION:
+                raise PreconditionFailed(key) from error
+            if _code(error) in _MISSING or _status(error) == "404":
+                if _code(error) == "NoSuchBucket":
+                    raise self._fail(error, key) from error
+                raise FileNotFoundError(key) from error
+            raise self._fail(error, key) from error
+        except BotoCoreError as error:
+            raise self._fail(error, key) from error
+
+    def key(self, relative: str) -> str:
+        return f"{self.prefix}{relative}"
+
+    def bucket_exists(self) -> bool:
+        try:
+            self.client.head_bucket(Bucket=self.bucket)
+        except ClientError as error:
+            if _code(error) in {"404", "NoSuchBucket", "NotFound"}:
+                return False
+            raise self._fail(error, "") from error
+        except BotoCoreError as error:
+            raise self._fail(error, "") from error
+        return True
+
+    def get(self, relative: str) -> Obj | None:
+        """The whole object and its ETag, None when it does not exist."""
+        try:
+            reply = self._call(relative, "get_object", Key=self.key(relative))
+            return Obj(reply["Body"].read(), str(reply["ETag"]))
+        except FileNotFoundError:
+            return None
+
+    def stream(self, relative: str) -> Iterator[bytes]:
+        """The object's bytes in chunks (``FileNotFoundError`` when it does not exist)."""
+        reply = self._call(relative, "get_object", Key=self.key(relative))
+        body = reply["Body"]
+        try:
+            while chunk := body.read(CHUNK):
+                yield chunk
+        except BotoCoreError as error:
+            raise self._fail(error, relative) from error
+        finally:
+            body.close()
+
+    def put(
+        self, relative: str, data: bytes, *, create: bool = False, if_match: str | None = None
+    ) -> str:
+        """Write an object; ``create``: only if absent; ``if_match``: only if its ETag is this."""
+        kwargs: dict[str, Any] = {"Key": self.key(relative), "Body": data}
+        if create:
+            kwargs["IfNoneMatch"] = "*"
+        if if_match is not None:
+            kwargs["IfMatch"] = if_match
+        reply = self._call(relative, "put_object", **kwargs)
+        return str(reply.get("ETag", ""))
+
+    def delete(self, relative: str) -> None:
+        self._call(relative, "delete_object", Key=self.key(relative))
+
+    def list(self, relative: str, *, folders: bool = False) -> list[str]:
+        """Keys under ``relative`` (a "folder" ending in '/'), relative to it.
+
+        ``folders``: the immediate sub-folders instead (names, without '/').
+        Listing only enumerates; which version or model is meant is decided by
+        exact keys (a canonical number, a name), never by a prefix match.
+        """
+        found: list[str] = []
+        token: str | None = None
+        base = self.key(relative)
+        while True:
+            kwargs: dict[str, Any] = {"Prefix": base}
+            if folders:
+                kwargs["Delimiter"] = "/"
+            if token:
+                kwargs["ContinuationToken"] = token
+            reply = self._call(relative, "list_objects_v2", **kwargs)
+            if folders:
+                found += [
+                    p["Prefix"][len(base) :].rstrip("/") for p in reply.get("CommonPrefixes", [])
+                ]
+            else:
+                found += [o["Key"][len(base) :] for o in reply.get("Contents", [])]
+            if not reply.get("IsTruncated"):
+                return found
+            token = reply.get("NextContinuationToken")
