@@ -91,6 +91,7 @@ class Store(Protocol):
         metrics: Mapping[str, Any] | None = None,
         onnx: Mapping[str, Any] | None = None,
         git_commit: str | None = None,
+        family: str = "gnet",
         on_phase: Callable[[str], None] | None = None,
     ) -> Manifest: ...
 

@@ -209,6 +209,7 @@ class S3Store(S3AliasOps):
         metrics: Mapping[str, Any] | None = None,
         onnx: Mapping[str, Any] | None = None,
         git_commit: str | None = None,
+        family: str = "gnet",
         on_phase: Callable[[str], None] | None = None,
     ) -> Manifest:
         """Claim the next number, upload every file, commit with the manifest (phases:
@@ -223,6 +224,7 @@ class S3Store(S3AliasOps):
             "metrics": dict(metrics or {}),
             "onnx": dict(onnx or {}),
             "git_commit": git_commit,
+            "family": family,
         }
         check_fields(name, fields)
         sources = collect_sources(name, files)

@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
+import anyio.to_thread
 from fastapi import FastAPI
 
-from model_store import ModelStore
+from model_store import Store, StoreError, open_store
 from service.batching import MicroBatcher
+from service.cache import CachingStore
 from service.demo_files import DemoFiles
 from service.deps import AppState
 from service.errors import install_error_handlers
@@ -30,6 +33,8 @@ from service.reload import watch_store
 from service.routes import bench, demo, health, models, predictions, v2
 from service.settings import Settings
 
+log = logging.getLogger("gnet.service")
+
 DESCRIPTION = """\
 Recognition of the current manipulation action and prediction of the next one, from a
 window of scene graphs (GNet). Models come from the versioned model store and are
@@ -39,6 +44,15 @@ reloaded when an alias moves. Every error answers
 """
 
 
+def warn_if_missing(store: Store) -> None:
+    """A store folder or bucket that does not exist is a typo more often than not: say so."""
+    try:
+        if not store.exists():
+            log.warning("store %s does not exist: nothing to serve until it does", store.url)
+    except StoreError as error:
+        log.warning("store %s cannot be reached: %s", store.url, error)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A self-contained app for ``settings`` (default: from the environment)."""
     settings = settings or Settings()
@@ -46,7 +60,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = ModelStore(settings.store)
+        store = open_store(settings.store)
+        await anyio.to_thread.run_sync(warn_if_missing, store)
+        if settings.cache_dir is not None:
+            store = CachingStore(store, settings.cache_dir)
         registry = ModelRegistry(store, settings, metrics)
         batcher = None
         if settings.micro_batch:

@@ -13,7 +13,6 @@ import argparse
 import logging
 import socket
 import sys
-from pathlib import Path
 from typing import Any
 
 log = logging.getLogger("gnet.service")
@@ -88,7 +87,9 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     serve = commands.add_parser(
         "serve", help="serve the store's models over HTTP (settings: GNET_* variables)"
     )
-    serve.add_argument("--store", type=Path, help="store root (default $GNET_STORE, else store/)")
+    serve.add_argument(
+        "--store", help="store folder or s3://bucket/prefix (default $GNET_STORE, else store/)"
+    )
     serve.add_argument("--host", help="address to listen on (default $GNET_HOST, else 127.0.0.1)")
     serve.add_argument("--port", type=int, help="port (default $GNET_PORT, else 8000; 0: any)")
     serve.add_argument("--models", help="comma-separated models to serve (default: all)")

@@ -14,7 +14,7 @@ from typing import Annotated
 from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from model_store import ModelStore
+from model_store import Store
 from service.batching import MicroBatcher
 from service.errors import ApiError
 from service.metrics import Metrics
@@ -31,7 +31,7 @@ class AppState:
     """What ``lifespan`` builds and every request shares."""
 
     settings: Settings
-    store: ModelStore
+    store: Store
     registry: ModelRegistry
     metrics: Metrics
     batcher: MicroBatcher | None = None  # None: micro-batching is off

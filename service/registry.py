@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import anyio.to_thread
 
-from model_store import LATEST, PRODUCTION, Manifest, ModelStore, StoreError
+from model_store import LATEST, PRODUCTION, Manifest, Store, StoreError
 from service.errors import ApiError, version_not_found
 from service.metrics import Metrics
 from service.runtime import LoadedModel, load_model
@@ -52,6 +52,13 @@ class Served:
         """The version the store says should answer by default."""
         return self.aliases.get(PRODUCTION) or (self.versions[-1] if self.versions else None)
 
+    def refusal(self) -> str | None:
+        """Why the version that should answer by default was refused (None: it was not)."""
+        target = self.target
+        if target is None or target not in self.failed:
+            return None
+        return f"refused {self.name}:{target}: {self.failed[target][1]}"
+
     def loaded(self) -> list[int]:
         held = list(self.others)
         return sorted(held + ([self.default.version] if self.default else []))
@@ -67,7 +74,7 @@ class _Snapshot:
 class ModelRegistry:
     """The loaded models of one app (see the module docstring)."""
 
-    def __init__(self, store: ModelStore, settings: Settings, metrics: Metrics) -> None:
+    def __init__(self, store: Store, settings: Settings, metrics: Metrics) -> None:
         self.store = store
         self.settings = settings
         self.metrics = metrics
@@ -242,10 +249,12 @@ class ModelRegistry:
         default_alias = PRODUCTION if PRODUCTION in served.aliases else LATEST
         if version is None and alias in (None, default_alias):
             if served.default is None:
+                refused = served.refusal()
                 raise ApiError(
                     503,
                     "model_unavailable",
-                    f"model {name!r} has no version loaded yet",
+                    f"model {name!r} has no version loaded yet"
+                    + (f" ({refused})" if refused else ""),
                     headers={"Retry-After": "1"},
                 )
             return served.default
@@ -270,6 +279,10 @@ class ModelRegistry:
             raise ApiError(503, "model_unavailable", f"{name}:{version} cannot be served: {reason}")
         self._keep(served, model)
         return model
+
+    def store_problems(self) -> dict[str, str]:
+        """Model → why the store could not be read for it on the last poll."""
+        return dict(self._store_errors)
 
     def _versions_now(self, name: str) -> list[int]:
         try:

@@ -13,14 +13,13 @@ swap versions under running requests.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence as SequenceOf
 from dataclasses import dataclass, field
 
 import numpy as np
 import onnxruntime as ort
 
-from model_store import Manifest, ModelStore, ResolvedVersion
+from model_store import Manifest, ResolvedVersion, Store
 from scene_graph import (
     Edge,
     GraphArrays,
@@ -105,14 +104,9 @@ class LoadedModel:
         return np.asarray(embedding)
 
 
-def _verified_bytes(found: ResolvedVersion, relative: str) -> bytes:
-    data = found.file(relative).read_bytes()
-    entry = found.manifest.files.get(relative)
-    if entry is None:
-        raise ModelLoadError(f"{found.name}:{found.version}: {relative} is not in the manifest")
-    if len(data) != entry.size or hashlib.sha256(data).hexdigest() != entry.sha256:
-        raise ModelLoadError(f"{found.name}:{found.version}: {relative} changed after verification")
-    return data
+def _verified_bytes(store: Store, found: ResolvedVersion, relative: str) -> bytes:
+    """The file's bytes, hashed as they are read: the bytes parsed are the bytes verified."""
+    return store.read_bytes(found, relative)
 
 
 def _session(data: bytes, threads: int) -> ort.InferenceSession:
@@ -204,19 +198,17 @@ def _warm_up(model: LoadedModel) -> None:
             raise ModelLoadError(f"warm-up: embedding of shape {embedding.shape}")
 
 
-def load_model(
-    store: ModelStore, name: str, version: int, threads: int, chunk: int = 16
-) -> LoadedModel:
+def load_model(store: Store, name: str, version: int, threads: int, chunk: int = 16) -> LoadedModel:
     """Verify, open and warm up one version; raises a ``StoreError`` or ``ModelLoadError``."""
     found = store.load(name, version=version)
     manifest = found.manifest
     where = f"{name}:{version}"
     spec, contract, encoder_contract, classes = model_contracts(manifest)
-    session = _session(_verified_bytes(found, contract.file), threads)
+    session = _session(_verified_bytes(store, found, contract.file), threads)
     _check_session(session, contract, f"{where} model")
     encoder = None
     if encoder_contract is not None:
-        encoder = _session(_verified_bytes(found, encoder_contract.file), threads)
+        encoder = _session(_verified_bytes(store, found, encoder_contract.file), threads)
         _check_session(encoder, encoder_contract, f"{where} encoder")
     try:
         predictor = make_predictor(manifest.family, session, spec, classes, contract, chunk, where)

@@ -8,13 +8,14 @@ this list (tabulated in ``service/README.md``).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from model_store import Tag, default_store_root
+from model_store import Tag, default_store_url
 
 LogLevel = Literal["debug", "info", "warning", "error"]
 
@@ -24,8 +25,15 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="GNET_", extra="ignore", frozen=True)
 
-    store: Path = Field(
-        default_factory=default_store_root, description="Model store root (GNET_STORE)."
+    store: str = Field(
+        default_factory=default_store_url,
+        description="Model store: a folder or s3://bucket/prefix (GNET_STORE; AWS_* configure S3).",
+    )
+    cache_dir: Path | None = Field(
+        default=None,
+        description="Verified local cache of versions (GNET_CACHE_DIR): every version is "
+        "downloaded, checked and renamed in here before it loads; with it a replica starts and "
+        "keeps serving while the object store is down. Unset: load straight from the store.",
     )
     models: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
@@ -98,6 +106,12 @@ class Settings(BaseSettings):
         if not value.is_dir():
             raise ValueError(f"{value} is not a folder")
         return value.resolve()
+
+    @field_validator("store", mode="before")
+    @classmethod
+    def _store_text(cls, value: object) -> object:
+        """A folder may be given as a ``Path``; the store is a URL or a folder, kept as text."""
+        return os.fspath(value) if isinstance(value, os.PathLike) else value
 
     @field_validator("models", mode="before")
     @classmethod

@@ -7,13 +7,17 @@ true once every default model is loaded and its warm-up prediction passed.
 
 from __future__ import annotations
 
+import anyio.to_thread
 from fastapi import APIRouter
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
+from model_store import Store, StoreError
+from service.cache import CachingStore
 from service.deps import StateDep
 from service.errors import ApiError, responses
+from service.registry import ModelRegistry
 
 router = APIRouter(tags=["health"])
 
@@ -25,6 +29,9 @@ class Health(BaseModel):
 class Readiness(BaseModel):
     status: str
     models: dict[str, int | None]
+    store: str = Field(
+        description="'ok', or why the object store cannot be read and the cache answers."
+    )
 
 
 @router.get("/healthz", summary="Liveness: the process answers")
@@ -42,16 +49,38 @@ async def readyz(state: StateDep) -> Readiness:
     serving = {
         name: (s.default.version if s.default else None) for name, s in registry.models.items()
     }
+    offline = state.store.unavailable if isinstance(state.store, CachingStore) else None
+    store = f"unavailable, serving from the cache: {offline}" if offline else "ok"
     if not registry.ready:
         missing = [n for n in (state.settings.models or serving) if serving.get(n) is None]
         if not registry.initialised:
             detail = "loading the default models"
         elif missing:
-            detail = f"not loaded (yet): {', '.join(missing)}"
+            detail = f"not loaded (yet): {', '.join(_why(registry, n) for n in missing)}"
+        elif not await _store_exists(state.store):
+            detail = f"store {state.store.url} does not exist (or cannot be reached)"
         else:
-            detail = f"no model to serve in store {state.settings.store}"
+            detail = f"no model to serve in store {state.store.url}"
+        if offline:
+            detail += f"; object store unavailable: {offline}"
         raise ApiError(503, "not_ready", detail, headers={"Retry-After": "1"})
-    return Readiness(status="ready", models=serving)
+    return Readiness(status="ready", models=serving, store=store)
+
+
+def _why(registry: ModelRegistry, name: str) -> str:
+    """``maniac``, with the version refused and why, or the store's complaint, if any."""
+    served = registry.models.get(name)
+    refused = served.refusal() if served else None
+    problem = registry.store_problems().get(name)
+    reasons = [r for r in (refused, f"store: {problem}" if problem else None) if r]
+    return f"{name} ({'; '.join(reasons)})" if reasons else name
+
+
+async def _store_exists(store: Store) -> bool:
+    try:
+        return bool(await anyio.to_thread.run_sync(store.exists))
+    except StoreError:
+        return False
 
 
 @router.get(
