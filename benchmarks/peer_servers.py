@@ -125,18 +125,23 @@ class PeerProcess:
         self.stop()
 
 
-def mlserver(models: dict[str, Path], threads: int, cpus: str) -> PeerProcess:
-    """``mlserver start`` on a folder of ``model-settings.json`` files (custom runtime)."""
+def mlserver(
+    models: dict[str, Path], threads: int, cpus: str, parallel_workers: int | None = None
+) -> PeerProcess:
+    """``mlserver start`` on a folder of ``model-settings.json`` files (custom runtime);
+    ``parallel_workers`` as MLServer's setting (None: its default, one inference process)."""
     python = peer_python("mlserver")
-    folder = PEER_WORK / "mlserver-models"
+    folder = PEER_WORK / f"mlserver-models-{parallel_workers}"
     port = free_port()
-    settings = {
+    settings: dict[str, object] = {
         "http_port": port,
         "grpc_port": free_port(),
         "metrics_port": free_port(),
         "host": "127.0.0.1",
         "load_models_at_startup": True,
     }
+    if parallel_workers is not None:
+        settings["parallel_workers"] = parallel_workers
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "settings.json").write_text(json.dumps(settings, indent=2))
     for name, onnx in models.items():
@@ -148,7 +153,7 @@ def mlserver(models: dict[str, Path], threads: int, cpus: str) -> PeerProcess:
         }
         (folder / name / "model-settings.json").write_text(json.dumps(model_settings, indent=2))
     return PeerProcess(
-        "mlserver",
+        f"mlserver-{parallel_workers}",
         [str(python.with_name("mlserver")), "start", str(folder)],
         port,
         [f"/v2/models/{name}/ready" for name in models],

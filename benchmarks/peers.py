@@ -17,31 +17,34 @@ interleaved (every server once per round at each concurrency).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import statistics
-import time
-import urllib.request
+import subprocess
+import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import onnxruntime as ort
 
 from benchmarks import peer_servers
 from benchmarks.common import build_store, load_inputs, save, table
 from benchmarks.http_load import wrk
+from benchmarks.peer_parity import check_parity, reference
 from benchmarks.server import Server
-from benchmarks.v2_bodies import Window, v2_binary, v2_json, windows, write_forms
+from benchmarks.v2_bodies import Window, dumps, v2_binary, windows, write_forms, write_records
 from model_store import ModelStore
+from scene_graph import batch_graphs
 
 CONCURRENCY = (1, 8, 32)
+BATCH, BATCH_CONCURRENCY = 64, (1, 8)
 SERVER_CPU, LOAD_CPU = "0", "1"
 THREADS = 1  # onnxruntime intra-op threads, every server
 RECORDS = Path(__file__).with_name("wrk") / "records.lua"
-TOLERANCE = 1e-5
-OUTPUTS = ("recognition_probs", "prediction_probs")
+GRPC = importlib.util.find_spec("service.grpc") is not None  # the service's v2 gRPC, once it has it
 
 
 def onnx_files(store: Path) -> dict[str, Path]:
@@ -50,94 +53,77 @@ def onnx_files(store: Path) -> dict[str, Path]:
     return {name: f.file("model.onnx") for name, f in found.items()}
 
 
-def reference(onnx: Path, chosen: list[Window]) -> list[dict[str, np.ndarray]]:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = THREADS
-    session = ort.InferenceSession(str(onnx), options, providers=["CPUExecutionProvider"])
-    names = [o.name for o in session.get_outputs()]
-    return [dict(zip(names, session.run(names, w.graph.feeds()), strict=True)) for w in chosen]
+@dataclass(frozen=True)
+class Target:
+    """One timed series: a server, a payload form, where it goes, at which concurrencies."""
+
+    server: str
+    form: str
+    url: str  # http://… for wrk; host:port for the gRPC client
+    concurrency: tuple[int, ...] = CONCURRENCY
 
 
-def _post(url: str, body: bytes, headers: dict[str, str]) -> Any:
-    request = urllib.request.Request(url, body, headers)
-    with urllib.request.urlopen(request, timeout=30) as response:
-        return json.loads(response.read())
-
-
-def _v2_probabilities(answer: dict[str, Any]) -> dict[str, np.ndarray]:
-    return {o["name"]: np.asarray(o["data"], dtype=np.float64) for o in answer["outputs"]}
-
-
-def check_parity(
-    url: str, form: str, name: str, chosen: list[Window], expected: list[Any]
-) -> float:
-    """The largest |Δp| against in-process onnxruntime over every window; fails above 1e-5."""
-    worst = 0.0
-    for window, want in zip(chosen, expected, strict=True):
-        if form == "v1":
-            body = json.dumps(window.body).encode()
-            answer = _post(
-                f"{url}/v1/models/{name}/predict", body, {"Content-Type": "application/json"}
-            )
-            got = {
-                f"{head}_probs": np.asarray(list(answer[head]["probabilities"].values()))
-                for head in ("recognition", "prediction")
-                if answer.get(head)
-            }
-        elif form == "v2-binary":
-            raw, length = v2_binary(window.graph)
-            headers = {
-                "Content-Type": "application/octet-stream",
-                "Inference-Header-Content-Length": str(length),
-            }
-            got = _v2_probabilities(_post(f"{url}/v2/models/{name}/infer", raw, headers))
-        else:
-            body = json.dumps(v2_json(window.graph)).encode()
-            headers = {"Content-Type": "application/json"}
-            got = _v2_probabilities(_post(f"{url}/v2/models/{name}/infer", body, headers))
-        for output, array in want.items():
-            if output not in got:
-                raise SystemExit(f"{url} ({form}, {name}) answered without {output}")
-            worst = max(worst, float(np.abs(got[output] - array.ravel()).max()))
-    if worst > TOLERANCE:
-        raise SystemExit(f"{url} ({form}, {name}): max |Δp| {worst:.2e} > {TOLERANCE}")
-    return worst
-
-
-def _targets(servers: dict[str, Any]) -> list[tuple[str, str, str]]:
-    """(server, form, url) of every timed series, this service first."""
+def targets(servers: dict[str, Any]) -> list[Target]:
+    """Every timed series, this service's first."""
     gnet, v2 = servers["gnet"].url, "/v2/models/maniac/infer"
-    targets = [
-        ("gnet", "v2-json", gnet + v2),
-        ("gnet", "v2-binary", gnet + v2),
-        ("gnet", "v1", f"{gnet}/v1/models/maniac/predict"),
+    chosen = [
+        Target("gnet", "v2-json", gnet + v2),
+        Target("gnet", "v2-binary", gnet + v2),
+        Target("gnet", "v1", f"{gnet}/v1/models/maniac/predict"),
     ]
-    targets += [(peer, "v2-json", servers[peer].url + v2) for peer in ("mlserver", "kserve")]
-    return targets
+    if servers["gnet"].grpc_port:
+        chosen.append(Target("gnet", "v2-grpc", f"127.0.0.1:{servers['gnet'].grpc_port}"))
+    chosen += [Target(peer, "v2-json", servers[peer].url + v2) for peer in ("mlserver", "kserve")]
+    # /predict's criterion: ≥ 50 % of the echo route (the same parse, no model) at c = 8.
+    chosen.append(Target("gnet", "v1-echo", f"{gnet}/v1/models/maniac/echo", (8,)))
+    # /predict/batch's criterion: 64 windows a request, over HTTP (graphs/s = 64 × req/s).
+    chosen += [
+        Target("gnet", "v1-batch64", f"{gnet}/v1/models/maniac/predict/batch", BATCH_CONCURRENCY),
+        Target("gnet", "v2-binary64", gnet + v2, BATCH_CONCURRENCY),
+    ]
+    return chosen
+
+
+def measure(target: Target, files: dict[str, Path], connections: int, seconds: int) -> dict:
+    if target.form != "v2-grpc":
+        return wrk(target.url, files[target.form], connections, seconds, RECORDS, LOAD_CPU)
+    command = [sys.executable, "-m", "benchmarks.grpc_load", "--target", target.url]
+    command += ["--requests", str(files["v2-grpc"]), f"--connections={connections}"]
+    done = subprocess.run(
+        ["taskset", "-c", LOAD_CPU, *command, f"--seconds={seconds}"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    line = next(x for x in done.stdout.splitlines() if x.startswith("GRPC_JSON "))
+    return dict(json.loads(line.removeprefix("GRPC_JSON ")))
 
 
 def run_series(
-    targets: list[tuple[str, str, str]], files: dict[str, Path], seconds: int, rounds: int
-) -> list[dict[str, Any]]:
-    loads = []
-    for _server, form, url in targets:  # warm-up: connections, caches, lazy imports
-        wrk(url, files[form], 8, 2, script=RECORDS, cpus=LOAD_CPU)
-    runs = []
+    chosen: list[Target], files: dict[str, Path], seconds: int, rounds: int
+) -> tuple[list[dict[str, Any]], list[float]]:
+    """Every target at every concurrency, ``rounds`` times, interleaved; and the load averages."""
+    for target in chosen:  # warm-up: connections, caches, lazy imports
+        measure(target, files, 8, 2)
+    runs, loads = [], []
     for round_ in range(1, rounds + 1):
         for connections in CONCURRENCY:
-            for server, form, url in targets:
+            for target in chosen:
+                if connections not in target.concurrency:
+                    continue
                 loads.append(os.getloadavg()[0])
-                result = wrk(url, files[form], connections, seconds, script=RECORDS, cpus=LOAD_CPU)
-                result.update(server=server, form=form, round=round_)
+                result = measure(target, files, connections, seconds)
+                result.update(server=target.server, form=target.form, round=round_)
+                if target.form.endswith("64"):
+                    result["graphs_per_s"] = BATCH * result["requests_per_s"]
                 runs.append(result)
                 print(
-                    f"  round {round_} c={connections:<3} {server:8} {form:9} "
+                    f"  round {round_} c={connections:<3} {target.server:8} {target.form:11} "
                     f"{result['requests_per_s']:8.0f} req/s  p50 {result['p50_ms']:6.2f} ms  "
                     f"p99 {result['p99_ms']:6.2f} ms  errors {result['errors']}",
                     flush=True,
                 )
-    runs_load = {"load_average_1m_during": loads}
-    return [*runs, runs_load]
+    return runs, loads
 
 
 def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -165,51 +151,61 @@ def summarise(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "over_gnet_v2_json": mean("requests_per_s", items) / mean("requests_per_s", base),
             }
         )
+        if "graphs_per_s" in items[0]:
+            rows[-1]["graphs_per_s"] = mean("graphs_per_s", items)
     return sorted(rows, key=lambda r: (r["connections"], r["server"] != "gnet"))
 
 
 def criteria(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The issue's two targets, at c = 8."""
-    at8 = {(r["server"], r["form"]): r for r in rows if r["connections"] == 8}
+    """The issue's targets at c = 8, and /predict/batch's graphs/s over HTTP."""
+    at = {(r["server"], r["form"], r["connections"]): r for r in rows}
     peer = max(
-        (at8[("mlserver", "v2-json")], at8[("kserve", "v2-json")]),
+        (at[("mlserver", "v2-json", 8)], at[("kserve", "v2-json", 8)]),
         key=lambda r: r["requests_per_s"],
     )
-    out: dict[str, Any] = {"faster_peer": peer["server"]}
-    for form in ("v2-json", "v2-binary"):
-        ours = at8[("gnet", form)]
-        out[f"gnet_{form}_over_faster_peer"] = ours["requests_per_s"] / peer["requests_per_s"]
-        out[f"gnet_{form}_p99_lower"] = ours["p99_ms"] < peer["p99_ms"]
-    out["gnet_v1_over_faster_peer_v2"] = (
-        at8[("gnet", "v1")]["requests_per_s"] / peer["requests_per_s"]
-    )
+    out: dict[str, Any] = {
+        "faster_peer": peer["server"],
+        "faster_peer_requests_per_s": peer["requests_per_s"],
+        "faster_peer_p99_ms": peer["p99_ms"],
+    }
+    for form in ("v2-json", "v2-binary", "v2-grpc", "v1"):
+        ours = at.get(("gnet", form, 8))
+        if ours is not None:
+            out[f"gnet_{form}_over_faster_peer"] = ours["requests_per_s"] / peer["requests_per_s"]
+            out[f"gnet_{form}_p99_lower"] = ours["p99_ms"] < peer["p99_ms"]
+    predict, echo = at[("gnet", "v1", 8)], at[("gnet", "v1-echo", 8)]
+    out["predict_over_echo_c8"] = predict["requests_per_s"] / echo["requests_per_s"]
+    out["predict_p99_over_echo_p99_c8"] = predict["p99_ms"] / echo["p99_ms"]
+    for form in ("v1-batch64", "v2-binary64"):
+        out[f"{form}_graphs_per_s"] = max(
+            at[("gnet", form, c)]["graphs_per_s"] for c in BATCH_CONCURRENCY
+        )
     return out
 
 
+FORMS = {
+    "v2-json": "v2 REST, JSON",
+    "v2-binary": "v2 REST, binary",
+    "v2-grpc": "v2 gRPC (Python client)",
+    "v1": "v1 /predict, scene graphs",
+    "v1-echo": "v1 echo route (parse, no model)",
+    "v1-batch64": "v1 /predict/batch, 64 windows",
+    "v2-binary64": "v2 REST, binary, 64 windows",
+}
+NAMES = {"gnet": "this service", "mlserver": "MLServer 1.7.1", "kserve": "KServe 0.21.0"}
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
-    forms = {
-        "v2-json": "v2 REST, JSON",
-        "v2-binary": "v2 REST, binary",
-        "v1": "v1 /predict, scene graphs",
-    }
-    names = {"gnet": "this service", "mlserver": "MLServer 1.7.1", "kserve": "KServe 0.21.0"}
+    header = ["server", "payload", "c", "requests/s", "graphs/s", "p50 ms", "p99 ms", "errors"]
     return table(
-        [
-            "server",
-            "payload",
-            "connections",
-            "requests/s",
-            "p50 ms",
-            "p99 ms",
-            "errors",
-            "÷ this service's v2 JSON",
-        ],
+        [*header, "÷ this service's v2 JSON"],
         (
             [
-                names[r["server"]],
-                forms[r["form"]],
+                NAMES[r["server"]],
+                FORMS[r["form"]],
                 r["connections"],
                 f"{r['requests_per_s']:,.0f}",
+                f"{r['graphs_per_s']:,.0f}" if "graphs_per_s" in r else "",
                 f"{r['p50_ms']:.2f}",
                 f"{r['p99_ms']:.2f}",
                 r["errors"],
@@ -220,9 +216,37 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     )
 
 
+def write_files(store: Path, maniac: list[Window]) -> dict[str, Path]:
+    """The record files wrk reads, and the gRPC client's requests."""
+    folder = peer_servers.PEER_WORK
+    files = write_forms(folder, maniac)
+    files["v1-echo"] = files["v1"]
+    groups = [
+        maniac[(i + k) % len(maniac)] for i in range(0, len(maniac), 20) for k in range(BATCH)
+    ]
+    batches = [groups[i : i + BATCH] for i in range(0, len(groups), BATCH)]
+    files["v1-batch64"] = write_records(
+        folder / "v1-batch64.records",
+        [(dumps({"instances": [w.body for w in b]}), 0, "application/json") for b in batches],
+    )
+    files["v2-binary64"] = write_records(
+        folder / "v2-binary64.records",
+        [
+            (*v2_binary(batch_graphs([w.graph for w in b])), "application/octet-stream")
+            for b in batches
+        ],
+    )
+    if GRPC:
+        from benchmarks.grpc_load import write_requests
+
+        feeds = [w.graph.feeds() for w in maniac]
+        files["v2-grpc"] = write_requests(folder / "v2-grpc.requests", "maniac", feeds)
+    return files
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=int, default=10, help="per wrk run")
+    parser.add_argument("--seconds", type=int, default=10, help="per run")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--name", default="peers", help="results/<name>.json")
     args = parser.parse_args()
@@ -231,14 +255,20 @@ def main() -> None:
     inputs = load_inputs()
     maniac = windows(store, "maniac", inputs.maniac_bodies)
     msrc9 = windows(store, "msrc9", inputs.msrc9_bodies)
-    files = write_forms(peer_servers.PEER_WORK, maniac)
+    files = write_files(store, maniac)
     expected = {
-        "maniac": reference(onnx["maniac"], maniac),
-        "msrc9": reference(onnx["msrc9"], msrc9),
+        "maniac": reference(onnx["maniac"], maniac, THREADS),
+        "msrc9": reference(onnx["msrc9"], msrc9, THREADS),
     }
     started: dict[str, Callable[[], Any]] = {
         "gnet": lambda: Server(
-            store, log_name="server-peers", cpus=SERVER_CPU, ort_threads=str(THREADS)
+            # grpc_port 0: any free port (a setting the service ignores until it has gRPC)
+            store,
+            "server-peers",
+            cpus=SERVER_CPU,
+            ort_threads=str(THREADS),
+            grpc_port="0",
+            bench_echo="true",  # the echo route, for /predict's criterion
         ),
         "mlserver": lambda: peer_servers.mlserver(onnx, THREADS, SERVER_CPU),
         "kserve": lambda: peer_servers.kserve(onnx, THREADS, SERVER_CPU),
@@ -248,17 +278,19 @@ def main() -> None:
     try:
         for name, start in started.items():
             servers[name] = start()
-            forms = ("v2-json", "v2-binary", "v1") if name == "gnet" else ("v2-json",)
-            for form in forms:
+            forms = ["v2-json", "v2-binary", "v1"] if name == "gnet" else ["v2-json"]
+            for form in forms + (["v2-grpc"] if name == "gnet" and GRPC else []):
+                url = servers[name].url
+                if form == "v2-grpc":
+                    url = f"127.0.0.1:{servers[name].grpc_port}"
                 for model, chosen in (("maniac", maniac), ("msrc9", msrc9)):
-                    worst = check_parity(servers[name].url, form, model, chosen, expected[model])
+                    worst = check_parity(url, form, model, chosen, expected[model])
                     parity[f"{name}/{form}/{model}"] = worst
                     print(f"parity {name} {form} {model}: max |Δp| {worst:.1e}", flush=True)
-        runs = run_series(_targets(servers), files, args.seconds, args.rounds)
+        runs, loads = run_series(targets(servers), files, args.seconds, args.rounds)
     finally:
         for server in servers.values():
             server.stop()
-    loads = runs.pop()["load_average_1m_during"]
     rows = summarise(runs)
     print(markdown(rows))
     met = criteria(rows)
@@ -272,7 +304,7 @@ def main() -> None:
                 "kserve": " ".join(peer_servers.PEERS["kserve"]),
                 "onnxruntime": ort.__version__,
             },
-            "cpus": {"servers": SERVER_CPU, "wrk": LOAD_CPU},
+            "cpus": {"servers": SERVER_CPU, "load_generator": LOAD_CPU},
             "onnxruntime_threads": THREADS,
             "seconds_per_run": args.seconds,
             "rounds": args.rounds,
@@ -282,12 +314,12 @@ def main() -> None:
                 "min": min(loads),
                 "max": max(loads),
                 "mean": statistics.fmean(loads),
+                "each_run": loads,
             },
             "runs": runs,
             "summary": rows,
             "criteria": met,
             "table": markdown(rows),
-            "measured_in": time.strftime("%H:%M UTC", time.gmtime()),
         },
     )
 

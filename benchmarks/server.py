@@ -80,6 +80,7 @@ class Server:
                 break
             for line in self._lines():
                 if line.get("event") == "listening":
+                    self.grpc_port: int | None = line.get("grpc_port")  # when serving gRPC
                     return f"http://{line['host']}:{line['port']}"
             time.sleep(0.005)
         raise RuntimeError(f"gnet serve never listened; log {self.log_path}")

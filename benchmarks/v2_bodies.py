@@ -72,7 +72,7 @@ def v2_binary(graph: GraphArrays) -> tuple[bytes, int]:
     return head + b"".join(raws), len(head)
 
 
-def _dumps(document: Any) -> bytes:
+def dumps(document: Any) -> bytes:
     return json.dumps(document, separators=(",", ":")).encode()
 
 
@@ -90,8 +90,8 @@ def write_forms(folder: Path, chosen: list[Window]) -> dict[str, Path]:
     folder.mkdir(parents=True, exist_ok=True)
     json_type, binary_type = "application/json", "application/octet-stream"
     forms = {
-        "v2-json": [(_dumps(v2_json(w.graph)), 0, json_type) for w in chosen],
+        "v2-json": [(dumps(v2_json(w.graph)), 0, json_type) for w in chosen],
         "v2-binary": [(*v2_binary(w.graph), binary_type) for w in chosen],
-        "v1": [(_dumps(w.body), 0, json_type) for w in chosen],
+        "v1": [(dumps(w.body), 0, json_type) for w in chosen],
     }
     return {form: write_records(folder / f"{form}.records", r) for form, r in forms.items()}
