@@ -143,6 +143,15 @@ def _cv(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    model_seeds: dict[str, int] = {}
+    for item in args.model_seeds or []:
+        name, _, count = item.partition("=")
+        if name not in models or not count.isdigit() or int(count) < 1:
+            print(
+                f"--model-seeds: expected MODEL=N for a listed model, got {item!r}", file=sys.stderr
+            )
+            return 2
+        model_seeds[name] = int(count)
     options: dict[str, dict[str, Any]] = {}
     if args.epochs is not None:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
@@ -155,6 +164,7 @@ def _cv(args: argparse.Namespace) -> int:
             args.data_dir or data_dir(),
             options=options,
             progress=not args.no_progress,
+            model_seeds=model_seeds,
         )
     except (DatasetError, ValueError) as error:
         print(f"gnet cv: {error}", file=sys.stderr)
@@ -272,6 +282,12 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     cv.add_argument("--seeds", type=int, default=3, help="seeds 0 … N-1 per fold")
     cv.add_argument("--out", type=Path, required=True, help="results folder (resumable)")
     cv.add_argument("--epochs", type=int, help="override the epochs of temporal and gnet")
+    cv.add_argument(
+        "--model-seeds",
+        nargs="*",
+        metavar="MODEL=N",
+        help="fewer seeds for some models, e.g. gnet=1 (a slow baseline)",
+    )
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_data_dir(cv)
     cv.set_defaults(handler=_cv)

@@ -69,8 +69,13 @@ def cross_validate(
     data_root: Path,
     options: dict[str, dict[str, Any]] | None = None,
     progress: bool = True,
+    model_seeds: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) every unit, then write ``results.json``, ``results.md`` and plots."""
+    """Run (or resume) every unit, then write ``results.json``, ``results.md`` and plots.
+
+    ``model_seeds`` runs a model on fewer seeds than ``seeds`` (a slow baseline on a
+    busy machine); ``results.json`` then says how many units each model's figures hold.
+    """
     from training.cv_report import write_cv_report
 
     unknown = [m for m in models if m not in RUNNERS]
@@ -81,7 +86,8 @@ def cross_validate(
     options = options or {}
     demos = [d for split in load_maniac(data_root).values() for d in split]
     splits = demo_folds(demos, folds)
-    todo = [(m, f.index, s) for m in models for f in splits for s in range(seeds)]
+    seeds_of = {m: (model_seeds or {}).get(m, seeds) for m in models}
+    todo = [(m, f.index, s) for m in models for f in splits for s in range(seeds_of[m])]
     bar = tqdm(todo, desc="cv", unit="unit", disable=not progress)
     for model, fold, seed in bar:
         bar.set_postfix(model=model, fold=fold, seed=seed)
@@ -90,34 +96,46 @@ def cross_validate(
             continue
         started = time.perf_counter()
         answers = RUNNERS[model](splits[fold].as_splits(), seed, options.get(model, {}))
-        record = {
+        record: dict[str, Any] = {
             "model": model,
             "fold": fold,
             "seed": seed,
             "seconds": time.perf_counter() - started,
             "options": options.get(model, {}),
-            "demos": [a.to_dict() for a in answers],
+            "demos": [a.to_dict() for a in answers["clean"]],
+            "robustness": {k: [a.to_dict() for a in v] for k, v in answers.items() if k != "clean"},
         }
         _write_atomically(path, json.dumps(record) + "\n")
 
     results: dict[str, Any] = {"dataset": "maniac", "folds": folds, "seeds": seeds, "models": {}}
     seconds: dict[str, float] = {}
     confusion: dict[str, dict[str, list[list[int]]]] = {}
+    robust: dict[str, dict[str, Any]] = {}
     for model in models:
         records = [
             json.loads(unit_path(out, model, f, s).read_text())
             for f in range(folds)
-            for s in range(seeds)
+            for s in range(seeds_of[model])
         ]
         units = [[DemoAnswers.from_dict(d) for d in r["demos"]] for r in records]
         results["models"][model] = summarise(units)
         seconds[model] = float(sum(r["seconds"] for r in records))
         pooled = [a for u in units for a in u]
         confusion[model] = {h: demo_confusion(pooled, h, len(CLASSES)).tolist() for h in HEADS}
+        robust[model] = {
+            condition: summarise(
+                [[DemoAnswers.from_dict(d) for d in r["robustness"][condition]] for r in records]
+            )
+            for condition in ("repeated", "spurious")
+            if all(condition in r.get("robustness", {}) for r in records)
+        }
     results["seconds"] = seconds
+    results["units"] = {m: folds * seeds_of[m] for m in models}
     _write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
     # Demo-level confusion, summed over folds × seeds, beside (not in) results.json.
     matrices = {"classes": CLASSES, "models": confusion}
     _write_atomically(out / "confusion.json", json.dumps(matrices, indent=2) + "\n")
-    write_cv_report(out, results, matrices)
+    # Section 3 of issue 10 (reported, not asserted): the same figures on perturbed demos.
+    _write_atomically(out / "robustness.json", json.dumps(robust, indent=2) + "\n")
+    write_cv_report(out, results, matrices, robust)
     return results

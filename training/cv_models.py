@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from scene_graph import InputSpec
 from training.baselines.sec import SECClassifier
 from training.baselines.wl import wl_svm
 from training.data.labelled import LabelledSequence
@@ -35,11 +36,13 @@ from training.demo_answers import (
     windowed_answers,
 )
 from training.evaluate import gnet_demo_answers
+from training.perturb import add_spurious_object, repeat_every_keyframe
 from training.recipe import recipe_for
 from training.train import train
 from training.train_temporal import TEMPORAL_DEFAULT, predict_steps, train_temporal
 
 Splits = dict[str, list[LabelledSequence]]
+Answers = dict[str, list[DemoAnswers]]  # "clean" (the test demos), and perturbed ones
 CLASSES = list(ACTIONS)
 MODELS = ("temporal", "gnet", "wl", "sec")
 
@@ -48,7 +51,24 @@ def _label(demo: LabelledSequence) -> int:
     return CLASSES.index(demo.label)
 
 
-def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+def _with_robustness(
+    answer: Callable[[list[LabelledSequence]], list[DemoAnswers]],
+    demos: list[LabelledSequence],
+    spec: InputSpec,
+    seed: int,
+) -> Answers:
+    """The test demos as recorded, with every keyframe sent twice, and with a spurious
+    object touching a random real node in every keyframe (section 3 of issue 10)."""
+    rng = np.random.default_rng(seed)
+    spurious = [add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in demos]
+    return {
+        "clean": answer(demos),
+        "repeated": answer([repeat_every_keyframe(d) for d in demos]),
+        "spurious": answer(spurious),
+    }
+
+
+def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
     recipe = TEMPORAL_DEFAULT.with_overrides(**options)
     spec = maniac_spec(
         position_features=recipe.position_features,
@@ -59,14 +79,18 @@ def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> list[Dem
     trained = train_temporal(
         recipe, spec, CLASSES, data["training"], data["validation"], seed, progress=False
     )
-    probabilities = predict_steps(trained.model, data["test"])
-    return [
-        sequence_answers(d.name, _label(d), {h: p[h].argmax(axis=1) for h in HEADS})
-        for d, p in zip(splits["test"], probabilities, strict=True)
-    ]
+
+    def answer(demos: list[LabelledSequence]) -> list[DemoAnswers]:
+        steps = make_step_sequences(demos, spec, CLASSES, recipe.horizon)
+        return [
+            sequence_answers(d.name, _label(d), {h: p[h].argmax(axis=1) for h in HEADS})
+            for d, p in zip(demos, predict_steps(trained.model, steps), strict=True)
+        ]
+
+    return _with_robustness(answer, splits["test"], spec, seed)
 
 
-def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
     recipe = recipe_for("maniac").with_overrides(**options)
     spec = maniac_spec(
         temporal_edges=recipe.temporal_edges,
@@ -77,10 +101,15 @@ def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAns
     trained = train(
         recipe, spec, CLASSES, windows["training"], windows["validation"], seed, progress=False
     )
-    return gnet_demo_answers(trained.model, splits["test"], spec, CLASSES)
+    return _with_robustness(
+        lambda demos: gnet_demo_answers(trained.model, demos, spec, CLASSES),
+        splits["test"],
+        spec,
+        seed,
+    )
 
 
-def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
     spec = maniac_spec()
     train_windows = make_windows(splits["training"] + splits["validation"], spec, CLASSES)
     newest = [step_windows(d.sequence.keyframes, spec) for d in splits["test"]]
@@ -103,10 +132,10 @@ def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswe
                 len(CLASSES),
             )
         )
-    return out
+    return {"clean": out}
 
 
-def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnswers]:
+def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
     references = splits["training"] + splits["validation"]
     classifier = SECClassifier(
         [d.sequence.keyframes for d in references], [_label(d) for d in references]
@@ -120,10 +149,10 @@ def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> list[DemoAnsw
         by_length = {n: classifier.predict(keyframes[:n], n / total) for n in sorted(lengths)}
         steps = np.array([by_length[n] for n in range(1, total + 1)])
         out.append(sequence_answers(demo.name, _label(demo), {h: steps for h in HEADS}))
-    return out
+    return {"clean": out}
 
 
-RUNNERS: dict[str, Callable[[Splits, int, dict[str, Any]], list[DemoAnswers]]] = {
+RUNNERS: dict[str, Callable[[Splits, int, dict[str, Any]], Answers]] = {
     "temporal": run_temporal,
     "gnet": run_gnet,
     "wl": run_wl,

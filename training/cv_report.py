@@ -91,8 +91,32 @@ def _plot_early_curves(results: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def write_cv_report(out: Path, results: dict[str, Any], confusion: dict[str, Any]) -> None:
-    (out / "results.md").write_text(cv_markdown(results))
+def robustness_markdown(results: dict[str, Any], robust: dict[str, Any]) -> str:
+    lines = [
+        "## Robustness (reported, not asserted): demo accuracy, recognition / prediction (%)",
+        "",
+        "`repeated`: every keyframe sent twice; `spurious`: one hallucinated object (a random "
+        "class) touching a random real node in every keyframe.",
+        "",
+        "| model | as recorded | repeated | spurious |",
+        "|---|---|---|---|",
+    ]
+    for model, conditions in robust.items():
+        if not conditions:
+            continue
+        cells = [results["models"][model]] + [conditions.get(c) for c in ("repeated", "spurious")]
+        row = ["—" if c is None else " / ".join(_cell(c[h]["demo"]) for h in HEADS) for c in cells]
+        lines.append(f"| {model} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_cv_report(
+    out: Path, results: dict[str, Any], confusion: dict[str, Any], robust: dict[str, Any]
+) -> None:
+    text = cv_markdown(results)
+    if any(robust.values()):
+        text += "\n" + robustness_markdown(results, robust)
+    (out / "results.md").write_text(text)
     _plot_early_curves(results, out / "early.png")
     for model, heads in confusion["models"].items():
         for head, matrix in heads.items():

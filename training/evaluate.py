@@ -107,6 +107,21 @@ def early_prediction(
 
 
 @torch.inference_mode()
+def gnet_probabilities(
+    model: GNet, demos: Sequence[LabelledSequence], spec: InputSpec
+) -> list[dict[str, np.ndarray]]:
+    """Per demo, ``{head: [K, C]}``: GNet on the newest window at every keyframe."""
+    model.eval()
+    out = []
+    for demo in demos:
+        graphs = step_windows(demo.sequence.keyframes, spec)
+        x, edge_index, edge_type, batch, num_graphs = to_tensors(batch_graphs(graphs))
+        result = model(x, edge_index, edge_type, batch, num_graphs)
+        heads = {"recognition": result.recognition, "prediction": result.prediction}
+        out.append({h: v.exp().numpy() for h, v in heads.items() if v is not None})
+    return out
+
+
 def gnet_demo_answers(
     model: GNet, demos: Sequence[LabelledSequence], spec: InputSpec, classes: list[str]
 ) -> list[DemoAnswers]:
@@ -115,17 +130,13 @@ def gnet_demo_answers(
     The model is run on the newest window at every keyframe; see
     :func:`training.demo_answers.windowed_answers` for what is read from that.
     """
-    model.eval()
-    out = []
-    for demo in demos:
-        graphs = step_windows(demo.sequence.keyframes, spec)
-        x, edge_index, edge_type, batch, num_graphs = to_tensors(batch_graphs(graphs))
-        result = model(x, edge_index, edge_type, batch, num_graphs)
-        heads = {"recognition": result.recognition, "prediction": result.prediction}
-        newest = {h: v.argmax(dim=1).numpy() for h, v in heads.items() if v is not None}
-        out.append(
-            windowed_answers(
-                demo.name, classes.index(demo.label), newest, spec.window, len(classes)
-            )
+    return [
+        windowed_answers(
+            demo.name,
+            classes.index(demo.label),
+            {h: p.argmax(axis=1) for h, p in probabilities.items()},
+            spec.window,
+            len(classes),
         )
-    return out
+        for demo, probabilities in zip(demos, gnet_probabilities(model, demos, spec), strict=True)
+    ]

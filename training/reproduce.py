@@ -31,6 +31,8 @@ from training.metrics import head_metrics
 from training.paper import PAPER
 from training.recipe import Recipe, recipe_for
 from training.results_table import results_markdown
+from training.temporal_experiment import run_temporal_training
+from training.train_temporal import TEMPORAL_DEFAULT, TemporalRecipe
 
 EVAL_SPLITS = {"val": "validation", "test": "test"}
 FIGURES = ("window", "balanced", "demo")
@@ -100,10 +102,15 @@ def reproduce(
     folds: int = 10,
     progress: bool = True,
     recipe: Recipe | None = None,
+    temporal_recipe: TemporalRecipe | None = None,
 ) -> dict[str, Any]:
     """Run the reproduction and write ``out/results.json`` and ``out/results.md``.
 
-    ``recipe`` replaces the preset's (tests use it to shorten the runs).
+    ``recipe`` replaces the preset's (tests use it to shorten the runs). On
+    MANIAC the temporal model (``temporal_recipe``, default
+    :data:`~training.train_temporal.TEMPORAL_DEFAULT`) is trained on the same
+    split and seeds, its row under ``temporal`` (``balanced`` = per-step
+    class-balanced, ``demo`` = the answer after the last keyframe).
     """
     if not seeds:
         raise ValueError("at least one seed is required")
@@ -118,6 +125,7 @@ def reproduce(
     seconds: list[float] = []
     to_best: list[float] = []
     early: list[dict[str, list[dict[str, float]]]] = []
+    temporal_runs: list[dict[str, dict[str, dict[str, float]]]] = []
     graphs = load_msrc9(root) if dataset == "msrc9" else None
     maniac = prepare_maniac(root, recipe) if dataset == "maniac" else None
     for seed in seeds:
@@ -135,6 +143,15 @@ def reproduce(
         # MANIAC's split is fixed and the baseline deterministic: one run is all runs.
         if graphs is not None or not wl_runs:
             wl_runs.append(_wl_figures(data, seed))
+        if dataset == "maniac":
+            temporal = run_temporal_training(
+                root,
+                temporal_recipe or TEMPORAL_DEFAULT,
+                seed,
+                out / f"temporal-seed{seed}",
+                progress=progress,
+            )
+            temporal_runs.append(_gnet_figures(temporal.metrics))
 
     results: dict[str, Any] = {
         "dataset": dataset,
@@ -143,6 +160,7 @@ def reproduce(
         "seeds": seeds,
         **_tabulate(gnet_runs),
         "baseline_wl": _tabulate(wl_runs),
+        **({"temporal": _tabulate(temporal_runs)} if temporal_runs else {}),
         "train_seconds": {
             "mean": float(np.mean(seconds)),
             "std": float(np.std(seconds)),

@@ -24,7 +24,10 @@ def results_markdown(results: dict[str, Any]) -> str:
         "| model | head | split | window acc. | class-balanced | demo | paper |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name, table in (("GNet", results), ("WL subtree + SVM", results["baseline_wl"])):
+    tables = [("GNet", results), ("WL subtree + SVM", results["baseline_wl"])]
+    if "temporal" in results:
+        tables.append(("Temporal GNet (per keyframe; demo = last step)", results["temporal"]))
+    for name, table in tables:
         for key in ("val", "test"):
             for head, s in table[key].items():
                 published = paper.get(head, {}).get(key) if name == "GNet" else None

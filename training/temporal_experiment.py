@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
 from training.data.labelled import LabelledSequence
@@ -20,6 +22,7 @@ from training.data.maniac import ACTIONS, load_maniac, maniac_spec
 from training.data.step_windows import StepSequence, make_step_sequences
 from training.demo_answers import HEADS, DemoAnswers, demo_confusion, head_figures, sequence_answers
 from training.experiment import SPLITS
+from training.metrics import confusion_matrix
 from training.train_temporal import TemporalRecipe, TrainedTemporal, predict_steps, train_temporal
 
 CLASSES = list(ACTIONS)
@@ -52,12 +55,16 @@ def answers_of(
 
 
 def split_metrics(answers: list[DemoAnswers]) -> dict[str, Any]:
-    """``{head: {window, window_balanced, balanced, demo, demo_balanced, early, confusion}}``."""
+    """``{head: {window, window_balanced, balanced, demo, demo_balanced, early, confusion,
+    demo_confusion}}``; ``confusion`` counts steps (as GNet's counts windows)."""
     out = {}
     for head in HEADS:
         figures = head_figures(answers, head, len(CLASSES))
         figures["balanced"] = figures["window_balanced"]  # the name metrics.json had
-        figures["confusion"] = demo_confusion(answers, head, len(CLASSES)).tolist()
+        truth = np.concatenate([np.full(len(a.steps[head]), a.label) for a in answers])
+        steps = np.concatenate([np.asarray(a.steps[head]) for a in answers])
+        figures["confusion"] = confusion_matrix(truth, steps, len(CLASSES)).tolist()
+        figures["demo_confusion"] = demo_confusion(answers, head, len(CLASSES)).tolist()
         out[head] = figures
     return out
 

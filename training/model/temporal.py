@@ -163,17 +163,20 @@ class TemporalGNet(nn.Module):
         log-probabilities at every keyframe, [sum(lengths), C], in that order.
         """
         embedding = self.embed_windows(x, edge_index, edge_type, graph_sizes)
-        num_sequences, longest = lengths.shape[0], int(lengths.max())
+        longest = int(lengths.max())
         starts = torch.cumsum(lengths, 0) - lengths
         # Row (b, t) of the padded layout is window starts[b] + t; padding reads
         # row 0 and is discarded (it only ever follows a sequence's last step).
         position = torch.arange(longest).unsqueeze(0)
         valid = position < lengths.unsqueeze(1)
         rows = torch.where(valid, starts.unsqueeze(1) + position, torch.zeros_like(position))
-        state = self.initial_state(num_sequences)
-        states = []
-        for t in range(longest):
-            state = self._advance(embedding[rows[:, t]], state)
-            states.append(state)
-        stacked = torch.stack(states, dim=1)[valid]  # [sum(lengths), S], sequence-major
+        padded = embedding[rows]  # [B, T, D]
+        # The GRUCell's own weights through the fused sequence kernel: the same
+        # equations as folding the cell, without a Python loop over keyframes.
+        cell = self.gru
+        start = torch.zeros(1, lengths.shape[0], self.config.recurrent_channels)
+        weights = [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh]
+        hidden, _ = torch.gru(padded, start, weights, True, 1, 0.0, self.training, False, True)
+        memory = torch.cummax(padded, dim=1).values  # max with the zero state: e ≥ 0
+        stacked = torch.cat([hidden, memory], dim=2)[valid]  # [sum(lengths), S], sequence-major
         return self._heads(stacked)
