@@ -10,6 +10,7 @@ or a test, waits for.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import socket
 import sys
@@ -79,6 +80,10 @@ def _serve(args: argparse.Namespace) -> int:
         log_level=settings.log_level,
         timeout_graceful_shutdown=10,
     )
+    # Everything imported and built so far lives as long as the process: out of the
+    # collector's sight, a full collection no longer walks those ~70,000 objects
+    # (~30-90 ms each here, the v2 and /predict p99 under load; benchmarks/README.md).
+    gc.freeze()
     uvicorn.Server(config).run(sockets=[sock])
     return 0
 
