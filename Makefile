@@ -8,13 +8,13 @@ GNET := $(VENV)/bin/gnet
 GNET_STORE ?= store
 export GNET_STORE
 
-.PHONY: install run test test-docker test-browser lint typecheck unit clean
+.PHONY: install run test test-docker test-browser lint typecheck unit clean proto
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch is pinned (==2.13.0, the CPU build) in the train extra
-	$(PY) -m pip install --quiet -e ".[train,serve,dev]"
+	$(PY) -m pip install --quiet -e ".[train,serve,dev,client]"
 	touch $@
 
 install: $(VENV)/.installed
@@ -63,6 +63,13 @@ test-browser: install
 # `gnet train` publishes, and bring the compose stack up (tests/test_docker_service.py).
 test-docker: install
 	$(PY) -m pytest -m docker -v -s tests/test_docker_service.py
+
+# Regenerate the v2 gRPC protobuf code (committed) from service/grpc/grpc_predict_v2.proto,
+# loaded into a private descriptor pool: tritonclient's copy of the same names sits in the
+# default one, and two copies there clash in one process (kserve#3099).
+proto: install
+	cd service/grpc && ../../$(PY) -m grpc_tools.protoc -I. --python_out=. --pyi_out=. grpc_predict_v2.proto
+	sed -i 's/_descriptor_pool.Default().AddSerializedFile(/_descriptor_pool.DescriptorPool().AddSerializedFile(/' service/grpc/grpc_predict_v2_pb2.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache

@@ -9,3 +9,4 @@ services:
     environment:
       GNET_HOST: 127.0.0.1
       GNET_PORT: ${GNET_PORT:-8000}
+      GNET_GRPC_PORT: ${GNET_GRPC_PORT:-0}

@@ -68,9 +68,9 @@ def _ask(url: str, form: str, name: str, window: Window) -> Probabilities:
 
 def _grpc(target: str, name: str, window: Window) -> Probabilities:
     import grpc
-    from service.grpc import grpc_predict_v2_pb2 as pb
 
     from benchmarks.grpc_load import METHOD, request_bytes
+    from service.grpc import grpc_predict_v2_pb2 as pb
 
     with grpc.insecure_channel(target) as channel:
         raw = channel.unary_unary(METHOD)(request_bytes(name, window.graph.feeds()), timeout=30)

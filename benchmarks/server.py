@@ -42,7 +42,7 @@ class Server:
         WORK.mkdir(parents=True, exist_ok=True)
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
-        env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1")
+        env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1", GNET_GRPC_PORT="0")
         env.update({f"GNET_{k.upper()}": str(v) for k, v in settings.items()})
         command = [str(GNET), "serve", "--port", "0"]
         if tree is not None:

@@ -33,10 +33,11 @@ ENV PATH=/opt/venv/bin:$PATH \
     GNET_STORE=/models \
     GNET_HOST=0.0.0.0 \
     GNET_PORT=8000 \
+    GNET_GRPC_PORT=8001 \
     ORT_DISABLE_TELEMETRY=1 \
     PYTHONUNBUFFERED=1
 VOLUME ["/models"]
-EXPOSE 8000
+EXPOSE 8000 8001
 HEALTHCHECK --interval=5s --timeout=3s --start-period=30s --retries=3 \
     CMD ["python", "-m", "service.healthcheck"]
 ENTRYPOINT ["gnet", "serve"]

@@ -1,39 +1,30 @@
 """The FastAPI app: routers, error handlers, middleware, and the lifespan that loads models.
 
-Nothing is loaded at import: :func:`create_app` only wires things, and the
-lifespan opens the store and starts the watcher, whose first tick loads the
-default models in the background. So ``/healthz`` answers from the first
+Nothing is loaded at import: :func:`create_app` only wires things. The engine
+(:class:`~service.assembly.Service`) is built outside the app — by ``gnet
+serve``, which shares it with the gRPC server — or, for an app alone, in the
+lifespan; starting it starts the watcher, whose first tick loads the default
+models in the background. So ``/healthz`` answers from the first
 moment, ``/readyz`` once the models are warm, and importing this module costs
 no model load (tests and ``gnet --help`` stay fast).
 """
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-import anyio.to_thread
 from fastapi import FastAPI
 
-from model_store import Store, StoreError, open_store
-from service.batching import MicroBatcher
-from service.cache import CachingStore
+from service.assembly import Service
 from service.demo_files import DemoFiles
-from service.deps import AppState
 from service.errors import install_error_handlers
 from service.metrics import Metrics
 from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
-from service.registry import ModelRegistry
-from service.reload import watch_store
-from service.routes import bench, demo, health, models, predictions, v2
+from service.routes import bench, demo, health, models, predictions, sequences, v2
 from service.settings import Settings
-
-log = logging.getLogger("gnet.service")
 
 DESCRIPTION = """\
 Recognition of the current manipulation action and prediction of the next one, from a
@@ -44,40 +35,24 @@ reloaded when an alias moves. Every error answers
 """
 
 
-def warn_if_missing(store: Store) -> None:
-    """A store folder or bucket that does not exist is a typo more often than not: say so."""
-    try:
-        if not store.exists():
-            log.warning("store %s does not exist: nothing to serve until it does", store.url)
-    except StoreError as error:
-        log.warning("store %s cannot be reached: %s", store.url, error)
-
-
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """A self-contained app for ``settings`` (default: from the environment)."""
-    settings = settings or Settings()
-    metrics = Metrics()
+def create_app(settings: Settings | None = None, service: Service | None = None) -> FastAPI:
+    """An app over ``service`` (started and stopped by its owner, e.g. ``gnet serve``),
+    or a self-contained one for ``settings`` (default: from the environment) whose
+    lifespan starts and stops its own :class:`Service`."""
+    settings = service.settings if service is not None else settings or Settings()
+    metrics = service.metrics if service is not None else Metrics()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = open_store(settings.store)
-        await anyio.to_thread.run_sync(warn_if_missing, store)
-        if settings.cache_dir is not None:
-            store = CachingStore(store, settings.cache_dir)
-        registry = ModelRegistry(store, settings, metrics)
-        batcher = None
-        if settings.micro_batch:
-            batcher = MicroBatcher(settings.micro_batch_max, settings.micro_batch_wait_ms / 1000)
-        app.state.gnet = AppState(settings, store, registry, metrics, batcher)
-        watcher = asyncio.create_task(watch_store(registry, settings.reload_interval_s))
+        own = service is None
+        app.state.gnet = service or Service(settings, metrics)
+        if own:
+            await app.state.gnet.start()
         try:
             yield
         finally:
-            watcher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await watcher
-            if batcher is not None:
-                batcher.close()
+            if own:
+                await app.state.gnet.stop()
 
     app = FastAPI(
         title="GNet inference service",
@@ -86,7 +61,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     install_error_handlers(app)
-    for router in (health.router, models.router, predictions.router, v2.router, demo.router):
+    for router in (
+        health.router,
+        models.router,
+        predictions.router,
+        sequences.router,
+        v2.router,
+        demo.router,
+    ):
         app.include_router(router)
     app.state.demo_files = DemoFiles(settings.demo_examples, settings.demo_images)
     if settings.bench_echo:

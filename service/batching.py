@@ -1,72 +1,113 @@
-"""Server-side micro-batching of concurrent ``/predict`` requests.
+"""The one predict path: concurrent requests of one model version run as one batch.
 
 Under load, a single-window request spent two thirds of its time in the
 model path (featurize, onnxruntime, the worker-thread handoff) and eight
 requests in eight worker threads fought over the GIL
-(``benchmarks/README.md``). So concurrent requests for one model version
-are queued here and run together: each window is featurized as its request
-arrives, the queued ones are stacked with ``batch_graphs`` and sent through
-onnxruntime (``GNET_ORT_CHUNK`` windows a call) in a worker thread, and each
-request gets its row back.
+(``benchmarks/README.md``). So concurrent work for one model version is
+queued here and run together: ``/predict`` windows (featurized as their
+request arrives) and sequence steps (prepared by the model's predictor) each
+have a queue per loaded version; the queued items go through onnxruntime
+(``GNET_ORT_CHUNK`` windows a call) in a worker thread, and each caller gets
+its row back. ``/predict/batch`` runs its instances as one such call.
 
-At most one batch per model version is in flight: while it runs, new
-requests queue and go out as the next batch the moment it returns (up to
-``GNET_MICRO_BATCH_MAX`` windows). With no batch in flight the first request waits
-at most ``GNET_MICRO_BATCH_WAIT_MS`` for company (0: it goes at once, alone when
-the service is idle), so the wait is bounded and an idle service adds none.
-A window that fails featurization fails only its own request, before it queues.
+At most one batch per queue is in flight: while it runs, new items queue and
+go out as the next batch the moment it returns (up to
+``GNET_MICRO_BATCH_MAX``). With no batch in flight the first item waits at
+most ``GNET_MICRO_BATCH_WAIT_MS`` for company (0: it goes at once). With
+micro-batching off (``GNET_MICRO_BATCH=false``) every item is a batch of one,
+run at once — the same code, the same checks. The output check (finite
+probabilities) lives here and only here: a non-finite row fails its own
+caller with :class:`~service.failures.NonFiniteOutput` (the predictors raise
+the same class when a whole call's output is not finite).
 """
 
 from __future__ import annotations
 
 import asyncio
 import weakref
+from collections.abc import Callable
 from collections.abc import Sequence as SequenceOf
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 from scene_graph import GraphArrays, Sequence, featurize_last_window
-from service.errors import ApiError
+from service.failures import NonFiniteOutput
+from service.predictors import Predictor, PreparedStep, StepResult
 from service.runtime import LoadedModel
 
 Row = dict[str, np.ndarray]  # head → probabilities [C] of one window
+T = TypeVar("T")
+R = TypeVar("R")
+Runner = Callable[[list[T]], list[R | Exception]]
+
+
+def non_finite(model: LoadedModel) -> NonFiniteOutput:
+    return NonFiniteOutput(
+        f"{model.name}:{model.version} gave non-finite output for these inputs",
+        field="inputs",
+    )
+
+
+def finite_rows(model: LoadedModel, probabilities: dict[str, np.ndarray]) -> list[Row | Exception]:
+    """Head → [B, C] split into B rows; a row with a non-finite value is an error."""
+    finite = np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in probabilities.values()])
+    return [
+        {head: p[i] for head, p in probabilities.items()} if finite[i] else non_finite(model)
+        for i in range(len(finite))
+    ]
 
 
 def run_together(model: LoadedModel, graphs: SequenceOf[GraphArrays]) -> list[Row | Exception]:
     """The stacked windows through onnxruntime; a row (or an error) per window."""
-    probabilities = model.predict_windows(graphs, check=False)
-    finite = np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in probabilities.values()])
-    rows: list[Row | Exception] = []
-    for i in range(len(graphs)):
-        if finite[i]:
-            rows.append({head: p[i] for head, p in probabilities.items()})
-        else:
-            message = f"{model.name}:{model.version} gave non-finite output"
-            rows.append(ApiError(500, "internal_error", message))
-    return rows
+    return finite_rows(model, model.predict_windows(graphs, check=False))
+
+
+def run_steps(
+    model: LoadedModel, predictor: Predictor, steps: list[PreparedStep]
+) -> list[StepResult | Exception]:
+    """Prepared steps of several sequences through the predictor; a result (or error) each.
+
+    A predictor refuses a whole batch whose output is not finite; the steps then
+    run one by one, so that only the offending sequence hears of it.
+    """
+    try:
+        results = predictor.run(steps)
+    except NonFiniteOutput:
+        if len(steps) == 1:
+            return [non_finite(model)]
+        return [row for step in steps for row in run_steps(model, predictor, [step])]
+    return [
+        r if all(np.isfinite(p).all() for p in r.probabilities.values()) else non_finite(model)
+        for r in results
+    ]
 
 
 @dataclass(eq=False)
-class _Queue:
-    """The waiting requests of one model version, and whether a batch is out."""
+class _Queue(Generic[T, R]):
+    """The waiting items of one queue, and whether a batch is out."""
 
-    waiting: list[tuple[GraphArrays, asyncio.Future[Row]]] = field(default_factory=list)
+    run: Runner[T, R]
+    waiting: list[tuple[T, asyncio.Future[R]]] = field(default_factory=list)
     running: bool = False
     timer: asyncio.TimerHandle | None = None
 
 
 class MicroBatcher:
-    """One queue per loaded model version (dropped with the version on a reload)."""
+    """Queues per loaded model version (dropped with the version on a reload)."""
 
-    def __init__(self, max_batch: int, wait_s: float) -> None:
-        self.max_batch = max_batch
+    def __init__(self, max_batch: int, wait_s: float, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.max_batch = max_batch if enabled else 1
         self.wait_s = wait_s
         # Its own threads and the loop's own executor call, not anyio's to_thread: a
         # round trip measured 21 µs against 105 µs under uvloop (benchmarks/README.md).
         self._threads = ThreadPoolExecutor(max_workers=4, thread_name_prefix="gnet-batch")
-        self._queues: weakref.WeakKeyDictionary[LoadedModel, _Queue] = weakref.WeakKeyDictionary()
+        self._queues: weakref.WeakKeyDictionary[LoadedModel, dict[str, _Queue[Any, Any]]] = (
+            weakref.WeakKeyDictionary()
+        )
         self._running: set[asyncio.Task[None]] = set()  # the loop holds tasks only weakly
 
     async def predict(self, model: LoadedModel, sequence: Sequence) -> Row:
@@ -78,18 +119,48 @@ class MicroBatcher:
         of fighting the event loop for it.
         """
         graph = featurize_last_window(sequence, model.spec)
-        queue = self._queues.setdefault(model, _Queue())
-        future: asyncio.Future[Row] = asyncio.get_running_loop().create_future()
-        queue.waiting.append((graph, future))
+        return await self.submit(model, "windows", graph, lambda gs: run_together(model, gs))
+
+    async def predict_sequences(
+        self, model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
+    ) -> dict[str, np.ndarray]:
+        """Head → [B, C], the answer after each sequence's last keyframe (``/predict``,
+        ``/predict/batch``; all or nothing).
+
+        A windowed model's single window joins the micro-batch; a batch request runs
+        as one call; a stateful family folds its step over each sequence
+        (:meth:`LoadedModel.predict_sequences`).
+        """
+        if model.family == "gnet" and not batch:
+            (sequence,) = sequences
+            row = await self.predict(model, sequence)
+            return {head: p[np.newaxis] for head, p in row.items()}
+        return await self.call(lambda: model.predict_sequences(sequences, batch))
+
+    async def call(self, function: Callable[[], R]) -> R:
+        """Run ``function`` on the batch threads (one-off calls: the encoder, v2 infer)."""
+        return await asyncio.get_running_loop().run_in_executor(self._threads, function)
+
+    async def submit(self, model: LoadedModel, kind: str, item: T, run: Runner[T, R]) -> R:
+        """``item``'s result, from ``run`` over the batch it joined (``kind`` names the queue)."""
+        if not self.enabled:
+            (result,) = await self.call(lambda: run([item]))
+            if isinstance(result, Exception):
+                raise result
+            return result
+        queues = self._queues.setdefault(model, {})
+        queue: _Queue[T, R] = queues.setdefault(kind, _Queue(run))
+        future: asyncio.Future[R] = asyncio.get_running_loop().create_future()
+        queue.waiting.append((item, future))
         if not queue.running:
             if self.wait_s <= 0 or len(queue.waiting) >= self.max_batch:
-                self._start(model, queue)
+                self._start(queue)
             elif queue.timer is None:
                 loop = asyncio.get_running_loop()
-                queue.timer = loop.call_later(self.wait_s, self._start, model, queue)
+                queue.timer = loop.call_later(self.wait_s, self._start, queue)
         return await future
 
-    def _start(self, model: LoadedModel, queue: _Queue) -> None:
+    def _start(self, queue: _Queue[T, R]) -> None:
         if queue.timer is not None:
             queue.timer.cancel()
             queue.timer = None
@@ -98,20 +169,16 @@ class MicroBatcher:
         batch = queue.waiting[: self.max_batch]
         del queue.waiting[: self.max_batch]
         queue.running = True
-        task = asyncio.get_running_loop().create_task(self._run(model, queue, batch))
+        task = asyncio.get_running_loop().create_task(self._run(queue, batch))
         self._running.add(task)
         task.add_done_callback(self._running.discard)
 
-    async def _run(
-        self,
-        model: LoadedModel,
-        queue: _Queue,
-        batch: list[tuple[GraphArrays, asyncio.Future[Row]]],
-    ) -> None:
+    async def _run(self, queue: _Queue[T, R], batch: list[tuple[T, asyncio.Future[R]]]) -> None:
+        rows: list[R | Exception]
         try:
             loop = asyncio.get_running_loop()
-            graphs = [g for g, _ in batch]
-            rows = await loop.run_in_executor(self._threads, run_together, model, graphs)
+            items = [item for item, _ in batch]
+            rows = await loop.run_in_executor(self._threads, queue.run, items)
         except Exception as error:  # the whole call failed: every caller hears of it
             rows = [error] * len(batch)
         finally:
@@ -124,7 +191,7 @@ class MicroBatcher:
             else:
                 future.set_result(row)
         if queue.waiting:  # what queued while this batch ran goes out now
-            self._start(model, queue)
+            self._start(queue)
 
     def close(self) -> None:
         self._threads.shutdown(wait=False, cancel_futures=True)

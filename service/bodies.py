@@ -23,13 +23,14 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Sequence
-from service.schemas import BatchRequest
+from service.schemas import BatchRequest, StepRequest
 
 T = TypeVar("T", bound=BaseModel)
 
 _ADAPTERS: dict[type[BaseModel], TypeAdapter[Any]] = {
     Sequence: TypeAdapter(Sequence),
     BatchRequest: TypeAdapter(BatchRequest),
+    StepRequest: TypeAdapter(StepRequest),
 }
 
 
@@ -70,8 +71,13 @@ async def batch_body(request: Request) -> BatchRequest:
     return parse_body(await request.body(), request.headers.get("content-type"), BatchRequest)
 
 
+async def step_body(request: Request) -> StepRequest:
+    return parse_body(await request.body(), request.headers.get("content-type"), StepRequest)
+
+
 SequenceBody = Annotated[Sequence, Depends(sequence_body)]
 BatchBody = Annotated[BatchRequest, Depends(batch_body)]
+StepBody = Annotated[StepRequest, Depends(step_body)]
 
 
 def body_doc(model: type[BaseModel]) -> dict[str, Any]:

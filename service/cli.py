@@ -2,14 +2,17 @@
 
 The handler imports uvicorn and the app only when it runs, so the ``gnet``
 parser (and ``gnet train``) never loads the web stack. The listening socket
-is bound here, before uvicorn starts, so that ``--port 0`` can log the port
-actually chosen as a structured ``listening`` line — the line a supervisor,
-or a test, waits for.
+is bound here, before uvicorn starts, and so is the v2 gRPC server's
+(``GNET_GRPC_PORT``), so that ``--port 0`` / ``GNET_GRPC_PORT=0`` can log the
+ports actually chosen in one structured ``listening`` line (``port``,
+``grpc_port``) — the line a supervisor, or a test, waits for. Both servers
+run in one event loop over one :class:`~service.assembly.Service`.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import gc
 import logging
 import socket
@@ -34,7 +37,6 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from service.app import create_app
     from service.logs import configure_logging
     from service.settings import Settings
 
@@ -64,27 +66,63 @@ def _serve(args: argparse.Namespace) -> int:
         )
         return 1
     host, port = sock.getsockname()[:2]
-    log.info(
-        "listening on %s:%s, store %s",
-        host,
-        port,
-        settings.store,
-        extra={"fields": {"event": "listening", "host": host, "port": port}},
-    )
     config = uvicorn.Config(
-        create_app(settings),
+        "unused",
         host=host,
         port=port,
         log_config=None,
         access_log=False,
         log_level=settings.log_level,
         timeout_graceful_shutdown=10,
+        ws_max_size=settings.max_body_bytes,
     )
+    try:
+        with asyncio.Runner(loop_factory=config.get_loop_factory()) as runner:
+            return runner.run(_run(settings, config, sock))
+    except KeyboardInterrupt:
+        return 0
+
+
+async def _run(settings: Any, config: Any, sock: socket.socket) -> int:
+    """HTTP (uvicorn) and gRPC in one event loop, over one engine."""
+    import uvicorn
+
+    from service.app import create_app
+    from service.assembly import Service
+    from service.grpc.server import grpc_server
+
+    service = Service(settings)
+    try:
+        grpc, grpc_port = grpc_server(service, settings.host, settings.grpc_port)
+    except OSError as error:
+        print(
+            f"gnet serve: cannot listen for gRPC on {settings.host}:{settings.grpc_port}: {error}",
+            file=sys.stderr,
+        )
+        return 1
+    host, port = sock.getsockname()[:2]
+    log.info(
+        "listening on %s:%s (gRPC %s), store %s",
+        host,
+        port,
+        grpc_port,
+        settings.store,
+        extra={
+            "fields": {"event": "listening", "host": host, "port": port, "grpc_port": grpc_port}
+        },
+    )
+    config.app = create_app(service=service)
+    await grpc.start()
+    await service.start()
     # Everything imported and built so far lives as long as the process: out of the
     # collector's sight, a full collection no longer walks those ~70,000 objects
     # (~30-90 ms each here, the v2 and /predict p99 under load; benchmarks/README.md).
     gc.freeze()
-    uvicorn.Server(config).run(sockets=[sock])
+    try:
+        await uvicorn.Server(config).serve(sockets=[sock])
+    finally:
+        await grpc.stop(grace=5)
+        await service.stop()
     return 0
 
 

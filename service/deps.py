@@ -8,33 +8,20 @@ several in one process).
 from __future__ import annotations
 
 import hmac
-from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from model_store import Store
-from service.batching import MicroBatcher
+from service.assembly import Service
 from service.errors import ApiError
-from service.metrics import Metrics
 from service.middleware import note_model
-from service.registry import ModelRegistry
 from service.runtime import LoadedModel
-from service.settings import Settings
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 
 
-@dataclass(frozen=True)
-class AppState:
-    """What ``lifespan`` builds and every request shares."""
-
-    settings: Settings
-    store: Store
-    registry: ModelRegistry
-    metrics: Metrics
-    batcher: MicroBatcher | None = None  # None: micro-batching is off
+AppState = Service  # what every request shares (service/assembly.py)
 
 
 async def get_state(request: Request) -> AppState:

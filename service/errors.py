@@ -6,7 +6,8 @@ because the Open Inference Protocol (KServe v2) defines it so and Triton's
 client fails on anything else; the structure lives in ``detail``. Our own
 :class:`ApiError`, FastAPI's request
 validation, Starlette's 404/405, the body limit's 413, a featurization error
-from ``scene_graph`` and store errors all go through :func:`error_response`,
+from ``scene_graph`` and the transport-free errors of :mod:`service.failures`
+(mapped here, once, by :data:`HTTP_STATUS`) all go through :func:`error_response`,
 so a client needs one parser. An unexpected exception still answers in that
 shape (500), after being logged with its traceback.
 """
@@ -23,8 +24,18 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException
+from starlette.routing import Match
 
 from scene_graph import FeaturizationError
+from service.failures import (
+    InvalidInput,
+    NonFiniteOutput,
+    NotFound,
+    SequenceUnknown,
+    ServiceError,
+    TooManySequences,
+    Unavailable,
+)
 from service.logs import current_request_id
 
 log = logging.getLogger("gnet.service")
@@ -39,6 +50,7 @@ _CODES = {
     413: "body_too_large",
     415: "unsupported_media_type",
     422: "invalid_request",
+    429: "too_many_requests",
     500: "internal_error",
     503: "unavailable",
 }
@@ -82,14 +94,36 @@ class ApiError(Exception):
         self.headers = dict(headers or {})
 
 
-def version_not_found(name: str, version: int, versions: Sequence[int]) -> ApiError:
-    """The 404 for a version number the model does not have, listing those it has."""
+# The one mapping of the domain errors (service/failures.py) to HTTP statuses.
+HTTP_STATUS: dict[type[ServiceError], int] = {
+    NotFound: 404,
+    InvalidInput: 422,
+    SequenceUnknown: 409,
+    TooManySequences: 429,
+    Unavailable: 503,
+    NonFiniteOutput: 422,
+}
+
+
+def http_status(error: ServiceError) -> int:
+    for kind in type(error).__mro__:
+        if kind in HTTP_STATUS:
+            return HTTP_STATUS[kind]
+    return 500
+
+
+def as_api_error(error: ServiceError) -> ApiError:
+    """A domain error in HTTP's terms: its status, and Retry-After when it says when."""
+    headers = {}
+    if error.retry_after_s is not None:
+        headers["Retry-After"] = str(max(1, round(error.retry_after_s)))
     return ApiError(
-        404,
-        "version_not_found",
-        f"model {name!r} has no version {version}",
-        field="version",
-        allowed=[str(v) for v in versions],
+        http_status(error),
+        error.code,
+        error.message,
+        field=error.field,
+        allowed=error.allowed,
+        headers=headers,
     )
 
 
@@ -156,6 +190,11 @@ async def _on_api_error(request: Request, exc: Exception) -> JSONResponse:
     return error_response(exc)
 
 
+async def _on_service_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ServiceError)
+    return error_response(as_api_error(exc))
+
+
 async def _on_validation(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     return error_response(_validation_error(exc))
@@ -170,6 +209,8 @@ async def _on_http(request: Request, exc: Exception) -> JSONResponse:
     elif exc.status_code == 405 and message == "Method Not Allowed":
         message = f"method {request.method} not allowed on {request.url.path}"
     headers = dict(exc.headers or {})
+    if exc.status_code == 405:  # every route of the path, not only the first (POST + DELETE)
+        headers["Allow"] = ", ".join(_allowed_methods(request))
     if exc.status_code == 400 and message == "There was an error parsing the body":
         # FastAPI's answer to a body it cannot decode (e.g. not UTF-8): as bad JSON is.
         return error_response(
@@ -177,6 +218,15 @@ async def _on_http(request: Request, exc: Exception) -> JSONResponse:
         )
     field = "body" if exc.status_code == 413 else None
     return error_response(ApiError(exc.status_code, code, message, field=field, headers=headers))
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        match, _ = route.matches(request.scope)
+        if match != Match.NONE:
+            methods |= set(getattr(route, "methods", None) or ())
+    return sorted(methods)
 
 
 async def _on_featurization(request: Request, exc: Exception) -> JSONResponse:
@@ -193,6 +243,7 @@ async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
 
 def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ApiError, _on_api_error)
+    app.add_exception_handler(ServiceError, _on_service_error)
     app.add_exception_handler(RequestValidationError, _on_validation)
     app.add_exception_handler(HTTPException, _on_http)
     app.add_exception_handler(FeaturizationError, _on_featurization)

@@ -57,6 +57,50 @@ class Metrics:
             ["model"],
             registry=self.registry,
         )
+        self.sequences_live = Gauge(
+            "gnet_sequences_live",
+            "Live sequences (keyframe-at-a-time), by model.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.sequences_started = Counter(
+            "gnet_sequences_started_total",
+            "Sequences started, by model and how: new, or resumed from a state token.",
+            ["model", "how"],
+            registry=self.registry,
+        )
+        self.sequences_ended = Counter(
+            "gnet_sequences_ended_total",
+            "Sequences ended by their client.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.sequences_expired = Counter(
+            "gnet_sequences_expired_total",
+            "Sequences expired after GNET_SEQUENCE_IDLE_S without a step.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.sequences_refused = Counter(
+            "gnet_sequences_refused_total",
+            "Sequence starts refused because GNET_MAX_SEQUENCES were live.",
+            ["model"],
+            registry=self.registry,
+        )
+        self.messages = Counter(
+            "gnet_stream_messages_total",
+            "Messages answered on streaming transports (WebSocket, gRPC), by transport, "
+            "method, model, version and outcome (ok or the error code).",
+            ["transport", "method", "model", "version", "outcome"],
+            registry=self.registry,
+        )
+        self.message_latency = Histogram(
+            "gnet_stream_message_duration_seconds",
+            "Time to answer one message of a streaming transport, or one gRPC call.",
+            ["transport", "method"],
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
+        )
         self.ready = Gauge(
             "gnet_ready", "1 once every default model is loaded and warm.", registry=self.registry
         )

@@ -55,6 +55,9 @@ class RequestContextMiddleware:
         self.metrics = metrics
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "websocket":
+            await self._websocket(scope, receive, send)
+            return
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
@@ -102,6 +105,50 @@ class RequestContextMiddleware:
                         "path": scope.get("path"),
                         "route": route,
                         "status": status,
+                        "duration_ms": round(1000 * seconds, 3),
+                        "model": info.model or None,
+                        "version": info.version or None,
+                    }
+                },
+            )
+            _info.reset(info_token)
+            reset_request_id(token)
+
+    async def _websocket(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """A WebSocket connection: its id (in the accept's headers and every log line of
+        the connection), and one access line when it closes; the stream route counts
+        and times each message (``gnet_stream_messages_total``)."""
+        request_id = request_id_from(_header(scope, b"x-request-id"))
+        token = set_request_id(request_id)
+        info = RequestInfo()
+        info_token = _info.set(info)
+        started = time.perf_counter()
+        close_code: int | None = None
+
+        async def send_with_id(message: Message) -> None:
+            nonlocal close_code
+            if message["type"] == "websocket.accept":
+                headers = list(message.get("headers") or [])
+                headers.append((b"x-request-id", request_id.encode()))
+                message = {**message, "headers": headers}
+            elif message["type"] == "websocket.close":
+                close_code = int(message.get("code", 1000))
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_with_id)
+        finally:
+            seconds = time.perf_counter() - started
+            route = getattr(scope.get("route"), "path", None) or "unmatched"
+            access_log.info(
+                "WEBSOCKET %s closed",
+                scope.get("path"),
+                extra={
+                    "fields": {
+                        "method": "WEBSOCKET",
+                        "path": scope.get("path"),
+                        "route": route,
+                        "close_code": close_code,
                         "duration_ms": round(1000 * seconds, 3),
                         "model": info.model or None,
                         "version": info.version or None,

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import anyio.to_thread
 
 from model_store import LATEST, PRODUCTION, Manifest, Store, StoreError
-from service.errors import ApiError, version_not_found
+from service.failures import InvalidInput, NotFound, Unavailable, version_not_found
 from service.metrics import Metrics
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
@@ -102,14 +102,29 @@ class ModelRegistry:
         """One watcher tick: re-read the store and move every default that moved."""
         async with self._refresh_lock:
             names = self.settings.models or await anyio.to_thread.run_sync(self.store.models)
-            for name in names:
-                await self._refresh(name)
-            self.initialised = True
-            self.metrics.ready.set(1 if self.ready else 0)
+        for name in names:
+            await self.refresh(name)
+        self.initialised = True
+        self.metrics.ready.set(1 if self.ready else 0)
 
     async def refresh(self, name: str) -> None:
+        """Re-read one model; load its new default outside the lock, swap it in under it.
+
+        A slow load (verify, open, warm up) holds only its own version's load
+        lock, so requests for other versions, and other models' refreshes, never
+        wait behind it.
+        """
         async with self._refresh_lock:
-            await self._refresh(name)
+            target = await self._reread(name)
+        if target is None:
+            return
+        served = self.models[name]
+        model = served.others.get(target) or await self._try_load(served, target)
+        if model is None:
+            return
+        async with self._refresh_lock:
+            if served.target == target and (served.default is None or served.default is not model):
+                self._swap(served, model)
 
     def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
         versions = self.store.versions(name)
@@ -123,7 +138,8 @@ class ModelRegistry:
                     log.warning("skipping %s:%s: %s", name, version, error)
         return _Snapshot(versions, aliases, manifests)
 
-    async def _refresh(self, name: str) -> None:
+    async def _reread(self, name: str) -> int | None:
+        """Update the snapshot of ``name``; the version to load as its default, if it moved."""
         served = self.models.get(name)
         known = served.manifests if served else {}
         try:
@@ -134,7 +150,7 @@ class ModelRegistry:
             if self._store_errors.get(name) != str(error):
                 self._store_errors[name] = str(error)
                 log.warning("cannot read %s from the store: %s", name, error)
-            return
+            return None
         if self._store_errors.pop(name, None) is not None:
             log.info("%s readable in the store again", name)
         if served is None:
@@ -146,19 +162,20 @@ class ModelRegistry:
         )
         target = served.target
         if target is None or (served.default is not None and served.default.version == target):
-            return
-        model = served.others.pop(target, None) or await self._try_load(served, target)
-        if model is None:
-            return
+            return None
+        return target
+
+    def _swap(self, served: Served, model: LoadedModel) -> None:
+        served.others.pop(model.version, None)
         previous, served.default = served.default, model  # the swap: one assignment
-        self.metrics.serving_version.labels(name).set(target)
+        self.metrics.serving_version.labels(served.name).set(model.version)
         was = previous.version if previous else None
         log.info(
             "serving %s:%s (was %s)",
-            name,
-            target,
+            served.name,
+            model.version,
             was,
-            extra={"fields": {"model": name, "version": target, "previous": was}},
+            extra={"fields": {"model": served.name, "version": model.version, "previous": was}},
         )
         if previous is not None:
             self._keep(served, previous)
@@ -223,10 +240,9 @@ class ModelRegistry:
     def served(self, name: str) -> Served:
         served = self.models.get(name)
         if served is None:
-            raise ApiError(
-                404,
-                "model_not_found",
+            raise NotFound(
                 f"no model {name!r} is served",
+                code="model_not_found",
                 field="name",
                 allowed=sorted(self.models),
             )
@@ -243,19 +259,15 @@ class ModelRegistry:
         """
         served = self.served(name)
         if version is not None and alias is not None:
-            raise ApiError(
-                422, "invalid_request", "give a version or an alias, not both", field="alias"
-            )
+            raise InvalidInput("give a version or an alias, not both", field="alias")
         default_alias = PRODUCTION if PRODUCTION in served.aliases else LATEST
         if version is None and alias in (None, default_alias):
             if served.default is None:
                 refused = served.refusal()
-                raise ApiError(
-                    503,
-                    "model_unavailable",
+                raise Unavailable(
                     f"model {name!r} has no version loaded yet"
                     + (f" ({refused})" if refused else ""),
-                    headers={"Retry-After": "1"},
+                    retry_after_s=1,
                 )
             return served.default
         if alias is not None:
@@ -276,7 +288,7 @@ class ModelRegistry:
         model = await self._try_load(served, version)
         if model is None:
             reason = served.failed.get(version, (0.0, "load failed"))[1]
-            raise ApiError(503, "model_unavailable", f"{name}:{version} cannot be served: {reason}")
+            raise Unavailable(f"{name}:{version} cannot be served: {reason}")
         self._keep(served, model)
         return model
 
@@ -295,10 +307,9 @@ class ModelRegistry:
             return served.versions[-1]
         if alias in served.aliases:
             return served.aliases[alias]
-        raise ApiError(
-            404,
-            "alias_not_found",
+        raise NotFound(
             f"model {served.name!r} has no alias {alias!r}",
+            code="alias_not_found",
             field="alias",
             allowed=[*sorted(served.aliases), LATEST],
         )

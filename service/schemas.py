@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from model_store import Manifest
-from scene_graph import InputSpec, Sequence
+from scene_graph import InputSpec, Keyframe, Sequence
 from service.runtime import LoadedModel
 
 
@@ -172,3 +172,42 @@ def predictions(
         heads = {h: head_result(model.classes[h], p[i]) for h, p in probabilities.items()}
         results.append(Prediction(keyframes=len(sequence.keyframes), **heads))
     return results
+
+
+class StepRequest(BaseModel):
+    """One step of a sequence: its newest keyframe(s), and whether it starts or ends here."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    keyframes: list[Keyframe] = Field(
+        min_length=1, description="The new keyframe(s), oldest first; the answer is for the last."
+    )
+    start: bool = Field(
+        default=False, description="Begin the sequence (again): from `state` if given."
+    )
+    end: bool = Field(default=False, description="End the sequence after these keyframes.")
+    state: str | None = Field(
+        default=None,
+        max_length=1 << 20,
+        description="A state token from an earlier answer: with `start`, resume exactly there "
+        "(on any replica sharing GNET_SEQUENCE_KEY).",
+    )
+
+
+class StepResponse(BaseModel):
+    model: str
+    version: int = Field(description="The version the sequence is pinned to.")
+    sequence_id: str
+    step: int = Field(description="Keyframes of the sequence read so far, this one included.")
+    recognition: HeadResult
+    prediction: HeadResult | None = None
+    state: str = Field(description="Opaque, signed state token: resume from here.")
+    ended: bool = False
+
+
+class SequenceEnded(BaseModel):
+    model: str
+    version: int
+    sequence_id: str
+    step: int = Field(description="Keyframes the sequence read.")
+    ended: bool = True

@@ -64,6 +64,23 @@ class Settings(BaseSettings):
         ge=1,
         description="Windows per onnxruntime call; larger batches run as several calls.",
     )
+    grpc_port: int = Field(
+        default=8001,
+        ge=0,
+        le=65535,
+        description="Port of the v2 gRPC server beside HTTP (0: any free port).",
+    )
+    sequence_idle_s: float = Field(
+        default=60.0, gt=0, description="A live sequence without a step this long expires."
+    )
+    max_sequences: int = Field(
+        default=10_000, ge=1, description="Live sequences at most; a start past it is refused."
+    )
+    sequence_key: SecretStr | None = Field(
+        default=None,
+        description="HMAC key of state tokens; replicas sharing it resume each other's "
+        "sequences (unset: a random key per process).",
+    )
     log_level: LogLevel = "info"
     micro_batch: bool = Field(
         default=True,

@@ -115,6 +115,7 @@ class Server:
             GNET_RELOAD_INTERVAL_S="0.2",
             GNET_RELOAD_RETRY_S="3600",
             GNET_ORT_THREADS="1",
+            GNET_GRPC_PORT="0",
         )
         env.update({f"GNET_{k.upper()}": v for k, v in settings.items()})
         self.lines: list[dict[str, Any]] = []

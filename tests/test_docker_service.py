@@ -92,6 +92,8 @@ class Container:
             "--env",
             f"GNET_PORT={self.port}",
             "--env",
+            "GNET_GRPC_PORT=0",  # host network: any free port for gRPC
+            "--env",
             f"GNET_ADMIN_TOKEN={TOKEN}",
             "--env",
             f"GNET_RELOAD_INTERVAL_S={RELOAD_INTERVAL_S}",

@@ -97,7 +97,7 @@ def test_batched_and_unbatched_answers_are_the_same(
     assert max(batch_sizes) > 1
     del batch_sizes[:]
     alone = asyncio.run(_answers(base.model_copy(update={"micro_batch": False}), bodies))
-    assert batch_sizes == []  # the unbatched path never went through the batcher
+    assert batch_sizes == [1] * len(bodies)  # unbatched: the same path, in batches of one
     for one, other in zip(batched, alone, strict=True):
         a, b = one.json(), other.json()
         for head in ("recognition", "prediction"):

@@ -33,7 +33,8 @@ def test_live_server_publishes_this_schema(server: Server) -> None:
     assert {"/v1/models/{name}/predict", "/v2/models/{name}/versions/{version}/infer"} <= paths
     assert {"/v1/models/{name}/history", "/demo/examples", "/demo/examples/{name}"} <= paths
     assert "/demo/images/{demo}/{keyframe_id}.png" in paths
-    assert len(paths) == 22
+    assert "/v1/models/{name}/sequences/{sequence_id}" in paths
+    assert len(paths) == 23
 
 
 @schema.parametrize()

@@ -120,7 +120,7 @@ def test_triton_client_health_and_metadata(tc: Any, windows: dict[str, Any]) -> 
     outputs = {o["name"]: o["shape"] for o in metadata["outputs"]}
     assert outputs == {"recognition_probs": [-1, 8], "prediction_probs": [-1, 8]}
     assert tc.get_model_metadata("maniac", "1")["versions"] == ["1"]
-    assert tc.get_server_metadata()["extensions"] == ["binary_tensor_data"]
+    assert tc.get_server_metadata()["extensions"] == ["binary_tensor_data", "sequence"]
 
 
 def test_triton_client_sees_errors_as_messages(tc: Any, windows: dict[str, Any]) -> None:

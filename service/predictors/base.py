@@ -38,13 +38,15 @@ from scene_graph import (
     featurize_window,
 )
 from scene_graph.contract import HEAD_OUTPUTS
+from service import failures
 
 Probabilities = dict[str, np.ndarray]
 """Head → probabilities, [B, C] for a batch or [C] for one step."""
 
 
-class NonFiniteOutput(RuntimeError):
-    """The model gave NaN or infinity: nothing it said may be returned."""
+# The model gave NaN or infinity: nothing it said may be returned. The domain error
+# itself, so every transport maps it as it maps the others (service/failures.py).
+NonFiniteOutput = failures.NonFiniteOutput
 
 
 @dataclass(frozen=True, eq=False)

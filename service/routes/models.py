@@ -23,7 +23,8 @@ from model_store import (
     Tag,
 )
 from service.deps import NAME_PATTERN, AdminDep, ModelName, StateDep
-from service.errors import ApiError, responses, version_not_found
+from service.errors import ApiError, responses
+from service.failures import version_not_found
 from service.registry import ModelRegistry, Served
 from service.schemas import (
     AliasChanged,

@@ -3,25 +3,23 @@
 A request is validated twice: by the schema (ids unique, edges between
 existing nodes) while pydantic parses the raw body (``service/bodies.py``),
 then against the model's input spec (labels, relations) by the very
-featurization training used. Featurization
-and the onnxruntime call run in a worker thread, so a large batch never
-stalls the event loop; a batch runs as onnxruntime calls of ``GNET_ORT_CHUNK``
-windows (``LoadedModel.predict_windows``).
+featurization training used. Every
+prediction goes through the one predict path, :mod:`service.batching`
+(micro-batched with concurrent requests, or a batch of one), whose worker
+threads keep onnxruntime off the event loop; a batch runs as onnxruntime
+calls of ``GNET_ORT_CHUNK`` windows.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence as SequenceOf
-
-import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter
 
 from scene_graph import Sequence, featurize_last_window
+from service.batching import non_finite
 from service.bodies import BatchBody, SequenceBody, body_doc
 from service.deps import ModelDep, StateDep
 from service.errors import ApiError, responses
-from service.predictors import NonFiniteOutput
 from service.runtime import LoadedModel
 from service.schemas import (
     BatchRequest,
@@ -66,15 +64,6 @@ def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> No
             )
 
 
-def _probabilities(
-    model: LoadedModel, sequences: SequenceOf[Sequence], batch: bool
-) -> dict[str, np.ndarray]:
-    try:
-        return model.predict_sequences(sequences, batch)
-    except NonFiniteOutput as error:
-        raise ApiError(500, "internal_error", str(error)) from error
-
-
 @router.post(
     "/{name}/predict",
     summary="Recognise the current action and predict the next one",
@@ -84,11 +73,8 @@ def _probabilities(
 )
 async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> PredictResponse:
     check_limits(body, state.settings)
-    if state.batcher is not None and model.family == "gnet":  # with its neighbours (batching.py)
-        row = await state.batcher.predict(model, body)
-        probabilities = {head: p[np.newaxis] for head, p in row.items()}
-    else:
-        probabilities = await anyio.to_thread.run_sync(_probabilities, model, [body], False)
+    # With its concurrent neighbours, through the one predict path (service/batching.py).
+    probabilities = await state.batcher.predict_sequences(model, [body], batch=False)
     (result,) = predictions(model, probabilities, [body])
     return PredictResponse(model=model.name, version=model.version, **dict(result))
 
@@ -113,7 +99,7 @@ async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> Ba
         )
     for i, sequence in enumerate(body.instances):
         check_limits(sequence, state.settings, prefix=f"instances[{i}].")
-    probabilities = await anyio.to_thread.run_sync(_probabilities, model, body.instances, True)
+    probabilities = await state.batcher.predict_sequences(model, body.instances, batch=True)
     return BatchResponse(
         model=model.name,
         version=model.version,
@@ -124,9 +110,7 @@ async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> Ba
 def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
     embedding = model.embed(featurize_last_window(sequence, model.spec))
     if not np.all(np.isfinite(embedding)):
-        raise ApiError(
-            500, "internal_error", f"{model.name}:{model.version} gave non-finite output"
-        )
+        raise non_finite(model)
     return [float(v) for v in embedding[0]]
 
 
@@ -143,5 +127,5 @@ async def embed(model: ModelDep, state: StateDep, body: SequenceBody) -> EmbedRe
         raise ApiError(
             404, "no_encoder", f"{model.name}:{model.version} was published without an encoder"
         )
-    embedding = await anyio.to_thread.run_sync(_embedding, model, body)
+    embedding = await state.batcher.call(lambda: _embedding(model, body))
     return EmbedResponse(model=model.name, version=model.version, embedding=embedding)

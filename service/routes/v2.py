@@ -14,25 +14,30 @@ from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as package_version
 from typing import Annotated, Any
 
-import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from model_store import Manifest
-from scene_graph.contract import TensorSpec
+from scene_graph import GraphArrays
+from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
+from service.assembly import Service
+from service.batching import non_finite
 from service.deps import ModelName, StateDep
-from service.errors import ApiError, responses, version_not_found
+from service.errors import ApiError, responses
+from service.failures import version_not_found
 from service.middleware import note_model
-from service.runtime import ModelLoadError, model_contracts
+from service.runtime import LoadedModel, ModelLoadError, model_contracts
+from service.sequences.parameters import SequenceParameters, sequence_parameters
 from service.tensors import decode_inputs
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
 
 VersionPath = Annotated[int, Path(ge=1, le=2**31 - 1, description="Version number.")]
 ERRORS = responses(404, 422, 503)
+EXTENSIONS = ["binary_tensor_data", "sequence"]
 
 
 class ServerMetadata(BaseModel):
@@ -82,7 +87,7 @@ def _gnet_version() -> str:
 
 @router.get("", summary="Server metadata")
 async def server_metadata() -> ServerMetadata:
-    return ServerMetadata(name="gnet", version=_gnet_version(), extensions=["binary_tensor_data"])
+    return ServerMetadata(name="gnet", version=_gnet_version(), extensions=EXTENSIONS)
 
 
 @router.get("/health/live", summary="Server liveness")
@@ -190,19 +195,19 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
     settings = state.settings
     raw = await _body(request, settings.max_body_bytes)
     parsed, tail = oip.parse_request(raw, request.headers.get("inference-header-content-length"))
-    chosen = oip.select_outputs(parsed, model.output_names)
-    feeds = decode_inputs(
-        parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
-    )
-    arrays = await anyio.to_thread.run_sync(model.run, feeds, [n for n, _ in chosen])
-    if not all(np.all(np.isfinite(a)) for a in arrays.values()):
-        # Finite but extreme x (near the FP32 maximum) overflows inside the network.
-        raise ApiError(
-            422,
-            "non_finite_output",
-            "the model's output is not finite for these inputs (x values too large?)",
-            field="inputs",
+    sequence = sequence_parameters(parsed.parameters)
+    chosen = oip.select_outputs(parsed, outputs_of(model, sequence is not None))
+    if sequence is not None:  # the sequence extension: this window is one step
+        arrays, model = await sequence_step(state, model, name, version, sequence, parsed, tail)
+    else:
+        feeds = decode_inputs(
+            parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
         )
+        arrays = await state.batcher.call(lambda: model.run(feeds, [n for n, _ in chosen]))
+        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
+            # Finite but extreme x (near the FP32 maximum) overflows inside the network.
+            raise non_finite(model)
+    arrays = {n: arrays[n] for n, _ in chosen}
     header, binary = oip.response_body(model.name, model.version, parsed.id, arrays, chosen)
     if not binary:
         return Response(header, media_type="application/json")
@@ -211,6 +216,50 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
         media_type="application/octet-stream",
         headers={"Inference-Header-Content-Length": str(len(header))},
     )
+
+
+def outputs_of(model: LoadedModel, in_sequence: bool) -> list[str]:
+    """The outputs a request may ask for: in a sequence the state stays on the server."""
+    if not in_sequence:
+        return model.output_names
+    return [HEAD_OUTPUTS[head] for head in model.classes]
+
+
+async def sequence_step(
+    state: Service,
+    model: LoadedModel,
+    name: str,
+    version: int | None,
+    sequence: SequenceParameters,
+    parsed: oip.InferenceRequest,
+    tail: bytes,
+) -> tuple[dict[str, np.ndarray], LoadedModel]:
+    """One step of a sequence from v2 tensors (REST and gRPC): the inputs are the newest
+    window's graph tensors only; the server keeps the state (Triton's implicit state),
+    so a stateful family's ``state`` input is not sent. Output name → [1, C]."""
+    settings = state.settings
+    graph_only = model.contract.model_copy(
+        update={
+            "inputs": [t for t in model.contract.inputs if t.name in GRAPH_INPUTS],
+            "state": [],
+        }
+    )
+    feeds = decode_inputs(
+        parsed, tail, graph_only, model.spec, settings.max_batch, settings.max_body_bytes
+    )
+    answer = await state.sequences.step(
+        name,
+        sequence.sequence_id,
+        [],
+        start=sequence.start,
+        end=sequence.end,
+        version=version,
+        window=GraphArrays(**feeds),
+    )
+    model = answer.model
+    note_model(model.name, model.version)
+    arrays = {HEAD_OUTPUTS[h]: p[np.newaxis] for h, p in answer.probabilities.items()}
+    return arrays, model
 
 
 INFER_DOC = {
@@ -241,7 +290,7 @@ INFER_DOC = {
     "/models/{name}/infer",
     summary="Run the default version on graph tensors",
     openapi_extra=INFER_DOC,
-    responses=responses(404, 413, 415, 422, 503),
+    responses=responses(404, 409, 413, 415, 422, 429, 503),
 )
 async def infer(request: Request, name: ModelName, state: StateDep) -> Response:
     return await _infer(request, state, name, None)
@@ -251,7 +300,7 @@ async def infer(request: Request, name: ModelName, state: StateDep) -> Response:
     "/models/{name}/versions/{version}/infer",
     summary="Run one version on graph tensors",
     openapi_extra=INFER_DOC,
-    responses=responses(404, 413, 415, 422, 503),
+    responses=responses(404, 409, 413, 415, 422, 429, 503),
 )
 async def infer_version(
     request: Request, name: ModelName, version: VersionPath, state: StateDep

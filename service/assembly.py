@@ -1,0 +1,86 @@
+"""The service's engine, assembled once, outside any transport.
+
+:class:`Service` holds what every transport shares — settings, store,
+registry, metrics, the micro-batcher, the sequence engine — and runs the
+background tasks (the store watcher, the idle-sequence sweep). ``gnet serve``
+builds one and hands it to both the FastAPI app and the gRPC server; an app
+built alone (tests) builds its own in its lifespan. Nothing here imports a
+web framework.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+
+import anyio.to_thread
+
+from model_store import Store, StoreError, open_store
+from service.batching import MicroBatcher
+from service.cache import CachingStore
+from service.metrics import Metrics
+from service.registry import ModelRegistry
+from service.reload import watch_store
+from service.sequences.engine import SequenceEngine
+from service.sequences.tokens import new_key
+from service.settings import Settings
+
+log = logging.getLogger("gnet.service")
+
+
+def warn_if_missing(store: Store) -> None:
+    """A store folder or bucket that does not exist is a typo more often than not: say so."""
+    try:
+        if not store.exists():
+            log.warning("store %s does not exist: nothing to serve until it does", store.url)
+    except StoreError as error:
+        log.warning("store %s cannot be reached: %s", store.url, error)
+
+
+class Service:
+    """Everything a request may touch, for one process (see the module docstring)."""
+
+    def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
+        self.settings = settings
+        self.metrics = metrics or Metrics()
+        store: Store = open_store(settings.store)  # a folder, or s3://bucket/prefix
+        self.origin = store
+        if settings.cache_dir is not None:
+            store = CachingStore(store, settings.cache_dir)
+        self.store = store
+        self.registry = ModelRegistry(self.store, settings, self.metrics)
+        self.batcher = MicroBatcher(
+            settings.micro_batch_max, settings.micro_batch_wait_ms / 1000, settings.micro_batch
+        )
+        key = settings.sequence_key.get_secret_value().encode() if settings.sequence_key else None
+        self.sequences = SequenceEngine(
+            self.registry,
+            self.batcher,
+            self.metrics,
+            key=key or new_key(),
+            idle_s=settings.sequence_idle_s,
+            max_sequences=settings.max_sequences,
+            max_keyframes=settings.max_keyframes,
+        )
+        self._tasks: list[asyncio.Task[None]] = []
+
+    async def start(self) -> None:
+        """Start the watcher (whose first tick loads the models) and the sweep."""
+        if self._tasks:
+            return
+        await anyio.to_thread.run_sync(warn_if_missing, self.origin)
+        sweep_every = min(5.0, self.settings.sequence_idle_s / 4)
+        self._tasks = [
+            asyncio.create_task(watch_store(self.registry, self.settings.reload_interval_s)),
+            asyncio.create_task(self.sequences.sweep_forever(sweep_every)),
+        ]
+
+    async def stop(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks = []
+        self.batcher.close()

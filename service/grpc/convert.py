@@ -1,0 +1,131 @@
+"""Protobuf in and out, and the one mapping of failures to gRPC status codes.
+
+A ``ModelInferRequest`` is turned into the very :class:`~service.oip.InferenceRequest`
+the REST route validates (raw contents become the binary tensor data
+extension's tail), so both protocols decode and check tensors with the same
+code (:func:`service.tensors.decode_inputs`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import grpc
+import numpy as np
+from pydantic import ValidationError
+
+from scene_graph import FeaturizationError
+from service.errors import ApiError, field_from_loc
+from service.failures import (
+    InvalidInput,
+    NonFiniteOutput,
+    NotFound,
+    SequenceUnknown,
+    ServiceError,
+    TooManySequences,
+    Unavailable,
+)
+from service.grpc import grpc_predict_v2_pb2 as pb
+from service.oip import InferenceRequest
+
+STATUS: dict[type[ServiceError], grpc.StatusCode] = {
+    NotFound: grpc.StatusCode.NOT_FOUND,
+    InvalidInput: grpc.StatusCode.INVALID_ARGUMENT,
+    SequenceUnknown: grpc.StatusCode.FAILED_PRECONDITION,
+    TooManySequences: grpc.StatusCode.RESOURCE_EXHAUSTED,
+    Unavailable: grpc.StatusCode.UNAVAILABLE,
+    NonFiniteOutput: grpc.StatusCode.INVALID_ARGUMENT,
+}
+HTTP_TO_STATUS = {
+    400: grpc.StatusCode.INVALID_ARGUMENT,
+    404: grpc.StatusCode.NOT_FOUND,
+    409: grpc.StatusCode.FAILED_PRECONDITION,
+    413: grpc.StatusCode.RESOURCE_EXHAUSTED,
+    415: grpc.StatusCode.INVALID_ARGUMENT,
+    422: grpc.StatusCode.INVALID_ARGUMENT,
+    429: grpc.StatusCode.RESOURCE_EXHAUSTED,
+    503: grpc.StatusCode.UNAVAILABLE,
+}
+
+
+def status_of(error: Exception) -> tuple[grpc.StatusCode, str, str]:
+    """The status code, the message (naming code and field) and the code of a failure."""
+    if isinstance(error, ServiceError):
+        code = next(
+            (STATUS[k] for k in type(error).__mro__ if k in STATUS), grpc.StatusCode.INTERNAL
+        )
+        name, message, field = error.code, error.message, error.field
+    elif isinstance(error, ApiError):
+        code = HTTP_TO_STATUS.get(error.status, grpc.StatusCode.INTERNAL)
+        name, message, field = error.code, error.message, error.field
+    elif isinstance(error, FeaturizationError):
+        code, name, message, field = (
+            grpc.StatusCode.INVALID_ARGUMENT,
+            "invalid_graph",
+            error.message,
+            error.field,
+        )
+    else:
+        return grpc.StatusCode.INTERNAL, "internal error; see the server log", "internal_error"
+    where = f", field {field}" if field else ""
+    return code, f"{message} [{name}{where}]", name
+
+
+def parameters_of(entries: Any) -> dict[str, Any]:
+    """A protobuf ``map<string, InferParameter>`` as a plain dict."""
+    values: dict[str, Any] = {}
+    for key, parameter in entries.items():
+        which = parameter.WhichOneof("parameter_choice")
+        values[key] = getattr(parameter, which) if which else None
+    return values
+
+
+_CONTENTS = {"FP32": "fp32_contents", "INT64": "int64_contents"}
+
+
+def infer_request(request: pb.ModelInferRequest) -> tuple[InferenceRequest, bytes]:
+    """The REST route's request and binary tail for a gRPC ``ModelInferRequest``."""
+    raw = list(request.raw_input_contents)
+    if raw and len(raw) != len(request.inputs):
+        raise InvalidInput(
+            f"{len(raw)} raw_input_contents for {len(request.inputs)} inputs",
+            field="raw_input_contents",
+        )
+    inputs = []
+    for i, tensor in enumerate(request.inputs):
+        entry: dict[str, Any] = {
+            "name": tensor.name,
+            "shape": list(tensor.shape),
+            "datatype": tensor.datatype,
+            "parameters": parameters_of(tensor.parameters),
+        }
+        if raw:
+            entry["parameters"]["binary_data_size"] = len(raw[i])
+        elif tensor.datatype in _CONTENTS:
+            entry["data"] = list(getattr(tensor.contents, _CONTENTS[tensor.datatype]))
+        inputs.append(entry)
+    outputs = [{"name": o.name, "parameters": parameters_of(o.parameters)} for o in request.outputs]
+    document = {
+        "id": request.id or None,
+        "parameters": parameters_of(request.parameters),
+        "inputs": inputs,
+        "outputs": outputs or None,
+    }
+    try:
+        parsed = InferenceRequest.model_validate(document)
+    except ValidationError as error:
+        first = error.errors(include_url=False)[0]
+        raise InvalidInput(str(first["msg"]), field=field_from_loc(first["loc"])) from error
+    return parsed, b"".join(raw)
+
+
+def infer_response(
+    name: str, version: int, request_id: str | None, arrays: dict[str, np.ndarray]
+) -> pb.ModelInferResponse:
+    """Outputs as raw little-endian FP32 (what Triton answers and its client reads)."""
+    response = pb.ModelInferResponse(model_name=name, model_version=str(version), id=request_id)
+    for output, array in arrays.items():
+        data = np.ascontiguousarray(array, dtype="<f4")
+        response.outputs.add(name=output, datatype="FP32", shape=list(data.shape))
+        response.raw_output_contents.append(data.tobytes())
+    return response

@@ -1,0 +1,312 @@
+"""The sequence engine: live sequences, one keyframe at a time, for every transport.
+
+A table of live sequences keyed by (model, sequence id). Each is pinned to
+the :class:`~service.runtime.LoadedModel` that started it (moving
+``production`` changes nothing for a running sequence; a new one takes the
+new version) and carries its family's :class:`SequenceState` — the last
+W − 1 keyframes of a windowed model, the state tensor of a temporal one —
+which the model's predictor advances one keyframe at a time.
+
+* Order: one sequence's steps take its lock (FIFO), so concurrent steps of
+  one sequence apply in arrival order; steps of different sequences of one
+  version meet in the micro-batcher and run as one onnxruntime call.
+* All or nothing: a request's keyframes are applied to a copy of the state,
+  committed only when every one succeeded; a bad keyframe leaves the
+  sequence exactly as it was.
+* Idle timeout (``GNET_SEQUENCE_IDLE_S``): a sequence untouched that long is
+  expired, by :meth:`SequenceEngine.sweep` (a background task) or when next
+  touched; the clock is injectable, so tests move time instead of sleeping.
+* Cap (``GNET_MAX_SEQUENCES``): a start past it is refused
+  (:class:`TooManySequences`) — a live sequence is never evicted for it.
+* Why not live: ended and expired ids are remembered (a bounded table), so a
+  step for them says which, and an id never seen says "never started".
+* Portable state: every answer carries a signed state token
+  (:mod:`service.sequences.tokens`); a start with it resumes exactly there,
+  on any replica sharing the key.
+
+Nothing here imports a web framework: REST, WebSocket and gRPC call
+:meth:`SequenceEngine.step` and map :mod:`service.failures` themselves.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scene_graph import GraphArrays, Keyframe
+from service.batching import MicroBatcher, run_steps
+from service.failures import (
+    InvalidInput,
+    InvalidStateToken,
+    SequenceUnknown,
+    TooManySequences,
+)
+from service.metrics import Metrics
+from service.predictors import PreparedStep, SequenceState
+from service.registry import ModelRegistry
+from service.runtime import LoadedModel
+from service.sequences.steps import (
+    StepAnswer,
+    check_sequence_id,
+    compact,
+    ended,
+    keyframe_error,
+)
+from service.sequences.tokens import StateTokens
+
+FORGET_AFTER = 100_000  # ended / expired ids remembered for their reason
+
+
+@dataclass(eq=False)
+class LiveSequence:
+    model: LoadedModel
+    state: SequenceState
+    last_used: float
+    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    gone: str | None = None  # why it stopped being live, once it has
+
+
+class SequenceEngine:
+    """Live sequences of one service process (see the module docstring)."""
+
+    def __init__(
+        self,
+        registry: ModelRegistry,
+        batcher: MicroBatcher,
+        metrics: Metrics,
+        *,
+        key: bytes,
+        idle_s: float,
+        max_sequences: int,
+        max_keyframes: int,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.registry = registry
+        self.batcher = batcher
+        self.metrics = metrics
+        self.tokens = StateTokens(key)
+        self.idle_s = idle_s
+        self.max_sequences = max_sequences
+        self.max_keyframes = max_keyframes
+        self.clock = clock
+        self._live: OrderedDict[tuple[str, str], LiveSequence] = OrderedDict()  # oldest use first
+        self._gone: OrderedDict[tuple[str, str], str] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._live)
+
+    # -- the table ---------------------------------------------------------------
+
+    def _forget(self, key: tuple[str, str], entry: LiveSequence, reason: str) -> None:
+        if self._live.get(key) is entry:
+            del self._live[key]
+        entry.gone = reason
+        self._gone[key] = reason
+        self._gone.move_to_end(key)
+        while len(self._gone) > FORGET_AFTER:
+            self._gone.popitem(last=False)
+        counter = (
+            self.metrics.sequences_ended if reason == "ended" else self.metrics.sequences_expired
+        )
+        counter.labels(key[0]).inc()
+        self.metrics.sequences_live.labels(key[0]).dec()
+
+    def _idle(self, entry: LiveSequence, now: float) -> bool:
+        return now - entry.last_used >= self.idle_s and not entry.lock.locked()
+
+    def sweep(self) -> int:
+        """Expire every sequence idle for ``idle_s``; how many were."""
+        now, expired = self.clock(), 0
+        for key, entry in list(self._live.items()):
+            if now - entry.last_used < self.idle_s:
+                break  # ordered by last use: the rest are younger
+            if not entry.lock.locked():
+                self._forget(key, entry, "expired")
+                expired += 1
+        return expired
+
+    def _lookup(self, key: tuple[str, str]) -> LiveSequence | None:
+        entry = self._live.get(key)
+        if entry is not None and self._idle(entry, self.clock()):
+            self._forget(key, entry, "expired")
+            return None
+        return entry
+
+    def _unknown(self, key: tuple[str, str]) -> SequenceUnknown:
+        return SequenceUnknown(key[0], key[1], self._gone.get(key, "never started"))
+
+    # -- starting ----------------------------------------------------------------
+
+    async def _starting(
+        self, name: str, version: int | None, alias: str | None, token: str | None
+    ) -> tuple[LoadedModel, SequenceState]:
+        if token is None:
+            model = await self.registry.get(name, version, alias)
+            return model, model.predictor.initial_state()
+        content = self.tokens.verify(token, name)
+        model = await self.registry.get(name, content.version)
+        family = model.predictor.family
+        if content.family != family:
+            raise InvalidStateToken(
+                f"state token is of a {content.family} model; {name}:{model.version} is {family}",
+                field="state",
+            )
+        return model, content.state
+
+    def _admit(
+        self, key: tuple[str, str], model: LoadedModel, state: SequenceState
+    ) -> LiveSequence:
+        if len(self._live) >= self.max_sequences:
+            self.sweep()
+        if len(self._live) >= self.max_sequences:
+            self.metrics.sequences_refused.labels(key[0]).inc()
+            raise TooManySequences(
+                f"{len(self._live)} live sequences: the limit GNET_MAX_SEQUENCES "
+                f"= {self.max_sequences} is reached; retry after idle ones expire",
+                field="sequence_id",
+                retry_after_s=min(self.idle_s, 60.0),
+            )
+        entry = LiveSequence(model, state, self.clock())
+        self._live[key] = entry
+        self._gone.pop(key, None)
+        how = "new" if state.steps == 0 else "resumed"
+        self.metrics.sequences_started.labels(key[0], how).inc()
+        self.metrics.sequences_live.labels(key[0]).inc()
+        return entry
+
+    # -- steps -------------------------------------------------------------------
+
+    async def step(
+        self,
+        name: str,
+        sequence_id: str,
+        keyframes: Sequence[Keyframe],
+        *,
+        start: bool = False,
+        end: bool = False,
+        token: str | None = None,
+        version: int | None = None,
+        alias: str | None = None,
+        window: GraphArrays | None = None,
+    ) -> StepAnswer:
+        """Apply ``keyframes`` in order; the answer for the last one.
+
+        ``start`` begins the sequence (again, if it is live), from ``token``'s
+        state when one is given; without ``start`` the sequence must be live.
+        ``end`` ends it after these keyframes. ``version``/``alias`` choose the
+        version at a start (a resumed sequence keeps its token's version).
+        ``window`` instead of keyframes: the newest window, already featurized
+        (the v2 protocols send tensors); the state then carries no keyframes.
+        """
+        key = (name, check_sequence_id(sequence_id))
+        if window is not None:
+            if window.num_graphs != 1:
+                raise InvalidInput(
+                    f"a sequence step is one window: graph_sizes holds {window.num_graphs}",
+                    code="invalid_tensor",
+                    field="graph_sizes",
+                )
+        elif not keyframes:
+            raise InvalidInput("a step needs at least one keyframe", field="keyframes")
+        if len(keyframes) > self.max_keyframes:
+            raise InvalidInput(
+                f"{len(keyframes)} keyframes exceed the limit of {self.max_keyframes}",
+                code="limit_exceeded",
+                field="keyframes",
+            )
+        if token is not None and not start:
+            raise InvalidInput("a state token resumes a sequence only with start", field="state")
+        entry = self._lookup(key)
+        created = False
+        if start:
+            model, state = await self._starting(name, version, alias, token)
+            entry = self._lookup(key)  # the await may have let another request in
+            if entry is None:
+                entry, created = self._admit(key, model, state), True
+        elif entry is None:
+            raise self._unknown(key)
+        async with entry.lock:
+            if entry.gone is not None:  # ended or expired while this step waited
+                raise SequenceUnknown(name, sequence_id, entry.gone)
+            if not start:
+                model, state = entry.model, entry.state
+            try:
+                answer = await self._apply(model, state, sequence_id, keyframes, window)
+            except BaseException:
+                if created:
+                    self._drop_unstarted(key, entry)
+                raise
+            entry.model, entry.state, entry.last_used = model, answer.state, self.clock()
+            self._live.move_to_end(key)
+            if end:
+                self._forget(key, entry, "ended")
+        return answer if not end else ended(answer)
+
+    def _drop_unstarted(self, key: tuple[str, str], entry: LiveSequence) -> None:
+        """A start whose first keyframes failed never existed: no trace, no tombstone."""
+        if self._live.get(key) is entry:
+            del self._live[key]
+            entry.gone = "never started"
+            self.metrics.sequences_live.labels(key[0]).dec()
+
+    async def _apply(
+        self,
+        model: LoadedModel,
+        state: SequenceState,
+        sequence_id: str,
+        keyframes: Sequence[Keyframe],
+        window: GraphArrays | None,
+    ) -> StepAnswer:
+        """``keyframes`` applied to ``state`` (a copy: the caller commits the result)."""
+        predictor = model.predictor
+        probabilities: dict[str, np.ndarray] = {}
+        steps: Sequence[Keyframe | GraphArrays] = keyframes if window is None else [window]
+        for i, step in enumerate(steps):
+            try:
+                if isinstance(step, GraphArrays):
+                    prepared = PreparedStep(graph=step, window=(), before=state)
+                else:
+                    prepared = predictor.prepare(state, step)
+            except Exception as error:
+                raise keyframe_error(error, i) from error
+            result = await self.batcher.submit(
+                model, "steps", prepared, lambda steps: run_steps(model, predictor, steps)
+            )
+            probabilities, state = result.probabilities, result.state
+        state = compact(state, model.spec)
+        token = self.tokens.sign(model.name, model.version, predictor.family, state)
+        return StepAnswer(model, sequence_id, state.steps, probabilities, state, token, False)
+
+    async def resume(self, name: str, sequence_id: str, token: str) -> StepAnswer:
+        """Start (or restart) a sequence from ``token``'s state, without a keyframe."""
+        key = (name, check_sequence_id(sequence_id))
+        model, state = await self._starting(name, None, None, token)
+        entry = self._lookup(key)
+        if entry is None:
+            self._admit(key, model, state)
+        else:
+            async with entry.lock:
+                entry.model, entry.state, entry.last_used = model, state, self.clock()
+        return StepAnswer(model, sequence_id, state.steps, {}, state, token, False)
+
+    async def end(self, name: str, sequence_id: str) -> tuple[LoadedModel, int]:
+        """End a live sequence; its version and the keyframes it read."""
+        key = (name, check_sequence_id(sequence_id))
+        entry = self._lookup(key)
+        if entry is None:
+            raise self._unknown(key)
+        async with entry.lock:
+            if entry.gone is not None:
+                raise SequenceUnknown(name, sequence_id, entry.gone)
+            self._forget(key, entry, "ended")
+            return entry.model, entry.state.steps
+
+    async def sweep_forever(self, interval_s: float) -> None:
+        while True:
+            await asyncio.sleep(interval_s)
+            self.sweep()
