@@ -90,6 +90,7 @@ async def step(
     version: VersionQuery = None,
     alias: AliasQuery = None,
 ) -> StepResponse:
+    state.registry.served(name)  # an unknown model is a 404 whatever the body
     check_limits(body, state.settings)  # type: ignore[arg-type]
     answer = await state.sequences.step(
         name,
