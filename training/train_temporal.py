@@ -37,7 +37,7 @@ HEADS = ("recognition", "prediction")
 
 @dataclass(frozen=True)
 class TemporalRecipe:
-    epochs: int = 60
+    epochs: int = 40
     batch_size: int = 8  # demos per step
     lr: float = 3e-3
     weight_decay: float = 1e-4
@@ -49,6 +49,7 @@ class TemporalRecipe:
     augment_drop: float = 0.0  # each keyframe dropped with this probability
     augment_repeat: float = 0.0  # each keyframe repeated with this probability
     augment_spurious: float = 0.0  # probability of a spurious object in every keyframe
+    select: str = "score"  # keep the epoch of the best validation score, or "loss": lowest loss
     model: dict[str, Any] = field(default_factory=dict)  # TemporalConfig overrides
 
     def to_dict(self) -> dict[str, Any]:
@@ -174,7 +175,9 @@ def train_temporal(
     steps = recipe.epochs * -(-len(train_sequences) // recipe.batch_size)
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, steps))
     history: list[dict[str, Any]] = []
-    best_key, best_epoch = (-1.0, 0.0), -1
+    if recipe.select not in ("score", "loss"):
+        raise ValueError(f"select must be 'score' or 'loss', got {recipe.select!r}")
+    best_key, best_epoch = (-float("inf"), -float("inf")), -1
     best_state = copy.deepcopy(model.state_dict())
     started = time.perf_counter()
     epochs = tqdm(range(recipe.epochs), desc="train", unit="epoch", disable=not progress)
@@ -211,8 +214,9 @@ def train_temporal(
             **{f"val_{k}": v for k, v in parts.items()},
         }
         history.append(record)
-        if (score, -val_loss) > best_key:
-            best_key, best_epoch = (score, -val_loss), epoch
+        key = (-val_loss, score) if recipe.select == "loss" else (score, -val_loss)
+        if key > best_key:
+            best_key, best_epoch = key, epoch
             best_state = copy.deepcopy(model.state_dict())
         epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best_epoch)
     model.load_state_dict(best_state)
