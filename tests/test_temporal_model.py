@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 
 from training.data.maniac import ACTIONS, load_maniac, maniac_spec
@@ -11,13 +12,14 @@ from training.data.step_windows import StepSequence, collate_sequences, make_ste
 from training.model.temporal import TemporalConfig, TemporalGNet
 
 
-def _model(spec_features: int, edge_types: int) -> TemporalGNet:
+def _model(spec_features: int, edge_types: int, members: int = 1) -> TemporalGNet:
     torch.manual_seed(0)
     config = TemporalConfig(
         in_channels=spec_features,
         num_recognition_classes=len(ACTIONS),
         num_prediction_classes=len(ACTIONS),
         num_edge_types=edge_types,
+        members=members,
     )
     return TemporalGNet(config).eval()
 
@@ -26,13 +28,16 @@ def test_config_round_trips_and_names_the_state_size() -> None:
     config = TemporalConfig(in_channels=24, num_recognition_classes=8, num_prediction_classes=8)
     assert TemporalConfig.from_dict(config.to_dict()) == config
     assert config.state_size == config.recurrent_channels + config.embedding_channels
+    three = TemporalConfig.from_dict({**config.to_dict(), "members": 3})
+    assert three.state_size == 3 * config.state_size
 
 
-def test_folded_steps_equal_the_whole_demo_pass(data_root: Path) -> None:
+@pytest.mark.parametrize("members", [1, 3])
+def test_folded_steps_equal_the_whole_demo_pass(data_root: Path, members: int) -> None:
     spec = maniac_spec(position_features=True, relation_changes=True)
     demos = load_maniac(data_root)["test"][::4]
     sequences = make_step_sequences(demos, spec, list(ACTIONS))
-    model = _model(spec.num_node_features, spec.num_edge_types)
+    model = _model(spec.num_node_features, spec.num_edge_types, members)
     batch = collate_sequences(sequences)
     with torch.inference_mode():
         whole = model.forward_sequences(

@@ -87,7 +87,8 @@ def cross_validate(
     demos = [d for split in load_maniac(data_root).values() for d in split]
     splits = demo_folds(demos, folds)
     seeds_of = {m: (model_seeds or {}).get(m, seeds) for m in models}
-    todo = [(m, f.index, s) for m in models for f in splits for s in range(seeds_of[m])]
+    # Seed-major: an interrupted run has whole seeds (every fold) done first.
+    todo = [(m, f.index, s) for m in models for s in range(seeds_of[m]) for f in splits]
     bar = tqdm(todo, desc="cv", unit="unit", disable=not progress)
     for model, fold, seed in bar:
         bar.set_postfix(model=model, fold=fold, seed=seed)

@@ -61,7 +61,7 @@ class TemporalRecipe:
 
 # The recipe `gnet train --model temporal` and `gnet cv` use (chosen on the folds'
 # validation demos; see the README's training section).
-TEMPORAL_DEFAULT = TemporalRecipe()
+TEMPORAL_DEFAULT = TemporalRecipe(model={"members": 3})
 
 
 @dataclass
@@ -119,12 +119,16 @@ def sequence_score(
 
 def _loss(model: TemporalGNet, sequences: Sequence[StepSequence]) -> torch.Tensor:
     batch = collate_sequences(sequences)
-    recognition, prediction = model.forward_sequences(
+    weight = batch.step_weight / len(sequences)
+    members = model.member_sequences(
         batch.x, batch.edge_index, batch.edge_type, batch.graph_sizes, batch.lengths
     )
-    weight = batch.step_weight / len(sequences)
-    loss = (F.nll_loss(recognition, batch.recognition, reduction="none") * weight).sum()
-    return loss + (F.nll_loss(prediction, batch.prediction, reduction="none") * weight).sum()
+    # Each member its own loss: an ensemble of independently trained networks.
+    loss = torch.zeros(())
+    for recognition, prediction in members:
+        loss = loss + (F.nll_loss(recognition, batch.recognition, reduction="none") * weight).sum()
+        loss = loss + (F.nll_loss(prediction, batch.prediction, reduction="none") * weight).sum()
+    return loss / len(members)
 
 
 def _augmented(

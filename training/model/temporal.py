@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -17,9 +18,10 @@ from training.model.typed_graph_conv import TypedGraphConv
 class TemporalConfig:
     """Every size and switch of the temporal network; stored with each trained model.
 
-    The state a sequence carries between keyframes is ``[h ‖ m]``: the GRU's
-    hidden vector (``recurrent_channels``) and the running maximum of the
-    window embeddings (``embedding_channels``), so ``state_size`` is their sum.
+    The state a sequence carries between keyframes is ``[h ‖ m]`` per member: the
+    GRU's hidden vector (``recurrent_channels``) and the running maximum of the
+    window embeddings (``embedding_channels``), so ``state_size`` is
+    ``members × (recurrent_channels + embedding_channels)``.
     """
 
     in_channels: int
@@ -31,11 +33,16 @@ class TemporalConfig:
     recurrent_channels: int = 64
     head_hidden: int = 64
     dropout: float = 0.2
+    members: int = 1  # an ensemble of this many independently initialised networks
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def state_size(self) -> int:
+    def member_state_size(self) -> int:
         return self.recurrent_channels + self.embedding_channels
+
+    @property
+    def state_size(self) -> int:
+        return self.members * self.member_state_size
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -47,9 +54,10 @@ class TemporalConfig:
         return cls(**data)
 
 
-class TemporalGNet(nn.Module):
-    r"""GNet's encoder over each keyframe's window, a GRU and a running maximum over
-    the window embeddings, and both heads after every keyframe.
+class TemporalMember(nn.Module):
+    r"""One network of :class:`TemporalGNet`: GNet's encoder over each keyframe's
+    window, a GRU and a running maximum over the window embeddings, and both heads
+    after every keyframe.
 
     **Window encoder** (from GNet, Akyol, Sariel and Aksoy, ICAR 2021): the graph
     :math:`G_t` of the newest window (keyframes :math:`\max(0, t-W+1) … t`,
@@ -79,11 +87,7 @@ class TemporalGNet(nn.Module):
         \log p_k(\cdot \mid G_{0..t}) = \log\mathrm{softmax}\big(W_k^{(2)}\,
             \mathrm{ReLU}(W_k^{(1)} [\mathbf{h}_t \Vert \mathbf{m}_t] + b_k^{(1)}) + b_k^{(2)}\big).
 
-    The state is ``[h_t ‖ m_t]`` (:attr:`TemporalConfig.state_size`). The output
-    after keyframe ``t`` uses keyframes ``≤ t`` only; dropout is off in
-    evaluation, so inference is deterministic. Training runs
-    :meth:`forward_sequences` on whole demos (a loss at every keyframe); folding
-    :meth:`step` over a demo gives the same outputs.
+    Its state is ``[h_t ‖ m_t]`` (:attr:`TemporalConfig.member_state_size`).
     """
 
     def __init__(self, config: TemporalConfig) -> None:
@@ -96,7 +100,7 @@ class TemporalGNet(nn.Module):
         )
         self.embed = nn.Linear(2 * widths[-1], config.embedding_channels)
         self.gru = nn.GRUCell(config.embedding_channels, config.recurrent_channels)
-        features = config.state_size
+        features = config.member_state_size
         self.recognition_head = nn.Sequential(
             nn.Linear(features, config.head_hidden),
             nn.ReLU(),
@@ -109,9 +113,6 @@ class TemporalGNet(nn.Module):
             nn.Dropout(config.dropout),
             nn.Linear(config.head_hidden, max(1, config.num_prediction_classes)),
         )
-
-    def initial_state(self, batch_size: int) -> Tensor:
-        return torch.zeros(batch_size, self.config.state_size)
 
     def embed_windows(
         self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor
@@ -180,3 +181,84 @@ class TemporalGNet(nn.Module):
         memory = torch.cummax(padded, dim=1).values  # max with the zero state: e ≥ 0
         stacked = torch.cat([hidden, memory], dim=2)[valid]  # [sum(lengths), S], sequence-major
         return self._heads(stacked)
+
+
+class TemporalGNet(nn.Module):
+    r"""The temporal GNet: :class:`TemporalMember` networks read a sequence keyframe by
+    keyframe and, after every keyframe, give both heads' probabilities.
+
+    With ``members = M`` (an ensemble, Lakshminarayanan et al. 2017) the members are
+    initialised and trained independently (each its own loss) and their
+    probabilities are averaged, :math:`p_k = \frac{1}{M}\sum_m p_k^{(m)}`; the
+    state is the members' states side by side. The output after keyframe ``t``
+    uses keyframes ``≤ t`` only; dropout is off in evaluation, so inference is
+    deterministic; the zero state is the initial one. Training runs
+    :meth:`member_sequences` on whole demos (a loss at every keyframe); folding
+    :meth:`step` over a demo gives the same outputs as :meth:`forward_sequences`.
+    """
+
+    def __init__(self, config: TemporalConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.members: list[TemporalMember] = nn.ModuleList(  # type: ignore[assignment]
+            TemporalMember(config) for _ in range(config.members)
+        )
+
+    def initial_state(self, batch_size: int) -> Tensor:
+        return torch.zeros(batch_size, self.config.state_size)
+
+    def embed_windows(
+        self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor
+    ) -> Tensor:
+        r"""The first member's window embedding :math:`\mathbf{e}`, [B, embedding_channels]."""
+        embedding: Tensor = self.members[0].embed_windows(x, edge_index, edge_type, graph_sizes)
+        return embedding
+
+    @staticmethod
+    def _average(log_probs: list[Tensor]) -> Tensor:
+        if len(log_probs) == 1:
+            return log_probs[0]
+        return torch.logsumexp(torch.stack(log_probs), dim=0) - math.log(len(log_probs))
+
+    def step(
+        self, x: Tensor, edge_index: Tensor, edge_type: Tensor, graph_sizes: Tensor, state: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """One keyframe for each of B sequences: their newest windows and states in,
+        ``(recognition_logp [B, Cr], prediction_logp [B, Cp], new_state [B, S])`` out."""
+        size = self.config.member_state_size
+        outputs = [
+            member.step(x, edge_index, edge_type, graph_sizes, state[:, m * size : (m + 1) * size])
+            for m, member in enumerate(self.members)
+        ]
+        return (
+            self._average([o[0] for o in outputs]),
+            self._average([o[1] for o in outputs]),
+            torch.cat([o[2] for o in outputs], dim=1),
+        )
+
+    def member_sequences(
+        self,
+        x: Tensor,
+        edge_index: Tensor,
+        edge_type: Tensor,
+        graph_sizes: Tensor,
+        lengths: Tensor,
+    ) -> list[tuple[Tensor, Tensor]]:
+        """Each member's :meth:`TemporalMember.forward_sequences` (for training)."""
+        return [
+            member.forward_sequences(x, edge_index, edge_type, graph_sizes, lengths)
+            for member in self.members
+        ]
+
+    def forward_sequences(
+        self,
+        x: Tensor,
+        edge_index: Tensor,
+        edge_type: Tensor,
+        graph_sizes: Tensor,
+        lengths: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        """Every keyframe of several whole sequences at once (see
+        :meth:`TemporalMember.forward_sequences`): the ensemble's log-probabilities."""
+        outputs = self.member_sequences(x, edge_index, edge_type, graph_sizes, lengths)
+        return self._average([o[0] for o in outputs]), self._average([o[1] for o in outputs])
