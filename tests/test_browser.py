@@ -23,6 +23,7 @@ from typing import Any
 import httpx
 import pytest
 from selenium import webdriver
+from selenium.common.exceptions import TimeoutException
 from selenium.webdriver.chrome.service import Service as ChromeService
 from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
@@ -109,11 +110,21 @@ def js(driver: webdriver.Chrome, script: str) -> Any:
 
 
 def wait_shown(driver: webdriver.Chrome, t: int, timeout: float = 60) -> None:
-    """Until the page shows the answer after keyframe ``t``."""
-    WebDriverWait(driver, timeout).until(
-        lambda d: js(d, "return document.body.dataset.shown") == str(t),
-        f"the page never showed keyframe {t}",
-    )
+    """Until the page shows the answer after keyframe ``t`` (else what it says instead)."""
+    try:
+        WebDriverWait(driver, timeout).until(
+            lambda d: js(d, "return document.body.dataset.shown") == str(t)
+        )
+    except TimeoutException:
+        said = js(
+            driver,
+            "return [document.body.dataset.shown, document.getElementById('conn').textContent,"
+            " document.getElementById('message').textContent]",
+        )
+        logs = driver.get_log("browser")
+        raise AssertionError(
+            f"the page never showed keyframe {t}: {said}; console {logs}"
+        ) from None
 
 
 def choose_example(driver: webdriver.Chrome, name: str) -> None:

@@ -8,7 +8,7 @@
 // nothing; going forward sends the keyframes not yet sent. A lost connection
 // reconnects and resumes from the last reply's state token.
 
-import { drawKeyframe, layoutSequence, PALETTE, WIDTH } from "./graph.js";
+import { drawKeyframe, layoutSequence, PALETTE } from "./graph.js";
 import { validateSequence } from "./validate.js";
 
 const $ = (id) => document.getElementById(id);
@@ -103,7 +103,8 @@ function chooseModel(name) {
     options.push(new Option(`alias ${alias} → v${v}`, `alias=${alias}`));
   }
   for (const v of [...m.versions].reverse()) {
-    options.push(new Option(`version ${v.version}${v.loaded ? "" : " (loads on use)"}`,
+    const family = v.family && v.family !== "gnet" ? `, ${v.family}` : "";
+    options.push(new Option(`version ${v.version}${family}${v.loaded ? "" : " (loads on use)"}`,
       `version=${v.version}`));
   }
   select.replaceChildren(...options);
@@ -225,19 +226,24 @@ function useSequence(text, what, name) {
 }
 
 // The layout fills the drawing's current box: recomputed when its shape changes.
+// Drawing units: a narrow drawing (a phone) gets fewer, so labels stay legible.
+const drawingWidth = (px) => (px > 0 && px < 520 ? 420 : 640);
+
 function relayout() {
   const box = $("graph").getBoundingClientRect();
   const ratio = box.width > 0 && box.height > 0 ? box.height / box.width : 440 / 640;
-  const height = Math.round(WIDTH * Math.min(Math.max(ratio, 0.45), 1.3));
-  S.layout = layoutSequence(S.seq.keyframes, spec()?.relations, height);
+  const width = drawingWidth(box.width);
+  const height = Math.round(width * Math.min(Math.max(ratio, 0.45), 1.3));
+  S.layout = layoutSequence(S.seq.keyframes, spec()?.relations, height, width);
 }
 
 function onResize() {
   if (!S.seq) return;
   const box = $("graph").getBoundingClientRect();
   if (!box.width) return;
-  const height = WIDTH * (box.height / box.width);
-  if (Math.abs(height - (S.layout.height ?? 440)) / height > 0.12) {
+  const width = drawingWidth(box.width);
+  const height = width * (box.height / box.width);
+  if (width !== S.layout.width || Math.abs(height - (S.layout.height ?? 440)) / height > 0.12) {
     relayout();
     if (S.cursor >= 0) goTo(S.cursor);
   }
@@ -368,14 +374,19 @@ function onReply(data) {
       // replay the sequence from its first keyframe instead.
       S.resuming = false;
       S.results = [];
-      S.sent = 0;
-      S.pending = [];
-      pump();
+      reconnectFrom();
       return;
     }
     const t = S.pending.shift();
-    const field = reply.detail?.field;
-    const where = t === undefined ? "" : `keyframes[${t}]${field ? `.${field}` : ""}: `;
+    if (reply.detail?.code === "sequence_unknown" && t !== undefined) {
+      // The service forgot the sequence (idle too long, or restarted): resume it.
+      S.results.length = t;
+      reconnectFrom();
+      return;
+    }
+    const field = reply.detail?.field ?? "";
+    const inKeyframe = t !== undefined && (!field || /^(nodes|edges)\b/.test(field));
+    const where = inKeyframe ? `keyframes[${t}]${field ? `.${field}` : ""}: ` : field ? `${field}: ` : "";
     showMessage(`The service refused keyframe ${t ?? "?"}: ${where}${reply.error}`);
     pause();
     // Later replies were computed without this keyframe: drop them, resume before it.
@@ -605,6 +616,7 @@ async function renderStore() {
     const fmt = (h) => (h ? ["window", "balanced", "demo"].map((k) => pct(h[k])).join(" · ") : "–");
     const cells = [
       `v${v.version}${v.version === m.serving ? " (serving)" : ""}`,
+      v.family ?? "gnet",
       v.aliases.join(", ") || "–",
       new Date(v.created_at).toLocaleString(),
       v.git_commit ? v.git_commit.slice(0, 10) : "–",
@@ -713,6 +725,23 @@ window.gnetDemo = {
   dropConnection: () => S.ws?.close(4000, "dropped by hand"),
 };
 
+// The store view follows promotions and new versions (the listing is cheap).
+async function refreshStore() {
+  if (!S.model || document.hidden) return;
+  try {
+    const fresh = await getJSON(`/v1/models/${encodeURIComponent(S.model.name)}`);
+    const i = S.models.findIndex((m) => m.name === fresh.name);
+    if (i >= 0) S.models[i] = fresh;
+    if (S.model.name === fresh.name) {
+      S.model = fresh;
+      renderStore();
+    }
+  } catch {
+    // the connection indicator and the stream say when the service is away
+  }
+}
+
 wire();
+setInterval(refreshStore, 15000);
 await loadModels();
 await loadExamples();

@@ -51,7 +51,7 @@ export function contacts(keyframe, relations) {
 
 // Deterministic positions {id: {x, y}} for every node of the sequence, in a
 // view box WIDTH wide and `HEIGHT` high (the drawing's own aspect ratio).
-export function layoutSequence(keyframes, relations, HEIGHT = 440) {
+export function layoutSequence(keyframes, relations, HEIGHT = 440, WIDTH = 640) {
   const labels = new Map();
   const weight = new Map();
   for (const kf of keyframes) {
@@ -144,6 +144,7 @@ export function layoutSequence(keyframes, relations, HEIGHT = 440) {
     if (!moved) break;
   }
   out.height = HEIGHT;
+  out.width = WIDTH;
   return out;
 }
 
@@ -168,6 +169,7 @@ export function drawKeyframe(svg, keyframe, previous, layout, { relations, label
   const edges = el("g", { class: "edges" }, svg);
   const lines = [];
   const HEIGHT = layout.height ?? 440;
+  const WIDTH = layout.width ?? 640;
   svg.setAttribute("viewBox", `0 0 ${WIDTH} ${HEIGHT}`);
   const place = (id) => layout.get(id) ?? { x: WIDTH / 2, y: HEIGHT / 2 };
   for (const [k, [a, b]] of before) {
