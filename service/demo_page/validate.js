@@ -1,6 +1,6 @@
 // A sequence file checked in the browser before anything is sent, with the
-// service's own rules (scene_graph/schema.py) and the chosen model's
-// vocabularies, so that a bad file is named field by field at once.
+// service's own rules (scene_graph/schema.py: keep the two in step) and the
+// chosen model's vocabularies, so that a bad file is named field by field at once.
 
 export class FieldError extends Error {
   constructor(field, message) {
@@ -44,7 +44,8 @@ export function validateSequence(text, spec) {
   if (!keyframes.length) throw new FieldError("keyframes", "must hold at least one keyframe");
   const labels = spec?.object_labels;
   const relations = spec ? [...spec.relations, ...spec.null_relations] : null;
-  keyframes.forEach((kf, t) => checkKeyframe(kf, `keyframes[${t}]`, labels, relations));
+  const needsPositions = Boolean(spec?.node_positions);
+  keyframes.forEach((kf, t) => checkKeyframe(kf, `keyframes[${t}]`, labels, relations, needsPositions));
   const { source } = body;
   if (source !== undefined && source !== null) {
     if (!isObject(source)) throw new FieldError("source", `must be an object, got ${show(source)}`);
@@ -69,7 +70,7 @@ export function validateSequence(text, spec) {
   return { keyframes, source: source ?? null };
 }
 
-function checkKeyframe(kf, at, labels, relations) {
+function checkKeyframe(kf, at, labels, relations, needsPositions) {
   if (!isObject(kf)) throw new FieldError(at, `must be an object {"nodes", "edges"}, got ${show(kf)}`);
   only(kf, ["nodes", "edges"], at);
   const nodes = kf.nodes ?? [];
@@ -80,11 +81,18 @@ function checkKeyframe(kf, at, labels, relations) {
   nodes.forEach((node, i) => {
     const f = `${at}.nodes[${i}]`;
     if (!isObject(node)) throw new FieldError(f, `must be an object {"id", "label"}, got ${show(node)}`);
-    only(node, ["id", "label"], f);
+    only(node, ["id", "label", "position"], f);
     if (!isId(node.id)) throw new FieldError(`${f}.id`, `must be a whole number ≥ 0, got ${show(node.id)}`);
     if (seen.has(node.id)) throw new FieldError(`${f}.id`, `duplicate node id ${node.id}`);
     seen.add(node.id);
     if (!isLabel(node.label)) throw new FieldError(`${f}.label`, `must be a class name, got ${show(node.label)}`);
+    const p = node.position;
+    if (p != null && !(Array.isArray(p) && p.length === 3 && p.every(Number.isFinite))) {
+      throw new FieldError(`${f}.position`, `must be [x, y, z], three finite numbers, got ${show(p)}`);
+    }
+    if (p == null && needsPositions) {
+      throw new FieldError(`${f}.position`, "missing: this model reads node positions");
+    }
     if (labels && !labels.includes(node.label)) {
       throw new FieldError(`${f}.label`, `unknown object label ${show(node.label)} (the model knows ${labels.join(", ")})`);
     }
