@@ -84,7 +84,7 @@ def test_echo_validates_like_predict_and_runs_no_model(
         # Patched once the model is loaded and warm, so only requests can hit it.
         from service.runtime import LoadedModel
 
-        for method in ("run", "predict"):
+        for method in ("run", "predict_windows", "predict_sequences"):
             monkeypatch.setattr(LoadedModel, method, no_model)
         await check(client)
 
