@@ -1,0 +1,9 @@
+# Voluntary disruptions (node drains, upgrades) keep at least two replicas serving.
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: gnet
+spec:
+  minAvailable: 2
+  selector:
+    matchLabels: {app.kubernetes.io/name: gnet}

@@ -1,0 +1,59 @@
+# Many replicas: N `gnet serve` replicas over one S3 store (SeaweedFS), behind haproxy.
+#   docker compose -f docker-compose.scale.yml up -d
+#   GNET_STORE=s3://gnet/store AWS_ENDPOINT_URL=http://127.0.0.1:8333 \
+#     AWS_ACCESS_KEY_ID=gnet AWS_SECRET_ACCESS_KEY=gnet-secret \
+#     gnet train --dataset maniac --publish maniac --alias production
+#   curl http://127.0.0.1:8080/v2/health/ready
+# haproxy (deploy/haproxy/haproxy.cfg) expects three replicas named gnet-1..3 here;
+# render another count with deploy/haproxy/render.py. Each replica keeps its own
+# verified cache (a tmpfs), so it serves on while the object store is down.
+x-aws: &aws
+  AWS_ENDPOINT_URL: http://seaweedfs:8333
+  AWS_ACCESS_KEY_ID: ${AWS_ACCESS_KEY_ID:-gnet}
+  AWS_SECRET_ACCESS_KEY: ${AWS_SECRET_ACCESS_KEY:-gnet-secret}
+  AWS_REGION: us-east-1
+
+x-replica: &replica
+  build:
+    context: .
+    dockerfile: docker/service.Dockerfile
+    args:
+      BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+  image: gnet-service:${GNET_IMAGE_TAG:-latest}
+  environment:
+    <<: *aws
+    GNET_STORE: s3://gnet/store
+    GNET_CACHE_DIR: /cache
+    GNET_MODELS: maniac
+    GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
+    GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-0.5}
+  read_only: true
+  tmpfs: [/tmp, /cache]
+  depends_on: [seaweedfs]
+  restart: unless-stopped
+
+services:
+  seaweedfs:
+    image: chrislusf/seaweedfs:${SEAWEEDFS_TAG:-4.48}
+    command: >-
+      mini -dir=/data -ip=seaweedfs -ip.bind=0.0.0.0 -master.telemetry=false
+      -admin.ui=false -webdav=false -s3.config=/etc/seaweedfs/s3.json -bucket=gnet
+    volumes:
+      - seaweedfs:/data
+      - ./deploy/seaweedfs/s3.json:/etc/seaweedfs/s3.json:ro
+    ports: ["127.0.0.1:8333:8333"]
+
+  gnet-1: *replica
+  gnet-2: *replica
+  gnet-3: *replica
+
+  haproxy:
+    image: haproxy:${HAPROXY_TAG:-2.6}
+    volumes:
+      - ./deploy/haproxy/haproxy.cfg:/usr/local/etc/haproxy/haproxy.cfg:ro
+    ports: ["127.0.0.1:8080:8080"]
+    depends_on: [gnet-1, gnet-2, gnet-3]
+    restart: unless-stopped
+
+volumes:
+  seaweedfs:
