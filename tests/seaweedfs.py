@@ -106,7 +106,9 @@ class SeaweedFS:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"weed exited: {(self.folder / 'weed.log').read_text()[-2000:]}")
             try:
-                with contextlib.suppress(client.exceptions.BucketAlreadyOwnedByYou):
+                with contextlib.suppress(
+                    client.exceptions.BucketAlreadyOwnedByYou, client.exceptions.BucketAlreadyExists
+                ):
                     client.create_bucket(Bucket=BUCKET)
                 client.put_object(Bucket=BUCKET, Key="ping", Body=b"ok")
                 return

@@ -107,7 +107,7 @@ def republish(store: ModelStore, name: str, version: int) -> int:
 class Server:
     """``gnet serve --port 0`` in a subprocess; its JSON log lines are collected."""
 
-    def __init__(self, store: Path, *, wait: bool = True, **settings: str) -> None:
+    def __init__(self, store: Path | str, *, wait: bool = True, **settings: str) -> None:
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
         env.update(
             GNET_STORE=str(store),

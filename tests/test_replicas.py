@@ -1,0 +1,253 @@
+"""Three ``gnet serve`` replicas behind Debian's haproxy over one S3 store (real processes).
+
+SeaweedFS (the session's server) holds the store; each replica has its own
+verified cache (``GNET_CACHE_DIR``); haproxy runs the shipped configuration
+(``deploy/haproxy``). Under 16 concurrent clients sending a real MANIAC demo:
+a promotion reaches every replica, a replica SIGKILLed is taken out with no
+failed request, and with the object store stopped the replicas answer from
+their caches, say so, and pick up a promotion once it is back.
+
+Heavy: about a minute of real processes (``make test`` runs it; ``-k 'not
+replicas'`` skips it while iterating).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from model_store import ModelStore
+from model_store._s3_objects import Objects, make_client
+from model_store._s3_store import S3Store
+from tests.haproxy import Haproxy
+from tests.seaweedfs import BUCKET, SeaweedFS
+from tests.service_fixtures import REPO, Server, gnet, trained_store
+
+__all__ = ["trained_store"]  # the fixture: MANIAC trained by `gnet train`, once a session
+
+CLIENTS = 16
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> dict[str, Any]:
+    """A real MANIAC demo as request JSON, written by ``gnet export-demo``."""
+    out = tmp_path_factory.mktemp("demo") / "chopping.json"
+    subprocess.run(
+        gnet("export-demo", "Chopping_14", "--out", str(out), "--data-dir", str(data_root)),
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+    )
+    body: dict[str, Any] = json.loads(out.read_text())
+    return body
+
+
+@dataclass
+class Fleet:
+    store: S3Store
+    replicas: list[Server]
+    haproxy: Haproxy
+    folder: Path
+
+
+def copy_to_s3(source: ModelStore, target: S3Store, times: int) -> None:
+    """Publish the trained MANIAC version into the bucket ``times`` times (versions 1..times)."""
+    found = source.load("maniac")
+    m = found.manifest
+    for _ in range(times):
+        target.publish(
+            "maniac",
+            {rel: found.file(rel) for rel in m.files},
+            training=m.training,
+            data_fingerprint=m.data_fingerprint,
+            input_spec=m.input_spec,
+            classes=m.classes,
+            metrics=m.metrics,
+            onnx=m.onnx,
+            git_commit=m.git_commit,
+            family=m.family,
+        )
+
+
+@pytest.fixture(scope="module")
+def fleet(
+    trained_store: Path, seaweedfs: SeaweedFS, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Fleet]:
+    folder = tmp_path_factory.mktemp("fleet")
+    store = S3Store(Objects(make_client(), BUCKET, f"fleet-{uuid.uuid4().hex[:8]}/"))
+    copy_to_s3(ModelStore(trained_store), store, 3)
+    store.promote("maniac", 1)
+    replicas: list[Server] = []
+    haproxy: Haproxy | None = None
+    try:
+        for i in range(3):
+            cache = str(folder / f"cache-{i}")
+            replicas.append(Server(store.url, wait=False, models="maniac", cache_dir=cache))
+        for replica in replicas:
+            replica.wait_ready(180)
+        haproxy = Haproxy(folder, [r.url.removeprefix("http://") for r in replicas])
+        haproxy.wait_routing()
+        yield Fleet(store, replicas, haproxy, folder)
+    finally:
+        if haproxy is not None:
+            haproxy.stop()
+        for replica in replicas:
+            if replica.proc.poll() is None:
+                replica.stop()
+
+
+class Load:
+    """``CLIENTS`` threads posting the demo through haproxy until stopped (at most 120 s)."""
+
+    def __init__(self, url: str, body: dict[str, Any], pinned: bool) -> None:
+        self.url, self.body, self.pinned = f"{url}/v1/models/maniac/predict", body, pinned
+        self.stop_event = threading.Event()
+        self.results: list[list[tuple[int, int | None]]] = [[] for _ in range(CLIENTS)]
+        self.errors: list[str] = []
+        self.threads = [threading.Thread(target=self._run, args=(i,)) for i in range(CLIENTS)]
+
+    def _run(self, i: int) -> None:
+        headers = {"X-Sequence-Id": f"client-{i}"} if self.pinned else {}
+        deadline = time.monotonic() + 120
+        with httpx.Client(timeout=60) as http:
+            while not self.stop_event.is_set() and time.monotonic() < deadline:
+                try:
+                    response = http.post(self.url, json=self.body, headers=headers)
+                except httpx.TransportError as error:
+                    self.errors.append(repr(error))
+                    self.results[i].append((0, None))
+                    continue
+                if response.status_code != 200:
+                    self.errors.append(f"{response.status_code}: {response.text[:300]}")
+                version = response.json().get("version") if response.status_code == 200 else None
+                self.results[i].append((response.status_code, version))
+
+    def __enter__(self) -> Load:
+        for thread in self.threads:
+            thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_event.set()
+        for thread in self.threads:
+            thread.join(timeout=90)
+
+    def failures(self) -> list[tuple[int, int | None]]:
+        return [r for client in self.results for r in client if r[0] != 200]
+
+    def count(self) -> int:
+        return sum(len(client) for client in self.results)
+
+
+def serving(server: Server) -> int | None:
+    version: int | None = httpx.get(f"{server.url}/v1/models/maniac", timeout=30).json()["serving"]
+    return version
+
+
+def wait_serving(replicas: list[Server], version: int, since: float, timeout: float) -> list[float]:
+    """Seconds from ``since`` until each replica served ``version``."""
+    reached: dict[int, float] = {}
+    while len(reached) < len(replicas):
+        assert time.monotonic() - since < timeout, f"not every replica reached {version}: {reached}"
+        for i, replica in enumerate(replicas):
+            if i not in reached and serving(replica) == version:
+                reached[i] = time.monotonic() - since
+        time.sleep(0.02)
+    return [reached[i] for i in range(len(replicas))]
+
+
+def promote(store: S3Store, *args: str) -> float:
+    """``gnet store promote|rollback …`` from a shell; the moment the alias was written."""
+    done = subprocess.run(
+        gnet("store", *args, "--store", store.url), cwd=REPO, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    return time.monotonic()
+
+
+def test_promotion_reaches_every_replica_with_no_failed_request(
+    fleet: Fleet, demo: dict[str, Any]
+) -> None:
+    assert [serving(r) for r in fleet.replicas] == [1, 1, 1]
+    with Load(fleet.haproxy.url, demo, pinned=True) as load:
+        time.sleep(1.5)
+        written = promote(fleet.store, "promote", "maniac", "2")
+        delays = wait_serving(fleet.replicas, 2, written, timeout=60)
+        time.sleep(1.0)
+    print(
+        f"\npromotion reached the replicas after {[round(d, 2) for d in delays]} s; "
+        f"{load.count()} requests from {CLIENTS} clients"
+    )
+    assert load.failures() == [], load.errors
+    for client in load.results:  # pinned to one replica each: the version never goes back
+        versions = [v or 0 for _, v in client]  # no failures (checked above): all set
+        assert versions == sorted(versions) and versions[-1] == 2, versions
+    assert max(delays) <= 3.0, delays
+
+
+def test_sigkill_of_a_replica_under_load_fails_no_request(
+    fleet: Fleet, demo: dict[str, Any]
+) -> None:
+    victim = fleet.replicas[1]
+    with Load(fleet.haproxy.url, demo, pinned=False) as load:
+        time.sleep(1.5)
+        before = load.count()
+        victim.proc.kill()
+        victim.proc.wait(timeout=10)
+        down = fleet.haproxy.wait_for_line("gnet/gnet-2 is DOWN", 20)
+        after_kill = load.count()
+        time.sleep(1.5)
+    print(f"\n{load.count()} requests, {load.count() - before} after the SIGKILL; haproxy: {down}")
+    assert load.failures() == [], load.errors
+    assert load.count() > after_kill > before  # it kept answering, on the other two
+
+
+def test_object_store_down_replicas_answer_from_their_caches(
+    fleet: Fleet, demo: dict[str, Any], seaweedfs: SeaweedFS
+) -> None:
+    live = [r for r in fleet.replicas if r.proc.poll() is None]
+    newcomer: Server | None = None
+    seaweedfs.stop()
+    try:
+        for replica in live:
+            wait_store_state(replica, "unavailable", 60)
+        with Load(fleet.haproxy.url, demo, pinned=False) as load:
+            time.sleep(1.0)
+        assert load.failures() == [] and load.count() > 0
+        # a replica that starts now starts from a cache (a copy of replica 1's), and says so
+        cache = fleet.folder / "cache-newcomer"
+        shutil.copytree(fleet.folder / "cache-0", cache, ignore=shutil.ignore_patterns(".staging"))
+        newcomer = Server(fleet.store.url, wait=False, models="maniac", cache_dir=str(cache))
+        newcomer.wait_ready(180)
+        ready = httpx.get(f"{newcomer.url}/readyz", timeout=30).json()
+        assert ready["models"] == {"maniac": 2} and ready["store"].startswith("unavailable")
+    finally:
+        seaweedfs.restart()
+    replicas = [*live, newcomer] if newcomer else live
+    for replica in replicas:
+        wait_store_state(replica, "ok", 60)
+    written = promote(fleet.store, "promote", "maniac", "3")
+    print(f"\nafter the store returned: promotion in {wait_serving(replicas, 3, written, 60)} s")
+    if newcomer is not None:
+        newcomer.stop()
+
+
+def wait_store_state(replica: Server, state: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        ready = httpx.get(f"{replica.url}/readyz", timeout=30)
+        if ready.status_code == 200 and ready.json()["store"].startswith(state):
+            return
+        assert time.monotonic() < deadline, f"readyz never said {state!r}: {ready.text}"
+        time.sleep(0.1)

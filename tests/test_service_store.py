@@ -1,0 +1,96 @@
+"""The service over the S3 store, in process: the verified cache, and what it says when a
+version is refused or the store does not exist (the defect found on the folder store).
+
+The multi-process behaviour (replicas, haproxy, the object store stopped) is
+in ``test_replicas.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import uuid
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from model_store import ModelStore
+from model_store._s3_objects import Objects, make_client
+from model_store._s3_store import S3Store
+from service.settings import Settings
+from tests.seaweedfs import BUCKET, SeaweedFS
+from tests.service_fixtures import in_process_client, trained_store
+from tests.store_backends import flipped, version_key
+from tests.test_replicas import copy_to_s3, demo
+
+__all__ = ["demo", "trained_store"]
+
+
+@pytest.fixture
+def bucket_store(trained_store: Path, seaweedfs: SeaweedFS) -> S3Store:
+    store = S3Store(Objects(make_client(), BUCKET, f"svc-{uuid.uuid4().hex[:8]}/"))
+    copy_to_s3(ModelStore(trained_store), store, 2)
+    return store
+
+
+async def _get(
+    settings: Settings, *paths: str, body: dict[str, Any] | None = None
+) -> list[tuple[int, dict[str, Any]]]:
+    """GET each path (POST ``body`` to a path ending in /predict)."""
+    async with in_process_client(settings) as client:
+        answers = []
+        for path in paths:
+            if path.endswith("/predict"):
+                response = await client.post(path, json=body)
+            else:
+                response = await client.get(path)
+            answers.append((response.status_code, response.json()))
+        return answers
+
+
+def test_cache_holds_exactly_the_verified_version(bucket_store: S3Store, tmp_path: Path) -> None:
+    settings = Settings(store=bucket_store.url, cache_dir=tmp_path / "cache", models=["maniac"])
+    ((status, ready),) = asyncio.run(_get(settings, "/readyz"))
+    assert (status, ready["models"], ready["store"]) == (200, {"maniac": 2}, "ok")
+    cached = ModelStore(tmp_path / "cache")
+    assert cached.versions("maniac") == [2]  # latest, downloaded, renamed in
+    assert cached.verify("maniac", 2).ok
+    remote = bucket_store.load("maniac", 2).manifest
+    assert cached.manifest("maniac", 2).files == remote.files
+    assert not list((tmp_path / "cache" / ".staging").iterdir())
+
+
+def test_a_refused_version_is_named_in_readyz_and_every_503(
+    bucket_store: S3Store, tmp_path: Path, demo: dict[str, Any]
+) -> None:
+    key = version_key("maniac", 2, "model.onnx")
+    data = bucket_store.objects.get(key)
+    assert data is not None
+    bucket_store.objects.put(key, flipped(data.data))  # rotted in the bucket
+    settings = Settings(store=bucket_store.url, cache_dir=tmp_path / "cache", models=["maniac"])
+    (status, ready), (predict_status, answer) = asyncio.run(
+        _get(settings, "/readyz", "/v1/models/maniac/predict", body=demo)
+    )
+    assert (status, predict_status) == (503, 503)
+    for message in (error_of_body(ready), error_of_body(answer)):
+        assert "refused maniac:2: ChecksumMismatchError" in message, message
+        assert "model.onnx" in message, message
+    assert not (tmp_path / "cache" / "maniac" / "versions" / "2").exists()  # never cached
+
+
+def error_of_body(body: dict[str, Any]) -> str:
+    message: str = body["detail"]["message"]
+    return message
+
+
+@pytest.mark.parametrize("kind", ["folder", "bucket"])
+def test_a_missing_store_is_said_in_readyz(
+    kind: str, tmp_path: Path, seaweedfs: SeaweedFS, caplog: pytest.LogCaptureFixture
+) -> None:
+    url = str(tmp_path / "nowhere") if kind == "folder" else "s3://no-such-bucket-gnet/x"
+    ((status, ready),) = asyncio.run(_get(Settings(store=url), "/readyz"))
+    assert status == 503
+    assert f"store {url} does not exist" in error_of_body(ready)
+    assert any(
+        "does not exist" in r.getMessage() and r.levelname == "WARNING" for r in caplog.records
+    )
