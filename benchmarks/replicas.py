@@ -16,6 +16,7 @@ what is left of the second core, and a third adds processes but no core.
 
 from __future__ import annotations
 
+import argparse
 import os
 import shutil
 import subprocess
@@ -76,7 +77,12 @@ def haproxy(folder: Path, servers: list[str]) -> tuple[subprocess.Popen[str], st
 
 
 def main() -> None:
-    source = build_store()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--source", type=Path, help="a folder store holding maniac (default: train one)"
+    )
+    args = parser.parse_args()
+    source = args.source or build_store()
     bodies = write_bodies()["predict"]
     folder = WORK / "replicas"
     shutil.rmtree(folder, ignore_errors=True)

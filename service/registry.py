@@ -101,11 +101,24 @@ class ModelRegistry:
     async def refresh_all(self) -> None:
         """One watcher tick: re-read the store and move every default that moved."""
         async with self._refresh_lock:
-            names = self.settings.models or await anyio.to_thread.run_sync(self.store.models)
+            names = self.settings.models
+            if not names:
+                try:
+                    names = await anyio.to_thread.run_sync(self.store.models)
+                except StoreError as error:  # e.g. the bucket is missing: say so in /readyz
+                    self._note_store_error("*", error)
+                    names = list(self.models)
+                else:
+                    self._store_errors.pop("*", None)
         for name in names:
             await self.refresh(name)
         self.initialised = True
         self.metrics.ready.set(1 if self.ready else 0)
+
+    def _note_store_error(self, name: str, error: StoreError) -> None:
+        if self._store_errors.get(name) != str(error):
+            self._store_errors[name] = str(error)
+            log.warning("cannot read %s from the store: %s", name, error)
 
     async def refresh(self, name: str) -> None:
         """Re-read one model; load its new default outside the lock, swap it in under it.
@@ -147,9 +160,7 @@ class ModelRegistry:
         except StoreError as error:
             # Not (or no longer) in the store, or its aliases are unreadable: keep what is
             # loaded, and say so once rather than every tick.
-            if self._store_errors.get(name) != str(error):
-                self._store_errors[name] = str(error)
-                log.warning("cannot read %s from the store: %s", name, error)
+            self._note_store_error(name, error)
             return None
         if self._store_errors.pop(name, None) is not None:
             log.info("%s readable in the store again", name)

@@ -59,6 +59,8 @@ async def readyz(state: StateDep) -> Readiness:
             detail = f"not loaded (yet): {', '.join(_why(registry, n) for n in missing)}"
         elif not await _store_exists(state.store):
             detail = f"store {state.store.url} does not exist (or cannot be reached)"
+        elif problem := registry.store_problems().get("*"):
+            detail = f"cannot list the models of store {state.store.url}: {problem}"
         else:
             detail = f"no model to serve in store {state.store.url}"
         if offline:
