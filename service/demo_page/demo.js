@@ -227,7 +227,7 @@ function useSequence(text, what, name) {
 
 // The layout fills the drawing's current box: recomputed when its shape changes.
 // Drawing units: a narrow drawing (a phone) gets fewer, so labels stay legible.
-const drawingWidth = (px) => (px > 0 && px < 520 ? 420 : 640);
+const drawingWidth = (px) => (px > 0 && px < 400 ? 420 : 640);
 
 function relayout() {
   const box = $("graph").getBoundingClientRect();
