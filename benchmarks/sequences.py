@@ -31,6 +31,7 @@ from benchmarks.common import build_store, data_root, save, table
 from benchmarks.server import Server
 
 CLIENTS = 64
+RETRIES = [0]  # prefix requests re-sent after a dropped keep-alive connection
 
 
 def demos() -> list[list[dict[str, Any]]]:
@@ -56,8 +57,16 @@ async def _prefixes(
     http: httpx.AsyncClient, frames: list[dict[str, Any]], times: list[float]
 ) -> None:
     for t in range(len(frames)):
+        body = {"keyframes": frames[: t + 1]}
         started = time.perf_counter()
-        response = await http.post("/v1/models/maniac/predict", json={"keyframes": frames[: t + 1]})
+        for attempt in range(3):
+            try:  # a keep-alive connection the server just closed: once more, timed
+                response = await http.post("/v1/models/maniac/predict", json=body)
+                break
+            except (httpx.ReadError, httpx.RemoteProtocolError):
+                RETRIES[0] += 1
+                if attempt == 2:
+                    raise
         times.append(time.perf_counter() - started)
         response.raise_for_status()
 
@@ -120,6 +129,7 @@ def main() -> None:
         )
     ratio = summary["stream"]["keyframes_per_s"] / summary["prefix"]["keyframes_per_s"]
     summary["ratio_stream_over_prefix"] = ratio
+    summary["prefix_requests_resent"] = RETRIES[0]
     print(table(["path (64 clients)", "keyframes/s", "p50 ms", "p99 ms"], rows))
     print(f"streaming / full prefixes: {ratio:.2f}x keyframes/s")
     save("sequences", summary)
