@@ -94,6 +94,7 @@ bench: $(VENV)/.bench-installed
 	$(PY) -m benchmarks.ort_chunk
 	$(PY) -m benchmarks.footprint
 	$(PY) -m benchmarks.training_time
+	$(PY) -m benchmarks.sequences
 	$(PY) -m benchmarks.report
 
 # The same ONNX model under MLServer and KServe (each in its own venv under
