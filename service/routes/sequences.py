@@ -23,7 +23,7 @@ import secrets
 import time
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Path, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from scene_graph import FeaturizationError, Keyframe
@@ -61,6 +61,15 @@ STEP_DOC = (
 )
 
 
+async def require_served(name: ModelName, state: StateDep) -> None:
+    """Declared before the body, as FastAPI orders a body: an unknown model is a 404
+    whatever the body."""
+    state.registry.served(name)
+
+
+ServedDep = Annotated[None, Depends(require_served)]
+
+
 def step_response(answer: StepAnswer) -> StepResponse:
     model = answer.model
     heads = {h: head_result(model.classes[h], p) for h, p in answer.probabilities.items()}
@@ -86,11 +95,11 @@ async def step(
     name: ModelName,
     sequence_id: SequenceId,
     state: StateDep,
+    _: ServedDep,
     body: StepBody,
     version: VersionQuery = None,
     alias: AliasQuery = None,
 ) -> StepResponse:
-    state.registry.served(name)  # an unknown model is a 404 whatever the body
     check_limits(body, state.settings)  # type: ignore[arg-type]
     answer = await state.sequences.step(
         name,
