@@ -97,7 +97,7 @@ def main() -> None:
             started = time.perf_counter()
             replicas.append(
                 Server(
-                    Path(store.url), log_name=f"replica-{count}", models="maniac",
+                    store.url, log_name=f"replica-{count}", models="maniac",
                     cache_dir=str(cache), reload_interval_s="1",
                 )
             )  # fmt: skip

@@ -29,7 +29,7 @@ class Server:
 
     def __init__(
         self,
-        store: Path = STORE,
+        store: Path | str = STORE,
         log_name: str = "server",
         tree: Path | None = None,
         python_path: str | None = None,
