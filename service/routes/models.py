@@ -20,6 +20,7 @@ from model_store import (
     IntegrityError,
     InvalidNameError,
     NotFoundError,
+    StoreError,
     Tag,
 )
 from service.deps import NAME_PATTERN, AdminDep, ModelName, StateDep
@@ -94,14 +95,14 @@ async def get_model(name: ModelName, state: StateDep) -> ModelInfo:
 
 @router.get(
     "/{name}/history",
-    summary="Every alias change of a model, oldest first (the store's history.jsonl)",
+    summary="Every alias change of a model, oldest first (the store's alias history)",
     responses=responses(404, 503),
 )
 async def alias_history(name: ModelName, state: StateDep) -> AliasHistory:
     state.registry.served(name)  # 404 for a model this service does not serve
     try:
         changes = await anyio.to_thread.run_sync(state.store.history, name)
-    except (NotFoundError, IntegrityError, OSError) as error:
+    except (StoreError, OSError) as error:  # a model gone from the store, a store down
         raise ApiError(503, "unavailable", f"alias history unreadable: {error}") from error
     return AliasHistory(
         model=name,
