@@ -228,7 +228,11 @@ async def stream(
     metrics = stream.state.metrics
     try:
         while True:
-            text = await ws.receive_text()
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            # A binary frame is read as UTF-8 JSON too (bad bytes: a JSON error reply).
+            text = message.get("text") or (message.get("bytes") or b"").decode("utf-8", "replace")
             started = time.perf_counter()
             method, outcome = "message", "ok"
             try:
