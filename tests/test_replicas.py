@@ -7,6 +7,9 @@ a promotion reaches every replica, a replica SIGKILLed is taken out with no
 failed request, and with the object store stopped the replicas answer from
 their caches, say so, and pick up a promotion once it is back.
 
+A sequence begun on one replica resumes on another from its state token after
+the first is SIGKILLed (the replicas share ``GNET_SEQUENCE_KEY``).
+
 Heavy: about a minute of real processes (``make test`` runs it; ``-k 'not
 replicas'`` skips it while iterating).
 """
@@ -37,6 +40,7 @@ from tests.service_fixtures import REPO, Server, gnet, trained_store
 __all__ = ["trained_store"]  # the fixture: MANIAC trained by `gnet train`, once a session
 
 CLIENTS = 16
+KEY = "replicas-share-this-sequence-key"  # GNET_SEQUENCE_KEY: tokens resume anywhere
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +97,9 @@ def fleet(
     try:
         for i in range(3):
             cache = str(folder / f"cache-{i}")
-            replicas.append(Server(store.url, wait=False, models="maniac", cache_dir=cache))
+            replicas.append(
+                Server(store.url, wait=False, models="maniac", cache_dir=cache, sequence_key=KEY)
+            )
         for replica in replicas:
             replica.wait_ready(180)
         haproxy = Haproxy(folder, [r.url.removeprefix("http://") for r in replicas])
@@ -253,3 +259,31 @@ def wait_store_state(replica: Server, state: str, timeout: float) -> None:
             return
         assert time.monotonic() < deadline, f"readyz never said {state!r}: {ready.text}"
         time.sleep(0.1)
+
+
+def test_a_sequence_resumes_on_another_replica_with_its_state_token(
+    fleet: Fleet, demo: dict[str, Any]
+) -> None:
+    live = [i for i, r in enumerate(fleet.replicas) if r.proc.poll() is None]
+    assert len(live) >= 2
+    home, other = fleet.replicas[live[0]], fleet.replicas[live[1]]
+    keyframes = demo["keyframes"]
+    path = "/v1/models/maniac/sequences/resume-me"
+    first = httpx.post(
+        f"{home.url}{path}", json={"keyframes": keyframes[:4], "start": True}, timeout=60
+    )
+    assert first.status_code == 200, first.text
+    home.proc.kill()  # the sequence's replica dies; its token lives on in the client
+    home.proc.wait(timeout=10)
+    fleet.haproxy.wait_for_line(f"gnet_sequences/gnet-{live[0] + 1} is DOWN", 20)
+    body = {"keyframes": keyframes[4:8], "start": True, "state": first.json()["state"]}
+    resumed = httpx.post(f"{fleet.haproxy.url}{path}", json=body, timeout=60)
+    assert resumed.status_code == 200, resumed.text
+    whole_body = {"keyframes": keyframes[:8], "start": True}
+    whole = httpx.post(f"{other.url}/v1/models/maniac/sequences/whole", json=whole_body, timeout=60)
+    assert whole.status_code == 200, whole.text
+    assert resumed.json()["step"] == whole.json()["step"] == 8
+    got, want = resumed.json()["recognition"], whole.json()["recognition"]
+    assert got["label"] == want["label"]
+    for label, p in want["probabilities"].items():
+        assert abs(got["probabilities"][label] - p) < 1e-5
