@@ -34,6 +34,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from scene_graph import GraphArrays, Sequence, featurize_last_window
+from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS
 from service.failures import NonFiniteOutput
 from service.predictors import Predictor, PreparedStep, StepResult
 from service.runtime import LoadedModel
@@ -136,6 +137,28 @@ class MicroBatcher:
             row = await self.predict(model, sequence)
             return {head: p[np.newaxis] for head, p in row.items()}
         return await self.call(lambda: model.predict_sequences(sequences, batch))
+
+    async def infer(
+        self, model: LoadedModel, feeds: dict[str, np.ndarray], names: list[str]
+    ) -> dict[str, np.ndarray]:
+        """v2 infer (REST and gRPC): output name → array for the graph tensors ``feeds``.
+
+        A single window of a windowed model joins the ``/predict`` windows' queue, so
+        concurrent v2 and ``/predict`` windows share one onnxruntime call (a v2 window
+        at c = 8 was one call per request before: benchmarks/README.md); anything else
+        (several graphs, a stateful family) is one call on the batch threads.
+        """
+        heads = {HEAD_OUTPUTS[head]: head for head in model.classes}
+        single = model.family == "gnet" and not model.contract.state
+        if single and feeds["graph_sizes"].shape[0] == 1 and set(names) <= set(heads):
+            graph = GraphArrays(*(feeds[n] for n in GRAPH_INPUTS))
+            row = await self.submit(model, "windows", graph, lambda gs: run_together(model, gs))
+            return {n: row[heads[n]][np.newaxis] for n in names}
+        arrays = await self.call(lambda: model.run(feeds, names))
+        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
+            # Finite but extreme x (near the FP32 maximum) overflows inside the network.
+            raise non_finite(model)
+        return arrays
 
     async def call(self, function: Callable[[], R]) -> R:
         """Run ``function`` on the batch threads (one-off calls: the encoder, v2 infer)."""

@@ -25,12 +25,10 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
 import grpc
-import numpy as np
 from google.protobuf.message import DecodeError
 from grpc import aio
 
 from service.assembly import Service
-from service.batching import non_finite
 from service.errors import ApiError
 from service.failures import InvalidInput, ServiceError
 from service.grpc import grpc_predict_v2_pb2 as pb
@@ -119,9 +117,7 @@ class InferenceServicer:
                 settings.max_body_bytes,
             )
             names = [n for n, _ in chosen]
-            arrays = await service.batcher.call(lambda: model.run(feeds, names))
-            if not all(np.all(np.isfinite(a)) for a in arrays.values()):
-                raise non_finite(model)
+            arrays = await service.batcher.infer(model, feeds, names)
         note(model)
         wanted = {n: arrays[n] for n, _ in chosen}
         return infer_response(model.name, model.version, parsed.id, wanted)

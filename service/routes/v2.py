@@ -24,7 +24,6 @@ from scene_graph import GraphArrays
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
 from service.assembly import Service
-from service.batching import non_finite
 from service.deps import ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
@@ -203,10 +202,7 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
         feeds = decode_inputs(
             parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
         )
-        arrays = await state.batcher.call(lambda: model.run(feeds, [n for n, _ in chosen]))
-        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
-            # Finite but extreme x (near the FP32 maximum) overflows inside the network.
-            raise non_finite(model)
+        arrays = await state.batcher.infer(model, feeds, [n for n, _ in chosen])
     arrays = {n: arrays[n] for n, _ in chosen}
     header, binary = oip.response_body(model.name, model.version, parsed.id, arrays, chosen)
     if not binary:
