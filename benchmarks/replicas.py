@@ -89,9 +89,9 @@ def main() -> None:
     folder.mkdir(parents=True)
     weed = seaweedfs(folder / "seaweedfs")
     rows: list[dict[str, Any]] = []
+    replicas: list[Server] = []
     try:
         store = s3_copy(source)
-        replicas: list[Server] = []
         for count in (1, 2, 3):
             cache = folder / f"cache-{count}"
             started = time.perf_counter()
@@ -116,9 +116,9 @@ def main() -> None:
                 row["direct_requests_per_s"] = direct["requests_per_s"]
             rows.append(row)
             print(f"{count} replica(s): {through['requests_per_s']:.0f} req/s", flush=True)
+    finally:
         for replica in replicas:
             replica.stop()
-    finally:
         weed.stop()
     cells = [
         [
