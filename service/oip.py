@@ -66,6 +66,7 @@ class InferenceResponse(BaseModel):
     model_name: str
     model_version: str
     id: str | None = None
+    parameters: dict[str, Any] | None = None
     outputs: list[TensorOutput]
 
 
@@ -138,6 +139,7 @@ def response_body(
     request_id: str | None,
     arrays: dict[str, np.ndarray],
     chosen: list[tuple[str, bool]],
+    parameters: dict[str, Any] | None = None,
 ) -> tuple[bytes, bytes]:
     """The JSON header and the binary part (empty when everything went as JSON)."""
     outputs, binary = [], []
@@ -152,6 +154,10 @@ def response_body(
             entry.data = [float(v) for v in array.ravel()]
         outputs.append(entry)
     response = InferenceResponse(
-        model_name=model_name, model_version=str(version), id=request_id, outputs=outputs
+        model_name=model_name,
+        model_version=str(version),
+        id=request_id,
+        parameters=parameters,
+        outputs=outputs,
     )
     return response.model_dump_json(exclude_none=True).encode(), b"".join(binary)

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import torch
 import tritonclient.grpc as triton_grpc
+import tritonclient.http as triton_http
 from tritonclient.utils import InferenceServerException
 from websockets.sync.client import connect
 
@@ -28,6 +29,7 @@ from model_store import ModelStore
 from scene_graph import InputSpec, Sequence
 from service.grpc import grpc_predict_v2_pb2 as pb
 from tests.sequence_transports import (
+    HEADS,
     Answer,
     _tensors,
     keyframes_of,
@@ -228,6 +230,79 @@ def test_resume_on_a_second_server_after_sigkill(
             assert max_difference([probabilities(reply, classes)], want[half : half + 1]) <= 1e-5
     finally:
         second.stop()
+
+
+@pytest.mark.parametrize("transport", ["v2-http", "grpc"])
+@pytest.mark.parametrize("model", MODELS)
+def test_v2_steps_carry_a_state_token_that_resumes(
+    server: Server,
+    demos: list[Sequence],
+    models: dict[str, dict[str, Any]],
+    expected: dict[str, list[list[Answer]]],
+    model: str,
+    transport: str,
+) -> None:
+    """Every v2 step answers ``parameters.sequence_state``; half a demo under one id, the
+    rest under another started from that token: the answers of the demo streamed whole."""
+    demo, spec, classes = demos[2], models[model]["spec"], models[model]["classes"]
+    graphs, half = windows(demo, spec), len(demo.keyframes) // 2
+    if transport == "grpc":
+        client: Any = triton_grpc.InferenceServerClient(grpc_address(server))
+        module: Any = triton_grpc
+
+        def token_of(result: Any) -> str:
+            return str(result.get_response().parameters["sequence_state"].string_param)
+    else:
+        client = triton_http.InferenceServerClient(server.url.removeprefix("http://"))
+        module = triton_http
+
+        def token_of(result: Any) -> str:
+            return str(result.get_response()["parameters"]["sequence_state"])
+
+    sid = {"v2-http": 4100, "grpc": 4200}[transport] + MODELS.index(model) * 10
+    try:
+        got, token = [], ""
+        for t in range(len(graphs)):
+            resumed = t == half
+            result = client.infer(
+                model,
+                _tensors(graphs[t], module),
+                sequence_id=sid + (1 if t >= half else 0),
+                sequence_start=t == 0 or resumed,
+                sequence_end=t == len(graphs) - 1,
+                parameters={"sequence_state": token} if resumed else None,
+            )
+            got.append({h: result.as_numpy(HEADS[h])[0] for h in classes})
+            token = token_of(result)
+            assert token
+        assert max_difference(got, expected[model][2]) <= 1e-5
+        with pytest.raises(InferenceServerException, match="state token signature"):
+            client.infer(
+                model,
+                _tensors(graphs[0], module),
+                sequence_id=sid + 5,
+                sequence_start=True,
+                parameters={"sequence_state": token[:-4]},
+            )
+    finally:
+        client.close()
+    if transport == "v2-http":  # the error names the parameter
+        inputs = [
+            {
+                "name": n,
+                "shape": list(a.shape),
+                "datatype": "FP32" if n == "x" else "INT64",
+                "data": a.ravel().tolist(),
+            }
+            for n, a in graphs[0].feeds().items()
+        ]
+        parameters = {"sequence_id": sid + 6, "sequence_start": True, "sequence_state": "x"}
+        refused = httpx.post(
+            f"{server.url}/v2/models/{model}/infer",
+            json={"inputs": inputs, "parameters": parameters},
+        )
+        assert refused.status_code == 422
+        assert error_of(refused)["field"] == "parameters.sequence_state"
 
 
 def _state_kept(answer: Answer, want: Answer) -> None:

@@ -120,10 +120,16 @@ def infer_request(request: pb.ModelInferRequest) -> tuple[InferenceRequest, byte
 
 
 def infer_response(
-    name: str, version: int, request_id: str | None, arrays: dict[str, np.ndarray]
+    name: str,
+    version: int,
+    request_id: str | None,
+    arrays: dict[str, np.ndarray],
+    parameters: dict[str, str] | None = None,
 ) -> pb.ModelInferResponse:
     """Outputs as raw little-endian FP32 (what Triton answers and its client reads)."""
     response = pb.ModelInferResponse(model_name=name, model_version=str(version), id=request_id)
+    for key, value in (parameters or {}).items():
+        response.parameters[key].string_param = value
     for output, array in arrays.items():
         data = np.ascontiguousarray(array, dtype="<f4")
         response.outputs.add(name=output, datatype="FP32", shape=list(data.shape))

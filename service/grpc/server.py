@@ -43,7 +43,7 @@ from service.routes.v2 import (
     sequence_step,
 )
 from service.runtime import LoadedModel
-from service.sequences.parameters import sequence_parameters
+from service.sequences.parameters import STATE_PARAMETER, sequence_parameters
 from service.tensors import decode_inputs
 
 SERVICE_NAME = "inference.GRPCInferenceService"
@@ -102,11 +102,13 @@ class InferenceServicer:
         parsed, tail = infer_request(request)
         sequence = sequence_parameters(parsed.parameters)
         chosen = select_outputs(parsed, outputs_of(model, sequence is not None))
+        parameters: dict[str, str] = {}
         if sequence is not None:
             name = request.model_name
-            arrays, model = await sequence_step(
+            arrays, model, token = await sequence_step(
                 service, model, name, version, sequence, parsed, tail
             )
+            parameters[STATE_PARAMETER] = token
         else:
             feeds = decode_inputs(
                 parsed,
@@ -120,7 +122,7 @@ class InferenceServicer:
             arrays = await service.batcher.infer(model, feeds, names)
         note(model)
         wanted = {n: arrays[n] for n, _ in chosen}
-        return infer_response(model.name, model.version, parsed.id, wanted)
+        return infer_response(model.name, model.version, parsed.id, wanted, parameters)
 
 
 class _Call:

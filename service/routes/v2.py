@@ -26,10 +26,14 @@ from service import oip
 from service.assembly import Service
 from service.deps import ModelName, StateDep
 from service.errors import ApiError, responses
-from service.failures import version_not_found
+from service.failures import InvalidInput, version_not_found
 from service.middleware import note_model
 from service.runtime import LoadedModel, ModelLoadError, model_contracts
-from service.sequences.parameters import SequenceParameters, sequence_parameters
+from service.sequences.parameters import (
+    STATE_PARAMETER,
+    SequenceParameters,
+    sequence_parameters,
+)
 from service.tensors import decode_inputs
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
@@ -196,15 +200,21 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
     parsed, tail = oip.parse_request(raw, request.headers.get("inference-header-content-length"))
     sequence = sequence_parameters(parsed.parameters)
     chosen = oip.select_outputs(parsed, outputs_of(model, sequence is not None))
+    parameters = None
     if sequence is not None:  # the sequence extension: this window is one step
-        arrays, model = await sequence_step(state, model, name, version, sequence, parsed, tail)
+        arrays, model, token = await sequence_step(
+            state, model, name, version, sequence, parsed, tail
+        )
+        parameters = {STATE_PARAMETER: token}
     else:
         feeds = decode_inputs(
             parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
         )
         arrays = await state.batcher.infer(model, feeds, [n for n, _ in chosen])
     arrays = {n: arrays[n] for n, _ in chosen}
-    header, binary = oip.response_body(model.name, model.version, parsed.id, arrays, chosen)
+    header, binary = oip.response_body(
+        model.name, model.version, parsed.id, arrays, chosen, parameters
+    )
     if not binary:
         return Response(header, media_type="application/json")
     return Response(
@@ -229,10 +239,11 @@ async def sequence_step(
     sequence: SequenceParameters,
     parsed: oip.InferenceRequest,
     tail: bytes,
-) -> tuple[dict[str, np.ndarray], LoadedModel]:
+) -> tuple[dict[str, np.ndarray], LoadedModel, str]:
     """One step of a sequence from v2 tensors (REST and gRPC): the inputs are the newest
     window's graph tensors only; the server keeps the state (Triton's implicit state),
-    so a stateful family's ``state`` input is not sent. Output name → [1, C]."""
+    so a stateful family's ``state`` input is not sent. Output name → [1, C], and the
+    state token after this step (``parameters.sequence_state``)."""
     settings = state.settings
     graph_only = model.contract.model_copy(
         update={
@@ -243,19 +254,27 @@ async def sequence_step(
     feeds = decode_inputs(
         parsed, tail, graph_only, model.spec, settings.max_batch, settings.max_body_bytes
     )
-    answer = await state.sequences.step(
-        name,
-        sequence.sequence_id,
-        [],
-        start=sequence.start,
-        end=sequence.end,
-        version=version,
-        window=GraphArrays(**feeds),
-    )
+    try:
+        answer = await state.sequences.step(
+            name,
+            sequence.sequence_id,
+            [],
+            start=sequence.start,
+            end=sequence.end,
+            token=sequence.state,
+            version=version,
+            window=GraphArrays(**feeds),
+        )
+    except InvalidInput as error:
+        if error.field != "state":
+            raise
+        # The token travels as a request parameter here, not as a body field.
+        field = f"parameters.{STATE_PARAMETER}"
+        raise type(error)(error.message, code=error.code, field=field) from error
     model = answer.model
     note_model(model.name, model.version)
     arrays = {HEAD_OUTPUTS[h]: p[np.newaxis] for h, p in answer.probabilities.items()}
-    return arrays, model
+    return arrays, model, answer.token
 
 
 INFER_DOC = {

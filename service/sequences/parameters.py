@@ -5,6 +5,12 @@ sequence), ``sequence_start`` and ``sequence_end`` (booleans), read from an
 infer request's ``parameters`` exactly as Triton's clients send them. The
 inputs of such a request are the newest window's tensors; the server keeps
 the rest of the state (Triton's implicit state).
+
+Beyond Triton: every step's response carries ``parameters.sequence_state``,
+the signed state token, and a ``sequence_start`` that carries it back as
+``parameters.sequence_state`` resumes the sequence there, on any replica that
+shares ``GNET_SEQUENCE_KEY`` — so a replica's death costs a v2 client one
+retry too, not the sequence.
 """
 
 from __future__ import annotations
@@ -16,12 +22,16 @@ from typing import Any
 from service.failures import InvalidInput
 from service.sequences.steps import check_sequence_id
 
+STATE_PARAMETER = "sequence_state"
+
 
 @dataclass(frozen=True)
 class SequenceParameters:
     sequence_id: str
     start: bool
     end: bool
+    state: str | None = None
+    """A state token to resume from (with ``start``)."""
 
 
 def _flag(parameters: Mapping[str, Any], name: str) -> bool:
@@ -37,9 +47,9 @@ def sequence_parameters(parameters: Mapping[str, Any] | None) -> SequenceParamet
     raw = parameters.get("sequence_id")
     start, end = _flag(parameters, "sequence_start"), _flag(parameters, "sequence_end")
     if raw is None or raw == 0 or raw == "":
-        if start or end:
+        if start or end or STATE_PARAMETER in parameters:
             raise InvalidInput(
-                "sequence_start / sequence_end need a sequence_id",
+                f"sequence_start / sequence_end / {STATE_PARAMETER} need a sequence_id",
                 field="parameters.sequence_id",
             )
         return None
@@ -55,4 +65,10 @@ def sequence_parameters(parameters: Mapping[str, Any] | None) -> SequenceParamet
             f"sequence_id must be a positive integer or a string, got {raw!r}"[:200],
             field="parameters.sequence_id",
         )
-    return SequenceParameters(sequence_id, start, end)
+    state = parameters.get(STATE_PARAMETER)
+    if state is not None and not isinstance(state, str):
+        raise InvalidInput(
+            f"{STATE_PARAMETER} must be a state token (a string)",
+            field=f"parameters.{STATE_PARAMETER}",
+        )
+    return SequenceParameters(sequence_id, start, end, state)
