@@ -19,8 +19,18 @@ COPY model_store model_store
 COPY service service
 COPY gnet_cli gnet_cli
 # The wheel is built without dependencies (they are in already) and without
-# the training package, which is not copied in.
+# the training package, which is not copied in. What serving never imports is
+# pruned (about 60 MB): botocore's API models of every AWS service but S3 and
+# the credential services, onnxruntime's offline tools (quantization,
+# transformer fusion) and numpy's own test suite; the container tests create
+# an S3 client and serve every test window without them.
 RUN /opt/venv/bin/pip install --no-deps . \
+    && site=$(/opt/venv/bin/python -c "import sysconfig; print(sysconfig.get_path('purelib'))") \
+    && find "$site/botocore/data" -mindepth 1 -maxdepth 1 -type d \
+        ! -name s3 ! -name sts ! -name sso ! -name sso-oidc -exec rm -rf {} + \
+    && rm -rf "$site/onnxruntime/transformers" "$site/onnxruntime/quantization" \
+        "$site/onnxruntime/tools" \
+    && find "$site/numpy" -depth -type d -name tests -exec rm -rf {} + \
     && find /opt/venv -depth -name __pycache__ -type d -exec rm -rf {} + \
     && /opt/venv/bin/pip uninstall --yes --quiet setuptools pip \
     && /opt/venv/bin/python -m compileall -q /opt/venv/lib

@@ -142,10 +142,13 @@ def test_image_holds_only_the_serving_stack(docker_env: dict[str, str], image: d
         IMAGE,
         "-c",
         "import importlib.util as u; "
-        "print([m for m in ('torch', 'torch_geometric', 'training', 'onnxruntime', 'fastapi') "
-        "if u.find_spec(m)])",
+        "import boto3; "
+        "boto3.client('s3', region_name='us-east-1', endpoint_url='http://127.0.0.1:9'); "
+        "print([m for m in ('torch', 'torch_geometric', 'training', 'onnxruntime', 'fastapi', "
+        "'grpc', 'boto3') if u.find_spec(m)])",
     )
-    assert found.strip().splitlines()[-1] == "['onnxruntime', 'fastapi']", found
+    last = found.strip().splitlines()[-1]
+    assert last == "['onnxruntime', 'fastapi', 'grpc', 'boto3']", found
 
 
 def test_container_is_healthy_non_root_with_a_read_only_store(
