@@ -33,6 +33,11 @@ ASSETS = {
     "index.html": "text/html; charset=utf-8",
     "demo.css": "text/css; charset=utf-8",
     "demo.js": "text/javascript; charset=utf-8",
+    "page.js": "text/javascript; charset=utf-8",
+    "sources.js": "text/javascript; charset=utf-8",
+    "controls.js": "text/javascript; charset=utf-8",
+    "answers.js": "text/javascript; charset=utf-8",
+    "store_view.js": "text/javascript; charset=utf-8",
     "graph.js": "text/javascript; charset=utf-8",
     "validate.js": "text/javascript; charset=utf-8",
 }
