@@ -19,7 +19,6 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-import torch
 import tritonclient.grpc as triton_grpc
 import tritonclient.http as triton_http
 from tritonclient.utils import InferenceServerException
@@ -43,6 +42,7 @@ from tests.sequence_transports import (
     windows,
 )
 from tests.service_fixtures import Server, copy_store, error_of, trained_store
+from tests.temporal_fixtures import publish_temporal, small_temporal
 
 __all__ = ["trained_store"]
 
@@ -54,39 +54,11 @@ TRANSPORTS = ("rest", "websocket", "v2-http", "grpc")
 
 
 def _publish_temporal(store: ModelStore, data_root: Path) -> None:
-    from training.checkpoint import save_checkpoint
-    from training.data.maniac import ACTIONS, load_split, maniac_spec
-    from training.model.temporal import TemporalConfig, TemporalGNet
-    from training.publish import publish_exported, temporal_exports
+    from training.data.maniac import load_split, maniac_spec
 
     spec = maniac_spec(position_features=True, relation_changes=True)
-    classes = list(ACTIONS)
-    torch.manual_seed(0)
-    config = TemporalConfig(
-        in_channels=spec.num_node_features,
-        num_recognition_classes=len(classes),
-        num_prediction_classes=len(classes),
-        num_edge_types=spec.num_edge_types,
-        hidden_channels=(32, 32),
-        embedding_channels=16,
-        recurrent_channels=16,
-    )
-    model = TemporalGNet(config).eval()
     demos = [d.sequence for d in load_split(data_root / "maniac", "test")]
-    publish_exported(
-        store,
-        "temporal",
-        family="temporal",
-        spec=spec,
-        classes={"recognition": classes, "prediction": classes},
-        exports=temporal_exports(model, spec, classes, demos),
-        write_checkpoint=lambda folder: save_checkpoint(folder, model, spec, classes, {}),
-        training={"dataset": "maniac", "model": model.config.to_dict()},
-        metrics={},
-        dataset="maniac",
-        data_root=data_root,
-        alias="production",
-    )
+    publish_temporal(store, small_temporal(spec, seed=0), spec, demos, data_root)
 
 
 @pytest.fixture(scope="module")

@@ -20,31 +20,15 @@ from model_store import ModelStore
 from scene_graph import Sequence
 from scene_graph.contract import STATE_INPUT
 from tests.service_fixtures import Server, error_of
-from training.checkpoint import save_checkpoint
-from training.data.maniac import ACTIONS, load_split, maniac_spec
+from tests.temporal_fixtures import CLASSES, publish_temporal, small_temporal
+from training.data.maniac import load_split, maniac_spec
 from training.data.step_windows import step_windows
 from training.export import StepGraph, export_onnx
-from training.model.temporal import TemporalConfig, TemporalGNet
+from training.model.temporal import TemporalGNet
 from training.parity import ParityError, check_steps
-from training.publish import publish_exported, temporal_exports
+from training.publish import temporal_exports
 
 pytestmark = pytest.mark.slow
-
-CLASSES = list(ACTIONS)
-
-
-def _model(spec: Any, seed: int) -> TemporalGNet:
-    torch.manual_seed(seed)
-    config = TemporalConfig(
-        in_channels=spec.num_node_features,
-        num_recognition_classes=len(CLASSES),
-        num_prediction_classes=len(CLASSES),
-        num_edge_types=spec.num_edge_types,
-        hidden_channels=(32, 32),
-        embedding_channels=16,
-        recurrent_channels=16,
-    )
-    return TemporalGNet(config).eval()
 
 
 def _fold(model: TemporalGNet, sequence: Sequence, spec: Any) -> list[dict[str, np.ndarray]]:
@@ -65,22 +49,9 @@ def _fold(model: TemporalGNet, sequence: Sequence, spec: Any) -> list[dict[str, 
 def setup(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> dict[str, Any]:
     spec = maniac_spec(position_features=True, relation_changes=True)
     demos = [d.sequence for d in load_split(data_root / "maniac", "test")]
-    model = _model(spec, seed=0)
+    model = small_temporal(spec, seed=0)
     store = ModelStore(tmp_path_factory.mktemp("temporal-store"))
-    manifest, parity = publish_exported(
-        store,
-        "temporal",
-        family="temporal",
-        spec=spec,
-        classes={"recognition": CLASSES, "prediction": CLASSES},
-        exports=temporal_exports(model, spec, CLASSES, demos),
-        write_checkpoint=lambda folder: save_checkpoint(folder, model, spec, CLASSES, {}),
-        training={"dataset": "maniac", "model": model.config.to_dict()},
-        metrics={},
-        dataset="maniac",
-        data_root=data_root,
-        alias="production",
-    )
+    manifest, parity = publish_temporal(store, model, spec, demos, data_root)
     return {
         "spec": spec,
         "demos": demos,
@@ -130,31 +101,18 @@ def test_the_gate_refuses_another_models_step(setup: dict[str, Any], tmp_path: P
         e for e in temporal_exports(setup["model"], spec, CLASSES, demos[:2]) if e.key == "model"
     ]
     path = tmp_path / "other.onnx"
-    export_onnx(StepGraph(_model(spec, seed=1)), step.example, path, step.contract)
+    export_onnx(StepGraph(small_temporal(spec, seed=1)), step.example, path, step.contract)
     report = check_steps(setup["model"], path, step.contract, demos[:2], spec)
     assert not report.passed and report.max_abs_diff > 1e-4
 
     def wrong(module: Any, example: Any, target: Path, contract: Any) -> dict[str, Any]:
         if isinstance(module, StepGraph):
-            module = StepGraph(_model(spec, seed=1))
+            module = StepGraph(small_temporal(spec, seed=1))
         return export_onnx(module, example, target, contract)
 
     store = ModelStore(tmp_path / "store")
     with pytest.raises(ParityError, match=r"^model\.onnx disagrees.*not published"):
-        publish_exported(
-            store,
-            "temporal",
-            family="temporal",
-            spec=spec,
-            classes={"recognition": CLASSES, "prediction": CLASSES},
-            exports=temporal_exports(setup["model"], spec, CLASSES, demos[:2]),
-            write_checkpoint=lambda folder: None,
-            training={},
-            metrics={},
-            dataset="maniac",
-            data_root=Path(),
-            exporter=wrong,
-        )
+        publish_temporal(store, setup["model"], spec, demos[:2], Path(), exporter=wrong)
     assert store.models() == [] or store.versions("temporal") == []
 
 
