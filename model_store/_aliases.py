@@ -11,20 +11,18 @@ from __future__ import annotations
 import getpass
 import os
 import socket
-from datetime import datetime
 
+from model_store._alias_queries import AliasQueries
 from model_store._base import StoreBase
 from model_store._exceptions import (
     AliasError,
     AliasNotFoundError,
-    VersionNotFoundError,
 )
 from model_store._fs import locked
 from model_store._history import (
     ALIASES,
     HISTORY,
     AliasChange,
-    alias_at,
     append_history,
     read_aliases,
     read_history,
@@ -51,7 +49,7 @@ def default_who() -> str:
     return f"{user}@{socket.gethostname()}"
 
 
-class AliasOps(StoreBase):
+class AliasOps(StoreBase, AliasQueries):
     """Named pointers to versions, and their logged history."""
 
     def aliases(self, name: str) -> dict[str, int]:
@@ -65,33 +63,6 @@ class AliasOps(StoreBase):
             validate_alias(alias)
         entries = read_history(model_dir / HISTORY, name)
         return [e for e in entries if alias is None or e.alias == alias]
-
-    def alias_at(self, name: str, alias: str, when: datetime) -> int | None:
-        """The version ``alias`` pointed at at time ``when`` (None: it was not set then)."""
-        if when.tzinfo is None:
-            raise ValueError(f"naive datetime {when.isoformat()}: give a timezone (e.g. UTC)")
-        validate_name(name)
-        if validate_alias(alias) == LATEST:
-            raise AliasError(f"{name}: 'latest' is computed, it has no history", name=name)
-        return alias_at(self.history(name, alias), alias, when)
-
-    def version_of(self, name: str, alias: str) -> int:
-        """The version an alias points at now; ``latest`` is the highest version."""
-        validate_name(name)
-        validate_alias(alias)
-        if alias == LATEST:
-            versions = self.versions(name)
-            if not versions:
-                raise VersionNotFoundError(f"model {name} has no versions", name=name)
-            return versions[-1]
-        aliases = self.aliases(name)
-        if alias not in aliases:
-            raise AliasNotFoundError(
-                f"model {name} has no alias {alias!r}; aliases: {sorted(aliases)} (and 'latest')",
-                name=name,
-                alias=alias,
-            )
-        return aliases[alias]
 
     def set_alias(
         self, name: str, alias: str, version: int, *, who: str | None = None

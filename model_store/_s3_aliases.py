@@ -23,18 +23,17 @@ import random
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from datetime import datetime
 from typing import Any
 
+from model_store._alias_queries import AliasQueries
 from model_store._aliases import default_who
 from model_store._exceptions import (
     AliasError,
     AliasNotFoundError,
     ConflictError,
     IntegrityError,
-    VersionNotFoundError,
 )
-from model_store._history import ALIASES, AliasChange, alias_at
+from model_store._history import ALIASES, AliasChange
 from model_store._manifest import utc_now
 from model_store._names import LATEST, PRODUCTION, validate_alias, validate_name, validate_version
 from model_store._s3_objects import Objects, PreconditionFailed
@@ -61,15 +60,12 @@ def history_key(name: str, seq: int) -> str:
     return f"{name}/history/{seq:012d}.json"
 
 
-class S3AliasOps:
+class S3AliasOps(AliasQueries):
     """Named pointers to versions in object storage, and their history."""
 
     objects: Objects
 
     def _require_model(self, name: str) -> None:  # the store's own look-up
-        raise NotImplementedError
-
-    def versions(self, name: str) -> list[int]:
         raise NotImplementedError
 
     def _check_target(self, name: str, version: int) -> None:
@@ -127,33 +123,6 @@ class S3AliasOps:
             validate_alias(alias)
         entries = self._entries(name, self._state(name)[0])
         return [e for e in entries if alias is None or e.alias == alias]
-
-    def alias_at(self, name: str, alias: str, when: datetime) -> int | None:
-        """The version ``alias`` pointed at at time ``when`` (None: it was not set then)."""
-        if when.tzinfo is None:
-            raise ValueError(f"naive datetime {when.isoformat()}: give a timezone (e.g. UTC)")
-        validate_name(name)
-        if validate_alias(alias) == LATEST:
-            raise AliasError(f"{name}: 'latest' is computed, it has no history", name=name)
-        return alias_at(self.history(name, alias), alias, when)
-
-    def version_of(self, name: str, alias: str) -> int:
-        """The version an alias points at now; ``latest`` is the highest version."""
-        validate_name(name)
-        validate_alias(alias)
-        if alias == LATEST:
-            versions = self.versions(name)
-            if not versions:
-                raise VersionNotFoundError(f"model {name} has no versions", name=name)
-            return versions[-1]
-        aliases = self.aliases(name)
-        if alias not in aliases:
-            raise AliasNotFoundError(
-                f"model {name} has no alias {alias!r}; aliases: {sorted(aliases)} (and 'latest')",
-                name=name,
-                alias=alias,
-            )
-        return aliases[alias]
 
     def set_alias(
         self, name: str, alias: str, version: int, *, who: str | None = None
