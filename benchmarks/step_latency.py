@@ -27,6 +27,7 @@ import torch
 from benchmarks.common import data_root, median_seconds, save, table
 from scene_graph.contract import STATE_INPUT
 from service.predictors import PreparedStep, TemporalPredictor
+from service.predictors.base import step_graphs
 from service.runtime import _session
 from training.data.maniac import ACTIONS, load_split, maniac_spec
 from training.export import export_onnx
@@ -66,7 +67,8 @@ def main() -> None:
             state = result.state
     outputs = step.contract.output_names
     feeds = [
-        {**p.graph.feeds(), STATE_INPUT: np.asarray(p.before.tensor)[np.newaxis]} for p in prepared
+        {**graph.feeds(), STATE_INPUT: np.asarray(p.before.tensor)[np.newaxis]}
+        for p, graph in zip(prepared, step_graphs(prepared, "bench"), strict=True)
     ]
     position = [0]
 

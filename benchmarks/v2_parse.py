@@ -62,7 +62,7 @@ def main() -> None:
     found = ModelStore(store).load("maniac")
     model = load_model(ModelStore(store), "maniac", found.version, 1)
     chosen = windows(store, "maniac", load_inputs().maniac_bodies)
-    contract, spec = model.contract, model.spec
+    contract, spec = model.contract, model.graph_spec
 
     def decode(parsed: oip.InferenceRequest, tail: bytes = b"") -> object:
         return tensors.decode_inputs(parsed, tail, contract, spec, 64, 1 << 22)

@@ -6,12 +6,16 @@ service reads it back: the runtime checks every onnxruntime session against
 it, the v2 metadata lists it, and :meth:`GraphArrays.feeds` names its arrays
 by :data:`GRAPH_INPUTS`. The names live here and nowhere else.
 
-Two families of model share the graph inputs and the heads' outputs:
+Three families of model share the heads' outputs:
 
 * ``gnet``, the paper's windowed GNet: one window in, both heads out;
 * ``temporal``, a sequence model whose ``model.onnx`` is one *step*: the
   newest window and the state after the previous keyframe in, both heads and
-  the new state out (:class:`StateSpec`, zeros before the first keyframe).
+  the new state out (:class:`StateSpec`, zeros before the first keyframe);
+* ``chain``, the event-chain model: ``model.onnx`` is a tree ensemble over
+  the event counters of the prefix seen so far (``features`` [B, F],
+  :mod:`scene_graph.chain`); its state is the featurization's, kept beside
+  the graph, so the graph itself has none.
 
 A manifest written before the contract existed lists input and output names
 only; :func:`read_contract` still reads it (as a ``gnet``), so older
@@ -27,7 +31,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from scene_graph.spec import InputSpec
 
-FAMILIES = ("gnet", "temporal")
+FAMILIES = ("gnet", "temporal", "chain")
+CHAIN_INPUT = "features"
 GRAPH_INPUTS = ("x", "edge_index", "edge_type", "graph_sizes")
 HEAD_OUTPUTS = {"recognition": "recognition_probs", "prediction": "prediction_probs"}
 EMBEDDING = "embedding"
@@ -119,6 +124,20 @@ def model_contract(
         )
         state.append(StateSpec(shape=[state_size]))
     return GraphContract(file=file, opset=opset, inputs=inputs, outputs=outputs, state=state)
+
+
+def chain_contract(
+    num_features: int, classes: dict[str, list[str]], file: str = "model.onnx"
+) -> GraphContract:
+    """A ``chain`` model.onnx: event features [B, F] in, both heads' probabilities out."""
+    return GraphContract(
+        file=file,
+        inputs=[TensorSpec(name=CHAIN_INPUT, dtype="float32", shape=["num_graphs", num_features])],
+        outputs=[
+            TensorSpec(name=HEAD_OUTPUTS[head], dtype="float32", shape=["num_graphs", len(names)])
+            for head, names in classes.items()
+        ],
+    )
 
 
 def encoder_contract(

@@ -119,7 +119,7 @@ class MicroBatcher:
         stacks arrays and waits on onnxruntime, which releases the GIL, instead
         of fighting the event loop for it.
         """
-        graph = featurize_last_window(sequence, model.spec)
+        graph = featurize_last_window(sequence, model.graph_spec)
         return await self.submit(model, "windows", graph, lambda gs: run_together(model, gs))
 
     async def predict_sequences(

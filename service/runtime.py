@@ -30,6 +30,7 @@ from scene_graph import (
     batch_graphs,
     featurize_window,
 )
+from scene_graph.chain_spec import ChainSpec, parse_spec
 from scene_graph.contract import (
     EMBEDDING,
     HEAD_OUTPUTS,
@@ -55,7 +56,7 @@ class LoadedModel:
     name: str
     version: int
     manifest: Manifest = field(repr=False)
-    spec: InputSpec = field(repr=False)
+    spec: InputSpec | ChainSpec = field(repr=False)
     classes: dict[str, list[str]] = field(repr=False)
     """Head name → class names, for the heads this model has (recognition first)."""
     session: ort.InferenceSession = field(repr=False)
@@ -70,6 +71,13 @@ class LoadedModel:
     @property
     def family(self) -> str:
         return self.predictor.family
+
+    @property
+    def graph_spec(self) -> InputSpec:
+        """The spec of a graph family (gnet, temporal); TypeError for a chain model."""
+        if not isinstance(self.spec, InputSpec):
+            raise TypeError(f"{self.name}:{self.version} is a {self.family} model, not a graph one")
+        return self.spec
 
     @property
     def output_names(self) -> list[str]:
@@ -153,15 +161,21 @@ def manifest_classes(manifest: Manifest, contract: GraphContract) -> dict[str, l
 
 def model_contracts(
     manifest: Manifest,
-) -> tuple[InputSpec, GraphContract, GraphContract | None, dict[str, list[str]]]:
+) -> tuple[InputSpec | ChainSpec, GraphContract, GraphContract | None, dict[str, list[str]]]:
     """The spec, ``model.onnx``'s and ``encoder.onnx``'s contracts, and the heads' classes."""
     where = f"{manifest.name}:{manifest.version}"
     try:
-        spec = InputSpec.model_validate(manifest.input_spec)
-        contract = read_contract(dict(manifest.onnx.get("model") or {}), spec, "model.onnx")
+        spec = parse_spec(manifest.family, manifest.input_spec)
+        entry = dict(manifest.onnx.get("model") or {})
+        if isinstance(spec, ChainSpec):
+            contract = GraphContract.model_validate({"file": "model.onnx", **entry})
+        else:
+            contract = read_contract(entry, spec, "model.onnx")
         encoder_entry = manifest.onnx.get("encoder")
         encoder = None
         if isinstance(encoder_entry, dict) and encoder_entry.get("file"):
+            if isinstance(spec, ChainSpec):
+                raise ValueError("a chain model has no encoder")
             encoder = read_contract(encoder_entry, spec, "encoder.onnx")
         classes = manifest_classes(manifest, contract)
     except (ValueError, ModelLoadError) as error:
@@ -169,18 +183,20 @@ def model_contracts(
     return spec, contract, encoder, classes
 
 
-def warm_up_sequence(spec: InputSpec) -> Sequence:
+def warm_up_sequence(spec: InputSpec | ChainSpec) -> Sequence:
     """A small, valid sequence for this spec: two objects related in each of W keyframes."""
     labels, relation = spec.object_labels, spec.relations[0]
     keyframe = Keyframe(
         nodes=[Node(id=0, label=labels[0]), Node(id=1, label=labels[-1])],
         edges=[Edge(source=0, target=1, relation=relation)],
     )
-    return Sequence(keyframes=[keyframe] * spec.window)
+    return Sequence(keyframes=[keyframe] * (spec.window if isinstance(spec, InputSpec) else 2))
 
 
-def warm_up_graph(spec: InputSpec) -> GraphArrays:
-    """The window of :func:`warm_up_sequence`."""
+def warm_up_graph(spec: InputSpec | ChainSpec) -> GraphArrays:
+    """The window of :func:`warm_up_sequence` (a graph family's)."""
+    if not isinstance(spec, InputSpec):
+        raise ModelLoadError("a chain model has no graph to warm up")
     return featurize_window(warm_up_sequence(spec).keyframes, spec)
 
 

@@ -16,6 +16,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from model_store import Manifest
 from scene_graph import InputSpec, Keyframe, Sequence
+from scene_graph.chain import ChainFeaturizer
+from scene_graph.chain_spec import ChainSpec, parse_spec
 from service.runtime import LoadedModel
 
 
@@ -61,22 +63,49 @@ class EmbedResponse(BaseModel):
 
 
 class InputSpecInfo(BaseModel):
-    """What a client may send: the vocabularies and the window."""
+    """What a client may send, and what of it the model reads."""
 
     object_labels: list[str]
     relations: list[str]
     null_relations: list[str]
-    window: int = Field(description="Keyframes merged into one input graph (W).")
-    temporal_edges: bool
-    symmetric: bool
-    position_features: bool
-    num_node_features: int = Field(description="F, the width of the v2 input x.")
-    edge_types: list[str] = Field(description="Names of edge_type values 0, 1, … (v2).")
+    reads: list[str] = Field(
+        description="The parts of a keyframe the model reads: node 'label', node 'id' "
+        "(tracks), edge 'relation', and node 'position' where the model uses positions."
+    )
+    window: int | None = Field(
+        default=None, description="Keyframes merged into one input graph (W); None for chain."
+    )
+    temporal_edges: bool | None = None
+    symmetric: bool | None = None
+    position_features: bool | None = None
+    num_node_features: int | None = Field(
+        default=None, description="F, the width of the v2 input x (graph families)."
+    )
+    edge_types: list[str] | None = Field(
+        default=None, description="Names of edge_type values 0, 1, … (v2, graph families)."
+    )
+    num_features: int | None = Field(
+        default=None, description="F, the width of the v2 input features (family chain)."
+    )
 
     @classmethod
-    def of(cls, spec: InputSpec) -> InputSpecInfo:
+    def of(cls, spec: InputSpec | ChainSpec) -> InputSpecInfo:
+        common = {
+            "object_labels": spec.object_labels,
+            "relations": spec.relations,
+            "null_relations": spec.null_relations,
+        }
+        if isinstance(spec, ChainSpec):
+            reads = ["id", "label", "relation"] + (["position"] if spec.positions else [])
+            return cls(**common, reads=reads, num_features=ChainFeaturizer(spec).num_features)
+        reads = ["id", "label", "relation"] + (["position"] if spec.node_positions else [])
         return cls(
-            **spec.model_dump(),
+            **common,
+            reads=reads,
+            window=spec.window,
+            temporal_edges=spec.temporal_edges,
+            symmetric=spec.symmetric,
+            position_features=spec.position_features,
             num_node_features=spec.num_node_features,
             edge_types=spec.edge_type_names,
         )
@@ -84,7 +113,10 @@ class InputSpecInfo(BaseModel):
 
 class VersionInfo(BaseModel):
     version: int
-    family: str = Field(description="gnet (windowed, the paper's) or temporal (a sequence model).")
+    family: str = Field(
+        description="gnet (windowed, the paper's), temporal (a sequence model) or chain "
+        "(the event-chain model)."
+    )
     created_at: datetime
     git_commit: str | None
     aliases: list[str]
@@ -150,7 +182,7 @@ def finite(value: Any) -> Any:
 
 def spec_info(manifest: Manifest) -> InputSpecInfo | None:
     try:
-        return InputSpecInfo.of(InputSpec.model_validate(manifest.input_spec))
+        return InputSpecInfo.of(parse_spec(manifest.family, manifest.input_spec))
     except ValueError:
         return None
 

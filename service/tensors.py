@@ -15,9 +15,11 @@ import math
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from scene_graph import GraphArrays, InputSpec
-from scene_graph.contract import GRAPH_INPUTS, GraphContract, TensorSpec
+from scene_graph import GraphArrays, InputSpec, Keyframe
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.contract import CHAIN_INPUT, GRAPH_INPUTS, GraphContract, TensorSpec
 from service.errors import ApiError
 from service.oip import DATATYPES, WIRE, InferenceRequest, TensorInput
 
@@ -118,7 +120,7 @@ def decode_inputs(
     request: InferenceRequest,
     tail: bytes,
     contract: GraphContract,
-    spec: InputSpec,
+    spec: InputSpec | ChainSpec,
     max_batch: int,
     max_bytes: int,
 ) -> dict[str, np.ndarray]:
@@ -155,6 +157,8 @@ def decode_inputs(
             f"{len(tail) - offset} bytes of binary data belong to no input",
             field="body",
         )
+    if not isinstance(spec, InputSpec):
+        return {CHAIN_INPUT: _check_features(arrays[CHAIN_INPUT], index[CHAIN_INPUT], max_batch)}
     graph = _check_graph(arrays, index, spec, max_batch)
     feeds = graph.feeds()
     for state in contract.state:
@@ -162,6 +166,66 @@ def decode_inputs(
             arrays[state.input], index[state.input], graph, state.shape
         )
     return feeds
+
+
+KEYFRAME_INPUT = "keyframe"
+
+
+def decode_keyframe(request: InferenceRequest, tail: bytes) -> Keyframe:
+    """A chain model's sequence step: one BYTES input ``keyframe`` [1] holding a keyframe's
+    JSON, as ``data`` (REST JSON, gRPC ``bytes_contents``) or as one length-prefixed element
+    of the binary part (tritonclient's serialised BYTES)."""
+    where = "inputs[0]"
+    if len(request.inputs) != 1 or request.inputs[0].name != KEYFRAME_INPUT:
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"a chain model's sequence step takes one input {KEYFRAME_INPUT!r} (BYTES [1])",
+            field="inputs",
+            allowed=[KEYFRAME_INPUT],
+        )
+    tensor = request.inputs[0]
+    if tensor.datatype != "BYTES" or tensor.shape != [1]:
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"{KEYFRAME_INPUT} must be BYTES [1], got {tensor.datatype} {tensor.shape}",
+            field=f"{where}.datatype",
+        )
+    if (tensor.parameters or {}).get("binary_data_size") is not None:
+        size = int.from_bytes(tail[:4], "little") if len(tail) >= 4 else -1
+        if size < 0 or 4 + size != len(tail):
+            raise ApiError(
+                422, "invalid_tensor", "binary data is not one length-prefixed element", field=where
+            )
+        text: Any = tail[4:]
+    elif tensor.data is not None and len(tensor.data) == 1:
+        text = tensor.data[0]
+    else:
+        raise ApiError(422, "invalid_tensor", "one keyframe JSON expected", field=f"{where}.data")
+    try:
+        return Keyframe.model_validate_json(text)
+    except ValidationError as error:
+        first = error.errors(include_url=False)[0]
+        loc = ".".join(str(part) for part in first["loc"])
+        field = f"{where}.data" + (f".{loc}" if loc else "")
+        raise ApiError(422, "invalid_tensor", str(first["msg"]), field=field) from error
+
+
+def _check_features(array: np.ndarray, i: int, max_batch: int) -> np.ndarray:
+    """A chain model's event features: 1 … max_batch rows, every value finite."""
+    if not 1 <= array.shape[0] <= max_batch:
+        raise ApiError(
+            422,
+            "invalid_tensor",
+            f"features must hold 1 … {max_batch} rows, got {array.shape[0]}",
+            field=f"inputs[{i}].shape",
+        )
+    if not np.all(np.isfinite(array)):
+        raise ApiError(
+            422, "invalid_tensor", "features hold a non-finite value", field=f"inputs[{i}].data"
+        )
+    return array
 
 
 def _check_state(array: np.ndarray, i: int, graph: GraphArrays, shape: list[int]) -> np.ndarray:

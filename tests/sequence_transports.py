@@ -94,29 +94,47 @@ def windows(demo: Sequence, spec: InputSpec) -> list[GraphArrays]:
     ]
 
 
+def step_inputs(demo: Sequence, spec: InputSpec | None, module: Any) -> list[list[Any]]:
+    """Each step's v2 inputs: the newest window's tensors for a graph family, or, for a chain
+    model (``spec`` None: the server featurizes), the keyframe's JSON as one BYTES element."""
+    if spec is not None:
+        return [_tensors(graph, module) for graph in windows(demo, spec)]
+    steps = []
+    for frame in keyframes_of(demo):
+        tensor = module.InferInput("keyframe", [1], "BYTES")
+        tensor.set_data_from_numpy(np.array([json.dumps(frame).encode()], dtype=np.object_))
+        steps.append([tensor])
+    return steps
+
+
 def _arrays(result: Any, classes: dict[str, list[str]]) -> Answer:
     return {head: result.as_numpy(HEADS[head])[0] for head in classes}
 
 
 def stream_v2_http(
-    url: str, model: str, demo: Sequence, spec: InputSpec, classes: dict[str, list[str]], sid: str
+    url: str,
+    model: str,
+    demo: Sequence,
+    spec: InputSpec | None,
+    classes: dict[str, list[str]],
+    sid: str,
 ) -> list[Answer]:
     """``tritonclient.http`` with its own ``sequence_id`` / start / end, unchanged."""
     client = triton_http.InferenceServerClient(url.removeprefix("http://"))
     try:
-        graphs = windows(demo, spec)
+        steps = step_inputs(demo, spec, triton_http)
         return [
             _arrays(
                 client.infer(
                     model,
-                    _tensors(graph, triton_http),
+                    inputs,
                     sequence_id=sid,
                     sequence_start=t == 0,
-                    sequence_end=t == len(graphs) - 1,
+                    sequence_end=t == len(steps) - 1,
                 ),
                 classes,
             )
-            for t, graph in enumerate(graphs)
+            for t, inputs in enumerate(steps)
         ]
     finally:
         client.close()
@@ -126,7 +144,7 @@ def stream_grpc(
     address: str,
     model: str,
     demo: Sequence,
-    spec: InputSpec,
+    spec: InputSpec | None,
     classes: dict[str, list[str]],
     sid: int,
 ) -> list[Answer]:
@@ -137,14 +155,14 @@ def stream_grpc(
     client.start_stream(callback=callback)
     try:
         answers = []
-        graphs = windows(demo, spec)
-        for t, graph in enumerate(graphs):
+        steps = step_inputs(demo, spec, triton_grpc)
+        for t, inputs in enumerate(steps):
             client.async_stream_infer(
                 model,
-                _tensors(graph, triton_grpc),
+                inputs,
                 sequence_id=sid,
                 sequence_start=t == 0,
-                sequence_end=t == len(graphs) - 1,
+                sequence_end=t == len(steps) - 1,
             )
             result, error = replies.get(timeout=30)
             assert error is None, error

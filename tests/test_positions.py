@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from scene_graph import FeaturizationError, InputSpec, Keyframe, featurize_window
+from training.data.labelled import LabelledSequence
 from training.data.maniac import load_maniac, maniac_spec
 
 
@@ -19,10 +20,18 @@ def test_maniac_nodes_carry_measured_positions(data_root: Path) -> None:
     demos = [d for split in load_maniac(data_root).values() for d in split]
     nodes = [n for d in demos for k in d.sequence.keyframes for n in k.nodes]
     assert all(n.position is not None for n in nodes)
-    xyz = np.array([n.position for n in nodes])
-    # Depth-less segments (pixel coordinates, pos_Z = 0) were replaced by measured ones:
-    # everything is within a few metres of the camera.
-    assert np.abs(xyz[:, :2]).max() < 2.0 and xyz[:, 2].max() < 3.0
+    # A demo is in one unit: pixels with Z = 0 throughout (43 demos, every HIDING), or
+    # metres, where a depth-less segment took a measured position of its track.
+    pixels: list[tuple[LabelledSequence, np.ndarray]] = []
+    metres: list[tuple[LabelledSequence, np.ndarray]] = []
+    for demo in demos:
+        xyz = np.array([n.position for k in demo.sequence.keyframes for n in k.nodes])
+        (pixels if np.all(xyz[:, 2] == 0) else metres).append((demo, xyz))
+    assert len(pixels) == 43
+    assert {d.label for d, _ in pixels} >= {"hiding", "put_on_top", "pushing"}
+    assert all(np.abs(xyz[:, :2]).max() > 20 for _, xyz in pixels)
+    assert all(np.abs(xyz[:, :2]).max() < 2.0 and xyz[:, 2].min() > 0 for _, xyz in metres)
+    assert sum(d.label == "hiding" for d, _ in pixels) == 15
 
 
 def test_positions_are_appended_relative_to_the_window_mean() -> None:

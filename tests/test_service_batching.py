@@ -122,7 +122,7 @@ def test_batches_respect_the_limit_and_the_wait(
     rows = asyncio.run(run(MicroBatcher(max_batch=4, wait_s=0.01), sequences))
     assert max(batch_sizes) == 4 and sum(batch_sizes) == 10
     for sequence, row in zip(sequences, rows, strict=True):
-        alone = model.predict_windows([featurize_last_window(sequence, model.spec)])
+        alone = model.predict_windows([featurize_last_window(sequence, model.graph_spec)])
         for head, p in alone.items():
             np.testing.assert_allclose(row[head], p[0], atol=1e-6, rtol=0)
     del batch_sizes[:]
@@ -140,7 +140,7 @@ def test_large_batches_run_in_chunks_with_the_same_results(
     store = ModelStore(trained_store)
     model = load_model(store, "maniac", store.load("maniac").version, threads=1, chunk=5)
     graphs = [
-        featurize_last_window(Sequence.model_validate(window_request(offline, i)), model.spec)
+        featurize_last_window(Sequence.model_validate(window_request(offline, i)), model.graph_spec)
         for i in range(23)
     ]
     whole = model.run(batch_graphs(graphs).feeds())

@@ -44,6 +44,8 @@ def _train(args: argparse.Namespace) -> int:
         return 2
     if args.model == "temporal":
         return _train_temporal(args)
+    if args.model == "chain":
+        return _train_chain(args)
     from training.experiment import prepare, run
 
     recipe = _recipe(args)
@@ -106,12 +108,44 @@ def _train_temporal(args: argparse.Namespace) -> int:
         manifest, parity = publish_temporal(
             store, args.publish, run, root, report_dir=out, alias=args.alias
         )
-        where = f" as {args.alias}" if args.alias else ""
-        gates = ", ".join(
-            f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
-        )
-        print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
+        _print_published(manifest, store, args.alias, parity)
     return 0
+
+
+def _train_chain(args: argparse.Namespace) -> int:
+    from training.data.errors import DatasetError
+    from training.families.chain import CHAIN_DEFAULT, publish_chain, train_chain
+
+    if args.dataset != "maniac":
+        print("--model chain trains on MANIAC demos only (--dataset maniac)", file=sys.stderr)
+        return 2
+    root = args.data_dir or data_dir()
+    out = args.out or Path("runs") / f"maniac-chain-seed{args.seed}"
+    recipe = CHAIN_DEFAULT.with_overrides(trees=args.trees)
+    try:
+        trained, sequences, metrics = train_chain(root, recipe, args.seed, out)
+    except DatasetError as error:
+        print(f"gnet train: {error}", file=sys.stderr)
+        return 2
+    print((out / "report.md").read_text())
+    print(f"report: {out}")
+    if args.publish:
+        from model_store import open_store
+
+        store = open_store(args.store)
+        manifest, parity = publish_chain(
+            store, args.publish, trained, sequences, metrics, root, out, alias=args.alias
+        )
+        _print_published(manifest, store, args.alias, parity)
+    return 0
+
+
+def _print_published(manifest: Any, store: Any, alias: str | None, parity: dict[str, Any]) -> None:
+    where = f" as {alias}" if alias else ""
+    gates = ", ".join(
+        f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
+    )
+    print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -132,8 +166,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _cv(args: argparse.Namespace) -> int:
     from training.cv import cross_validate
-    from training.cv_models import MODELS
     from training.data.errors import DatasetError
+    from training.families import MODELS
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     unknown = [m for m in models if m not in MODELS]
@@ -155,6 +189,8 @@ def _cv(args: argparse.Namespace) -> int:
     options: dict[str, dict[str, Any]] = {}
     if args.epochs is not None:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
+    if args.trees is not None:
+        options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles")})
     try:
         cross_validate(
             models,
@@ -234,10 +270,12 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     _add_recipe_options(train)
     train.add_argument(
         "--model",
-        choices=("gnet", "temporal"),
+        choices=("gnet", "temporal", "chain"),
         default="gnet",
-        help="gnet: the windowed GNet (default recipe); temporal: the sequence model",
+        help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
+        "chain: the event-chain model (trees over role events)",
     )
+    train.add_argument("--trees", type=int, help="trees per head of a chain model")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
         "--out",
@@ -277,7 +315,8 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "cv", help="leave-demos-out cross-validation of several models on every MANIAC demo"
     )
     cv.add_argument("--dataset", choices=("maniac",), default="maniac")
-    cv.add_argument("--models", default="temporal,gnet,wl,sec", help="comma-separated")
+    cv.add_argument("--models", default="chain,temporal,gnet,wl,sec", help="comma-separated")
+    cv.add_argument("--trees", type=int, help="override the trees of chain models")
     cv.add_argument("--folds", type=int, default=5)
     cv.add_argument("--seeds", type=int, default=3, help="seeds 0 … N-1 per fold")
     cv.add_argument("--out", type=Path, required=True, help="results folder (resumable)")

@@ -22,10 +22,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from training.cv_models import CLASSES, MODELS, RUNNERS
+from training.cv_models import CLASSES
 from training.data.maniac import load_maniac
 from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
+from training.families import FAMILIES, MODELS
 from training.folds import demo_folds
+
+PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled")
 
 
 def _stat(values: Sequence[float]) -> dict[str, float]:
@@ -78,7 +81,7 @@ def cross_validate(
     """
     from training.cv_report import write_cv_report
 
-    unknown = [m for m in models if m not in RUNNERS]
+    unknown = [m for m in models if m not in FAMILIES]
     if unknown:
         raise ValueError(f"unknown model(s) {unknown}; choose from {list(MODELS)}")
     if seeds < 1:
@@ -96,7 +99,7 @@ def cross_validate(
         if path.is_file():
             continue
         started = time.perf_counter()
-        answers = RUNNERS[model](splits[fold].as_splits(), seed, options.get(model, {}))
+        answers = FAMILIES[model].run_unit(splits[fold].as_splits(), seed, options.get(model, {}))
         record: dict[str, Any] = {
             "model": model,
             "fold": fold,
@@ -127,7 +130,7 @@ def cross_validate(
             condition: summarise(
                 [[DemoAnswers.from_dict(d) for d in r["robustness"][condition]] for r in records]
             )
-            for condition in ("repeated", "spurious")
+            for condition in PERTURBATIONS
             if all(condition in r.get("robustness", {}) for r in records)
         }
     results["seconds"] = seconds

@@ -44,7 +44,6 @@ from training.train_temporal import TEMPORAL_DEFAULT, predict_steps, train_tempo
 Splits = dict[str, list[LabelledSequence]]
 Answers = dict[str, list[DemoAnswers]]  # "clean" (the test demos), and perturbed ones
 CLASSES = list(ACTIONS)
-MODELS = ("temporal", "gnet", "wl", "sec")
 
 
 def _label(demo: LabelledSequence) -> int:
@@ -150,12 +149,3 @@ def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
         steps = np.array([by_length[n] for n in range(1, total + 1)])
         out.append(sequence_answers(demo.name, _label(demo), {h: steps for h in HEADS}))
     return {"clean": out}
-
-
-RUNNERS: dict[str, Callable[[Splits, int, dict[str, Any]], Answers]] = {
-    "temporal": run_temporal,
-    "gnet": run_gnet,
-    "wl": run_wl,
-    "sec": run_sec,
-}
-HAS_PREDICTION_HEAD = {"temporal": True, "gnet": True, "wl": False, "sec": False}

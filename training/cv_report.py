@@ -11,17 +11,13 @@ matplotlib.use("Agg")  # no display on servers and CI
 import matplotlib.pyplot as plt
 import numpy as np
 
-from training.cv_models import HAS_PREDICTION_HEAD
 from training.demo_answers import FRACTIONS, HEADS
+from training.families import FAMILIES
 from training.report import _plot_confusion
 
-DEMO_RULE = {
-    "temporal": "last step",
-    "gnet": "majority vote of windows",
-    "wl": "majority vote of windows",
-    "sec": "last prefix",
-}
-STEP = {"temporal": "keyframe", "gnet": "window", "wl": "window", "sec": "keyframe"}
+DEMO_RULE = {name: f.demo_rule for name, f in FAMILIES.items()}
+STEP = {name: f.step for name, f in FAMILIES.items()}
+HAS_PREDICTION_HEAD = {name: f.prediction_head for name, f in FAMILIES.items()}
 
 
 def _cell(figure: dict[str, float]) -> str:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from torch import nn
+from pydantic import BaseModel
 
 from model_store import Manifest, Store
 from scene_graph import GraphArrays, InputSpec, Sequence, batch_graphs
@@ -46,7 +46,7 @@ from training.provenance import data_fingerprint, git_commit
 from training.recipe import Recipe
 
 REPORT_FILES = ("metrics.json", "report.md", "*.png")
-Exporter = Callable[[nn.Module, Any, Path, GraphContract], dict[str, Any]]
+Exporter = Callable[[Any, Any, Path, GraphContract], dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,8 @@ class Export:
 
     key: str
     """Its entry in ``manifest.onnx`` (``model``, ``encoder``)."""
-    module: nn.Module
+    module: Any
+    """What ``exporter`` writes: a torch module, or a chain model's forests."""
     example: GraphArrays | dict[str, Any]
     contract: GraphContract
     check: Callable[[Path], ParityReport]
@@ -75,7 +76,7 @@ def publish_exported(
     name: str,
     *,
     family: str,
-    spec: InputSpec,
+    spec: BaseModel,
     classes: dict[str, list[str]],
     exports: list[Export],
     write_checkpoint: Callable[[Path], None],

@@ -103,6 +103,8 @@ def infer_request(request: pb.ModelInferRequest) -> tuple[InferenceRequest, byte
             entry["parameters"]["binary_data_size"] = len(raw[i])
         elif tensor.datatype in _CONTENTS:
             entry["data"] = list(getattr(tensor.contents, _CONTENTS[tensor.datatype]))
+        elif tensor.datatype == "BYTES":  # a chain model's keyframe JSON
+            entry["data"] = [b.decode("utf-8", "replace") for b in tensor.contents.bytes_contents]
         inputs.append(entry)
     outputs = [{"name": o.name, "parameters": parameters_of(o.parameters)} for o in request.outputs]
     document = {

@@ -37,6 +37,7 @@ from scene_graph import (
     batch_graphs,
     featurize_window,
 )
+from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import HEAD_OUTPUTS
 from service import failures
 
@@ -65,10 +66,22 @@ class SequenceState:
 class PreparedStep:
     """One new keyframe of one sequence, featurized and ready to run."""
 
-    graph: GraphArrays
-    """The newest window: the last W keyframes, this one last."""
+    graph: GraphArrays | None
+    """The newest window: the last W keyframes, this one last (graph families)."""
     window: tuple[Keyframe, ...]
     before: SequenceState
+    features: np.ndarray | None = field(default=None, repr=False)
+    """The event features [F] after this keyframe (family ``chain``)."""
+    after: np.ndarray | None = field(default=None, repr=False)
+    """The featurization's state after this keyframe (family ``chain``)."""
+
+
+def step_graphs(steps: SequenceOf[PreparedStep], where: str) -> list[GraphArrays]:
+    """The windows of steps of a graph family."""
+    graphs = [step.graph for step in steps if step.graph is not None]
+    if len(graphs) != len(steps):
+        raise ValueError(f"{where}: a step without a window")
+    return graphs
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,8 +96,10 @@ class Predictor(Protocol):
     """The interface of every family (see the module docstring)."""
 
     family: str
-    spec: InputSpec
     classes: dict[str, list[str]]
+
+    @property
+    def spec(self) -> InputSpec | ChainSpec: ...
 
     def initial_state(self) -> SequenceState: ...
 

@@ -27,6 +27,7 @@ from service.predictors.base import (
     next_state,
     prepare_window,
     run_chunked,
+    step_graphs,
 )
 
 
@@ -67,7 +68,7 @@ class TemporalPredictor:
             raise ValueError(f"{self.where}: every step of a temporal model needs a state")
         out = run_chunked(
             self.session,
-            [step.graph for step in steps],
+            step_graphs(steps, self.where),
             self._outputs,
             self.chunk,
             extra={self.state_spec.input: states.astype(np.float32, copy=False)},

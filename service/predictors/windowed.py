@@ -22,6 +22,7 @@ from service.predictors.base import (
     next_state,
     prepare_window,
     run_chunked,
+    step_graphs,
 )
 
 
@@ -58,7 +59,7 @@ class WindowedPredictor:
         return {head: out[name] for head, name in zip(self.classes, self._outputs, strict=True)}
 
     def run(self, steps: SequenceOf[PreparedStep]) -> list[StepResult]:
-        probabilities = self.predict_windows([step.graph for step in steps])
+        probabilities = self.predict_windows(step_graphs(steps, self.where))
         return [
             StepResult(
                 probabilities={head: p[i] for head, p in probabilities.items()},

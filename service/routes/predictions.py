@@ -108,7 +108,7 @@ async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> Ba
 
 
 def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
-    embedding = model.embed(featurize_last_window(sequence, model.spec))
+    embedding = model.embed(featurize_last_window(sequence, model.graph_spec))
     if not np.all(np.isfinite(embedding)):
         raise non_finite(model)
     return [float(v) for v in embedding[0]]

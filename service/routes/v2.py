@@ -20,7 +20,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from model_store import Manifest
-from scene_graph import GraphArrays
+from scene_graph import GraphArrays, Keyframe
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
 from service.assembly import Service
@@ -34,7 +34,7 @@ from service.sequences.parameters import (
     SequenceParameters,
     sequence_parameters,
 )
-from service.tensors import decode_inputs
+from service.tensors import decode_inputs, decode_keyframe
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
 
@@ -245,25 +245,31 @@ async def sequence_step(
     so a stateful family's ``state`` input is not sent. Output name → [1, C], and the
     state token after this step (``parameters.sequence_state``)."""
     settings = state.settings
-    graph_only = model.contract.model_copy(
-        update={
-            "inputs": [t for t in model.contract.inputs if t.name in GRAPH_INPUTS],
-            "state": [],
-        }
-    )
-    feeds = decode_inputs(
-        parsed, tail, graph_only, model.spec, settings.max_batch, settings.max_body_bytes
-    )
+    keyframes: list[Keyframe] = []
+    window = None
+    if model.family == "chain":  # the server featurizes: the step's input is the keyframe
+        keyframes = [decode_keyframe(parsed, tail)]
+    else:
+        graph_only = model.contract.model_copy(
+            update={
+                "inputs": [t for t in model.contract.inputs if t.name in GRAPH_INPUTS],
+                "state": [],
+            }
+        )
+        feeds = decode_inputs(
+            parsed, tail, graph_only, model.spec, settings.max_batch, settings.max_body_bytes
+        )
+        window = GraphArrays(**feeds)
     try:
         answer = await state.sequences.step(
             name,
             sequence.sequence_id,
-            [],
+            keyframes,
             start=sequence.start,
             end=sequence.end,
             token=sequence.state,
             version=version,
-            window=GraphArrays(**feeds),
+            window=window,
         )
     except InvalidInput as error:
         if error.field != "state":

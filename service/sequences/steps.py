@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scene_graph import FeaturizationError, InputSpec, Keyframe
+from scene_graph.chain_spec import ChainSpec
 from service.failures import InvalidInput
 from service.predictors import SequenceState
 from service.runtime import LoadedModel
@@ -45,7 +46,7 @@ class StepAnswer:
     ended: bool
 
 
-def compact(state: SequenceState, spec: InputSpec) -> SequenceState:
+def compact(state: SequenceState, spec: InputSpec | ChainSpec) -> SequenceState:
     """``state`` without the edges of null relations (MANIAC's ``no_connection``: 50 of a
     keyframe's 55 edges), which featurization skips first of all — so the next windows
     are the same arrays, while what a live sequence holds and its token shrink ~8×."""

@@ -108,13 +108,19 @@ def _position(element: ET.Element, path: Path) -> tuple[float, float, float] | N
 
 
 def _fill_positions(keyframes: list[Keyframe]) -> list[Keyframe]:
-    """Give every node recorded with a position a measured one.
+    """Give every node recorded with a position one in the demo's own unit.
 
-    A segment without depth is recorded with ``pos_Z = 0`` and its *pixel*
-    coordinates in ``pos_X``/``pos_Y`` (16 % of MANIAC's nodes); it takes the
-    same track's nearest measured position in time, else the mean measured
-    position of its keyframe, else the origin.
+    43 demos are recorded in *pixels*: every node has ``pos_Z = 0`` and its
+    image coordinates in ``pos_X``/``pos_Y``. They are kept as they are, so
+    that a model that normalises positions per sequence reads their geometry
+    (and one that does not can tell the unit, which is why none should read
+    raw positions). In a demo measured in metres, a segment without depth
+    (``pos_Z = 0``) takes the same track's nearest measured position in
+    time, else the mean measured position of its keyframe, else the origin.
     """
+    recorded = [n.position for k in keyframes for n in k.nodes if n.position is not None]
+    if recorded and all(p[2] == 0 for p in recorded):
+        return keyframes
     measured: dict[int, list[tuple[int, tuple[float, float, float]]]] = {}
     for k, keyframe in enumerate(keyframes):
         for node in keyframe.nodes:

@@ -1,0 +1,488 @@
+"""Event-chain featurization (family ``chain``): a fixed-size state folded over keyframes.
+
+After the enriched semantic event chains of Ziaeetabar, Aksoy, Wörgötter and
+Tamosiunaite (RAS 2018), a manipulation is read as the events between the
+*roles* of the objects in it, not between their classes:
+
+* **roles**: ``hand`` and ``tool`` by class (:class:`ChainSpec`); the
+  ``manipulated`` object is the other object that a hand or tool has touched
+  in most keyframes (ties to the earliest touched); its ``support`` the
+  object that has touched the manipulated one most (ties likewise); every
+  other object is ``other``. Roles are read from the counters whenever the
+  features are, so they always describe the whole prefix seen so far;
+* **relations** of every pair of tracks at every keyframe: each spatial
+  relation of the spec (touching …); and, where both carry a position, the
+  vertical relation (above, level, below; image ``y`` points down), near or
+  far, and the change since the previous keyframe (closing, apart, moving
+  together, static). Positions are the nodes' ``x, y`` divided by one scale
+  per sequence, the RMS spread about their centroid in the first keyframe
+  with two positioned nodes, so pixels and metres, and any rescaling or
+  shift, give the same relations;
+* **features**, all counters, summed over the track pairs of each role pair:
+  relation onsets and offsets, keyframes in contact, contact at the pair's
+  first keyframe, transitions of each geometric relation, the pairs in each
+  state now; track births and deaths per role; and, when the spec names
+  object classes, the classes present per role and touch onsets and offsets
+  per class pair.
+
+The state is one float32 vector (:attr:`ChainFeaturizer.state_size`): per
+track slot its id, class, presence and last position; per slot pair the last
+relations and the counters. :meth:`ChainFeaturizer.step` updates it in
+O(pairs) per keyframe. A keyframe equal to the previous one changes nothing,
+so a keyframe sent twice is an event of nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as SequenceOf
+
+import numpy as np
+
+from scene_graph.chain_spec import ROLES, ChainSpec
+from scene_graph.schema import Keyframe
+from scene_graph.spec import FeaturizationError
+
+VERTICAL = ("above", "level", "below")
+DISTANCE = ("far", "near")
+MOTION = ("closing", "apart", "together", "static")
+UNKNOWN = -1.0
+_COUNTERS = ("onsets", "offsets", "in_contact", "initial", "at_start")
+_HEADER = ("seen", "steps", "has_scale", "scale")
+_SLOT = (
+    "used",
+    "id_hi",
+    "id_lo",
+    "cls",
+    "alive",
+    "has_pos",
+    "x",
+    "y",
+    "births",
+    "deaths",
+    "late",
+    "x0",
+    "y0",
+    "path",
+    "placed",
+    "born",
+)
+
+
+def _transitions(states: tuple[str, ...]) -> list[tuple[int, int]]:
+    return [(a, b) for a in range(len(states)) for b in range(len(states)) if a != b]
+
+
+def _transition_rows(count: int) -> np.ndarray:
+    """Row of transition ``a → b`` (code ``a * count + b``) in a ``*_moves`` block."""
+    rows = np.full(count * count, -1, dtype=np.int64)
+    for row, (a, b) in enumerate(_transitions(tuple(map(str, range(count))))):
+        rows[a * count + b] = row
+    return rows
+
+
+_MIRROR = [_transitions(VERTICAL).index((2 - a, 2 - b)) for a, b in _transitions(VERTICAL)]
+_TRANSITION_ROW = {n: _transition_rows(n) for n in (len(VERTICAL), len(DISTANCE), len(MOTION))}
+
+
+class _Layout:
+    """Named views into one flat float32 state vector."""
+
+    def __init__(self, fields: list[tuple[str, tuple[int, ...]]]) -> None:
+        self._fields: list[tuple[str, slice, tuple[int, ...]]] = []
+        offset = 0
+        for name, shape in fields:
+            size = int(np.prod(shape))
+            self._fields.append((name, slice(offset, offset + size), shape))
+            offset += size
+        self.size = offset
+
+    def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: state[where].reshape(shape) for name, where, shape in self._fields}
+
+
+class ChainFeaturizer:
+    """The state, its update, and the features read from it, for one :class:`ChainSpec`."""
+
+    def __init__(self, spec: ChainSpec) -> None:
+        self.spec = spec
+        k = spec.max_tracks
+        r = len(spec.relations)
+        self._pairs = np.triu_indices(k, 1)
+        p = len(self._pairs[0])
+        self._pair_of = np.full((k, k), -1, dtype=np.int64)
+        self._pair_of[self._pairs] = np.arange(p)
+        self._pair_of[self._pairs[1], self._pairs[0]] = np.arange(p)
+        self._class = {label: i for i, label in enumerate(spec.object_labels)}
+        self._relation = {name: i for i, name in enumerate(spec.relations)}
+        self._null = set(spec.null_relations)
+        hand = [self._class[label] for label in spec.hand_labels]
+        tool = [self._class[label] for label in spec.tool_labels]
+        self._fixed_role = np.full(len(spec.object_labels) + 1, -1, dtype=np.int64)
+        self._fixed_role[hand] = ROLES.index("hand")
+        self._fixed_role[tool] = ROLES.index("tool")
+        self._layout = _Layout(
+            [
+                ("header", (len(_HEADER),)),
+                ("slots", (k, len(_SLOT))),
+                ("contact", (r, p)),  # in contact at the last keyframe both were seen
+                ("onsets", (r, p)),
+                ("offsets", (r, p)),
+                ("in_contact", (r, p)),  # keyframes in contact
+                ("initial", (r, p)),  # in contact at the pair's first keyframe together
+                ("at_start", (r, p)),  # in contact at the sequence's first keyframe
+                ("met", (p,)),  # the pair has been seen together
+                ("first_touch", (p,)),  # 1 + step of the first contact of any relation
+                ("vertical", (p,)),  # last known state (index of VERTICAL), or UNKNOWN
+                ("distance", (p,)),
+                ("motion", (p,)),
+                ("vertical_moves", (len(_transitions(VERTICAL)), p)),
+                ("distance_moves", (len(_transitions(DISTANCE)), p)),
+                ("motion_moves", (len(_transitions(MOTION)), p)),
+            ]
+        )
+        self.state_size = self._layout.size
+        self._role_pairs = [(a, b) for a in range(len(ROLES)) for b in range(a, len(ROLES))]
+        self._role_pair_index = np.zeros((len(ROLES), len(ROLES)), dtype=np.int64)
+        for i, (a, b) in enumerate(self._role_pairs):
+            self._role_pair_index[a, b] = self._role_pair_index[b, a] = i
+        c = len(spec.object_labels)
+        self._class_pairs = [(a, b) for a in range(c) for b in range(a, c)]
+        self._class_pair_index = np.zeros((c, c), dtype=np.int64)
+        for i, (a, b) in enumerate(self._class_pairs):
+            self._class_pair_index[a, b] = self._class_pair_index[b, a] = i
+        self.feature_names = self._names()
+        self.num_features = len(self.feature_names)
+
+    # -- the state ---------------------------------------------------------------------
+
+    def initial_state(self) -> np.ndarray:
+        state = np.zeros(self.state_size, dtype=np.float32)
+        views = self._layout.views(state)
+        for name in ("vertical", "distance", "motion"):
+            views[name][:] = UNKNOWN
+        views["slots"][:, _SLOT.index("cls")] = UNKNOWN
+        return state
+
+    def check_state(self, state: np.ndarray, where: str = "state") -> None:
+        if state.shape != (self.state_size,) or state.dtype != np.float32:
+            raise ValueError(
+                f"{where}: a {state.dtype} state of shape {state.shape}, expected "
+                f"float32 [{self.state_size}]"
+            )
+
+    def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
+        """The state after ``keyframe`` (a new array); FeaturizationError for a bad keyframe."""
+        self.check_state(state)
+        new = state.copy()
+        v = self._layout.views(new)
+        header, slots = v["header"], v["slots"]
+        index = int(header[_HEADER.index("seen")])
+        header[_HEADER.index("seen")] += 1
+        present, classes, positions, contact = self._read(keyframe, slots, index)
+        alive = slots[:, _SLOT.index("alive")] > 0
+        has_pos = ~np.isnan(positions[:, 0])
+        if self._unchanged(v, present, positions, has_pos, contact, alive):
+            return new
+        steps = int(header[_HEADER.index("steps")])
+        header[_HEADER.index("steps")] += 1
+        self._update_scale(header, positions[present & has_pos])
+
+        col = {name: i for i, name in enumerate(_SLOT)}
+        if steps > 0:
+            slots[:, col["births"]] += present & ~alive
+            slots[:, col["deaths"]] += alive & ~present
+        unseen = present & (slots[:, col["cls"]] < 0)
+        slots[unseen, col["cls"]] = classes[unseen]
+
+        i, j = self._pairs
+        together = present[i] & present[j]
+        first = together & (v["met"] == 0)
+        v["met"][together] = 1
+        touching = np.zeros(len(i), dtype=bool)
+        for r in range(len(self.spec.relations)):
+            now = contact[r][i, j] & together
+            before = v["contact"][r] > 0
+            v["onsets"][r] += together & now & ~before
+            v["offsets"][r] += together & before & ~now
+            v["in_contact"][r] += now
+            v["initial"][r] += first & now
+            if steps == 0:
+                v["at_start"][r] += now
+            v["contact"][r] = np.where(together, now, before)
+            touching |= now
+        new_touch = touching & (v["first_touch"] == 0)
+        v["first_touch"][new_touch] = steps + 1
+
+        if self.spec.positions and bool(header[_HEADER.index("has_scale")]):
+            scale = float(header[_HEADER.index("scale")])
+            was_pos = alive & (slots[:, col["has_pos"]] > 0)
+            last = np.stack([slots[:, col["x"]], slots[:, col["y"]]], axis=1).astype(np.float64)
+            self._geometry(v, together & has_pos[i] & has_pos[j], was_pos, positions, last, scale)
+
+        slots[:, col["alive"]] = present
+        slots[:, col["has_pos"]] = present & has_pos
+        moved = present & has_pos
+        placed = moved & (slots[:, col["placed"]] == 0)
+        slots[placed, col["x0"]] = positions[placed, 0]
+        slots[placed, col["y0"]] = positions[placed, 1]
+        slots[placed, col["placed"]] = 1
+        again = moved & ~placed & (slots[:, col["path"]] >= 0)
+        last_xy = slots[:, [col["x"], col["y"]]].astype(np.float64)
+        step_len = np.hypot(*(positions.astype(np.float64) - last_xy).T)
+        slots[again, col["path"]] += step_len[again]
+        slots[moved, col["x"]] = positions[moved, 0]
+        slots[moved, col["y"]] = positions[moved, 1]
+        return new
+
+    def _read(
+        self, keyframe: Keyframe, slots: np.ndarray, index: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Slots present, their classes, positions (NaN if none), contacts [R, K, K]."""
+        k = self.spec.max_tracks
+        col = {name: i for i, name in enumerate(_SLOT)}
+        present = np.zeros(k, dtype=bool)
+        classes = np.full(k, UNKNOWN, dtype=np.float32)
+        positions = np.full((k, 2), np.nan, dtype=np.float32)
+        used = slots[:, col["used"]] > 0
+        ids = slots[:, col["id_hi"]].astype(np.int64) * 65536 + slots[:, col["id_lo"]]
+        slot_of: dict[int, int] = {int(t): s for s, t in enumerate(ids) if used[s]}
+        for n, node in enumerate(keyframe.nodes):
+            where = f"keyframes[{index}].nodes[{n}]"
+            cls = self._class.get(node.label)
+            if cls is None:
+                raise FeaturizationError(
+                    f"{where}.label",
+                    f"unknown object label {node.label!r}",
+                    list(self.spec.object_labels),
+                )
+            slot = slot_of.get(node.id)
+            if slot is None:
+                slot = len(slot_of)
+                if slot >= k:
+                    raise FeaturizationError(
+                        f"{where}.id", f"more than {k} tracks in one sequence (max_tracks)"
+                    )
+                slot_of[node.id] = slot
+                slots[slot, col["used"]] = 1
+                slots[slot, col["id_hi"]] = node.id // 65536
+                slots[slot, col["id_lo"]] = node.id % 65536
+                slots[slot, col["late"]] = float(index > 0)
+                slots[slot, col["born"]] = index
+            present[slot] = True
+            classes[slot] = cls
+            if self.spec.positions and node.position is not None:
+                positions[slot] = node.position[:2]
+        contact = np.zeros((len(self.spec.relations), k, k), dtype=bool)
+        for e, edge in enumerate(keyframe.edges):
+            if edge.relation in self._null:
+                continue
+            r = self._relation.get(edge.relation)
+            if r is None:
+                raise FeaturizationError(
+                    f"keyframes[{index}].edges[{e}].relation",
+                    f"unknown relation {edge.relation!r}",
+                    list(self.spec.relations) + list(self.spec.null_relations),
+                )
+            a, b = slot_of[edge.source], slot_of[edge.target]
+            contact[r, a, b] = contact[r, b, a] = True
+        return present, classes, positions, contact
+
+    def _unchanged(
+        self,
+        v: dict[str, np.ndarray],
+        present: np.ndarray,
+        positions: np.ndarray,
+        has_pos: np.ndarray,
+        contact: np.ndarray,
+        alive: np.ndarray,
+    ) -> bool:
+        """The keyframe is the previous one again: the same tracks, positions and contacts
+        (a track keeps the class it was first seen with, so its label is not compared)."""
+        slots, header = v["slots"], v["header"]
+        col = {name: i for i, name in enumerate(_SLOT)}
+        if header[_HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
+            return False
+        if not np.array_equal(has_pos[present], slots[present, col["has_pos"]] > 0):
+            return False
+        last = slots[:, [col["x"], col["y"]]]
+        if not np.array_equal(positions[present & has_pos], last[present & has_pos]):
+            return False
+        i, j = self._pairs
+        together = present[i] & present[j]
+        return all(
+            np.array_equal(contact[r][i, j][together], v["contact"][r][together] > 0)
+            for r in range(len(self.spec.relations))
+        )
+
+    def _update_scale(self, header: np.ndarray, positioned: np.ndarray) -> None:
+        if not self.spec.positions or header[_HEADER.index("has_scale")] or len(positioned) < 2:
+            return
+        xy = positioned.astype(np.float64)
+        spread = float(np.sqrt(np.mean(np.sum((xy - xy.mean(axis=0)) ** 2, axis=1))))
+        if spread > 0 and np.isfinite(spread):
+            header[_HEADER.index("has_scale")] = 1
+            header[_HEADER.index("scale")] = spread
+
+    def _geometry(
+        self,
+        v: dict[str, np.ndarray],
+        measured: np.ndarray,
+        was_pos: np.ndarray,
+        positions: np.ndarray,
+        last: np.ndarray,
+        scale: float,
+    ) -> None:
+        i, j = self._pairs
+        xy = positions.astype(np.float64) / scale
+        before = last / scale
+        delta = xy[i] - xy[j]
+        dy = delta[:, 1]
+        vertical = np.where(dy < -self.spec.level, 0, np.where(dy > self.spec.level, 2, 1))
+        dist = np.hypot(delta[:, 0], delta[:, 1])
+        distance = (dist < self.spec.near).astype(np.int64)
+        both_before = measured & was_pos[i] & was_pos[j]
+        old = before[i] - before[j]
+        change = dist - np.hypot(old[:, 0], old[:, 1])
+        step = np.hypot(*(xy - before).T)
+        moving = (step[i] > self.spec.still) & (step[j] > self.spec.still)
+        motion = np.where(
+            change < -self.spec.still,
+            0,
+            np.where(change > self.spec.still, 1, np.where(moving, 2, 3)),
+        )
+        for name, states, now, valid in (
+            ("vertical", VERTICAL, vertical, measured),
+            ("distance", DISTANCE, distance, measured),
+            ("motion", MOTION, motion, both_before),
+        ):
+            last_state = v[name]
+            before_now = last_state.astype(np.int64)
+            changed = np.flatnonzero(valid & (before_now >= 0) & (before_now != now))
+            code = before_now[changed] * len(states) + now[changed]
+            v[f"{name}_moves"][_TRANSITION_ROW[len(states)][code], changed] += 1
+            last_state[:] = np.where(valid, now, last_state)
+
+    # -- the features ------------------------------------------------------------------
+
+    def roles(self, state: np.ndarray) -> np.ndarray:
+        """Each slot's role (index into ROLES), -1 for an unused slot."""
+        v = self._layout.views(state)
+        slots = v["slots"]
+        col = {name: i for i, name in enumerate(_SLOT)}
+        used = slots[:, col["used"]] > 0
+        cls = slots[:, col["cls"]].astype(np.int64)
+        role = np.where(used, self._fixed_role[cls], -1)
+        role[used & (role < 0)] = ROLES.index("other")
+        touches = v["in_contact"].sum(axis=0)[self._pair_of]  # [K, K]; the diagonal reads -1
+        first = v["first_touch"][self._pair_of].astype(np.float64)
+        np.fill_diagonal(touches, 0)
+        never = np.float64(np.inf)
+        for name, partner_roles in (
+            ("manipulated", ("hand", "tool")),
+            ("support", ("manipulated",)),
+        ):
+            partners = np.isin(role, [ROLES.index(r) for r in partner_roles])
+            count = touches[:, partners].sum(axis=1)
+            touched = touches[:, partners] > 0
+            earliest = np.where(touched, first[:, partners], never).min(axis=1, initial=never)
+            count[role != ROLES.index("other")] = 0
+            if count.max(initial=0) > 0:
+                # Most touched first, then earliest touched, then the lowest slot.
+                # (the order of the nodes in a keyframe never decides: ids and lists are free)
+                born, cls = slots[:, col["born"]], slots[:, col["cls"]]
+                best = np.lexsort((np.arange(len(count)), cls, born, earliest, -count))[0]
+                role[best] = ROLES.index(name)
+        return role
+
+    def features(self, state: np.ndarray) -> np.ndarray:
+        """The feature vector [F] float32 of the prefix the state has read."""
+        self.check_state(state)
+        v = self._layout.views(state)
+        slots = v["slots"]
+        col = {name: i for i, name in enumerate(_SLOT)}
+        role = self.roles(state)
+        i, j = self._pairs
+        valid = (role[i] >= 0) & (role[j] >= 0) & (v["met"] > 0)
+        pi, pj = i[valid], j[valid]
+        rp = self._role_pair_index[role[pi], role[pj]]
+        swap = role[pi] > role[pj]
+        same = role[pi] == role[pj]
+        n = len(self._role_pairs)
+        onehot = np.zeros((len(rp), n))
+        onehot[np.arange(len(rp)), rp] = 1.0
+        alive = slots[:, col["alive"]] > 0
+        both_alive = (alive[i] & alive[j])[valid]
+        rows = [v[name][:, valid] for name in _COUNTERS]
+        rows.append((v["contact"][:, valid] > 0) & both_alive)
+        # The vertical relation is oriented (i above j): mirror it where the pair's roles come
+        # in the other order, and count both orientations for a pair of one role.
+        vm = v["vertical_moves"][:, valid]
+        rows.append(np.where(swap, vm[_MIRROR], vm) + np.where(same, vm[_MIRROR], 0))
+        vertical = v["vertical"][valid]
+        flipped = np.where(vertical >= 0, 2 - vertical, vertical)
+        oriented_now = np.where(swap, flipped, vertical)
+        states = np.arange(len(VERTICAL))[:, None]
+        rows.append((oriented_now == states).astype(np.float64) + (same & (flipped == states)))
+        for name, labels in (("distance", DISTANCE), ("motion", MOTION)):
+            rows.append(v[f"{name}_moves"][:, valid])
+            rows.append(v[name][valid] == np.arange(len(labels))[:, None])
+        per_pair = np.concatenate([np.asarray(r, dtype=np.float64) for r in rows])
+        out: list[np.ndarray] = [(per_pair @ onehot).ravel()]
+        used = role >= 0
+        for name in ("used", "alive", "births", "deaths", "late"):
+            out.append(np.bincount(role[used], weights=slots[used, col[name]], minlength=5))
+        gone = slots[used, col["used"]] - slots[used, col["alive"]]
+        out.append(np.bincount(role[used], weights=gone, minlength=5))
+        # Where the objects of a role went, in units of the sequence's scale.
+        header = v["header"]
+        scale = float(header[_HEADER.index("scale")]) if header[_HEADER.index("has_scale")] else 0
+        for name in ("tool", "manipulated", "support"):
+            members = np.flatnonzero((role == ROLES.index(name)) & (slots[:, col["placed"]] > 0))
+            moved = np.zeros(4)
+            if scale > 0 and len(members):  # the mean over the role's tracks (tools: several)
+                dx = (slots[members, col["x"]] - slots[members, col["x0"]]) / scale
+                dy = (slots[members, col["y"]] - slots[members, col["y0"]]) / scale
+                path = slots[members, col["path"]] / scale
+                moved = np.array([1.0, dx.mean(), dy.mean(), path.mean()])
+            out.append(moved)
+        if self.spec.object_classes:
+            c = len(self.spec.object_labels)
+            cls = slots[:, col["cls"]].astype(np.int64)
+            out.append(np.bincount(role[used] * c + cls[used], minlength=5 * c).astype(float))
+            cp = self._class_pair_index[cls[pi], cls[pj]]
+            for name in ("onsets", "offsets"):
+                counts = v[name][:, valid].sum(axis=0)
+                out.append(np.bincount(cp, weights=counts, minlength=len(self._class_pairs)))
+        return np.concatenate(out).astype(np.float32)
+
+    def _names(self) -> list[str]:
+        pairs = [f"{ROLES[a]}-{ROLES[b]}" for a, b in self._role_pairs]
+        names: list[str] = []
+        for name in ("onsets", "offsets", "in_contact", "initial", "at_start", "contact_now"):
+            names += [f"{name}.{rel}.{p}" for rel in self.spec.relations for p in pairs]
+        for a, b in _transitions(VERTICAL):
+            names += [f"vertical.{VERTICAL[a]}>{VERTICAL[b]}.{p}" for p in pairs]
+        names += [f"vertical_now.{s}.{p}" for s in VERTICAL for p in pairs]
+        for label, states in (("distance", DISTANCE), ("motion", MOTION)):
+            for a, b in _transitions(states):
+                names += [f"{label}.{states[a]}>{states[b]}.{p}" for p in pairs]
+            names += [f"{label}_now.{s}.{p}" for s in states for p in pairs]
+        for name in ("tracks", "alive", "births", "deaths", "late", "gone"):
+            names += [f"{name}.{role}" for role in ROLES]
+        for role in ("tool", "manipulated", "support"):
+            names += [f"{role}.{what}" for what in ("placed", "dx", "dy", "path")]
+        if self.spec.object_classes:
+            labels = self.spec.object_labels
+            names += [f"class.{role}.{label}" for role in ROLES for label in labels]
+            for name in ("touch_onsets", "touch_offsets"):
+                names += [f"{name}.{labels[a]}-{labels[b]}" for a, b in self._class_pairs]
+        return names
+
+    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        """The features after each keyframe, [T, F] float32."""
+        state = self.initial_state()
+        rows = []
+        for keyframe in keyframes:
+            state = self.step(state, keyframe)
+            rows.append(self.features(state))
+        return np.stack(rows) if rows else np.zeros((0, self.num_features), dtype=np.float32)

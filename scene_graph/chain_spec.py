@@ -1,0 +1,75 @@
+"""The input spec of the event-chain family (``chain``): what its featurization reads.
+
+Plain data stored with every ``chain`` model, so that the service builds
+exactly the features the model was trained on. Unlike the graph families'
+:class:`~scene_graph.spec.InputSpec` there is no window: the featurization
+keeps a fixed-size state over the whole sequence (:mod:`scene_graph.chain`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from scene_graph.spec import InputSpec
+
+ROLES = ("hand", "tool", "manipulated", "support", "other")
+
+
+class ChainSpec(BaseModel):
+    """Vocabularies, roles and the thresholds of the geometric relations.
+
+    ``hand_labels`` and ``tool_labels`` fix two roles by class; the manipulated
+    object and its support are found from contacts (:mod:`scene_graph.chain`).
+    Positions are read only after per-sequence normalisation, and only their
+    image-plane ``x, y``: a demo in pixels (``z = 0``) and one in metres give
+    the same relations. ``near``, ``level`` and ``still`` are in units of that
+    per-sequence scale.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    object_labels: list[str] = Field(min_length=1)
+    relations: list[str] = Field(min_length=1, max_length=8)
+    null_relations: list[str] = Field(default_factory=list)
+    hand_labels: list[str] = Field(default_factory=list)
+    tool_labels: list[str] = Field(default_factory=list)
+    object_classes: bool = Field(
+        default=True,
+        description="Features name object classes; off, the model sees roles only.",
+    )
+    positions: bool = Field(
+        default=True,
+        description="Geometric relations from node positions, where a node has one.",
+    )
+    max_tracks: int = Field(default=32, ge=2, le=64, description="Tracks one sequence may hold.")
+    near: float = Field(default=0.6, gt=0)
+    level: float = Field(default=0.25, gt=0)
+    still: float = Field(default=0.05, gt=0)
+
+    @model_validator(mode="after")
+    def _check_vocabularies(self) -> ChainSpec:
+        for name, values in (
+            ("object_labels", self.object_labels),
+            ("relations", self.relations + self.null_relations),
+        ):
+            if len(set(values)) != len(values):
+                raise ValueError(f"{name} holds duplicates: {values}")
+        for name, values in (("hand_labels", self.hand_labels), ("tool_labels", self.tool_labels)):
+            if unknown := sorted(set(values) - set(self.object_labels)):
+                raise ValueError(f"{name} {unknown} are not in object_labels")
+        if overlap := sorted(set(self.hand_labels) & set(self.tool_labels)):
+            raise ValueError(f"{overlap} are both hand and tool labels")
+        return self
+
+    @property
+    def reads_positions(self) -> bool:
+        return self.positions
+
+
+def parse_spec(family: str, data: Any) -> InputSpec | ChainSpec:
+    """A manifest's ``input_spec`` as its family's spec; ``ValueError`` when it is not one."""
+    if family == "chain":
+        return ChainSpec.model_validate(data)
+    return InputSpec.model_validate(data)
