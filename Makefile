@@ -19,7 +19,8 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train and publish a MANIAC model when the store holds none, write every
+# Train and publish a MANIAC model when the store holds none (the event-chain model,
+# best on whole-demo accuracy in cross-validation: results/cv), write every
 # MANIAC demo as an example for the /demo page, then serve the store on
 # 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change) with the keyframe images.
 DEMO_EXAMPLES ?= runs/demo-examples
@@ -29,7 +30,7 @@ run: install
 		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
 		$(GNET) store list maniac; \
 	else \
-		$(GNET) train --dataset maniac --out runs/maniac --publish maniac --alias production; \
+		$(GNET) train --dataset maniac --model chain --out runs/maniac --publish maniac --alias production; \
 	fi
 	@[ -n "$$(ls -A "$(DEMO_EXAMPLES)" 2>/dev/null)" ] || \
 		$(GNET) export-demo --all --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"

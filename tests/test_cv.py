@@ -38,12 +38,13 @@ def test_cv_end_to_end_and_resumes(
     tmp_path: Path, data_root: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "cv"
-    argv = ["cv", "--models", "temporal,gnet,wl,sec", "--folds", "2", "--seeds", "1"]
-    argv += ["--epochs", "1", "--out", str(out), "--no-progress", "--data-dir", str(data_root)]
+    argv = ["cv", "--models", "chain,temporal,gnet,wl,sec", "--folds", "2", "--seeds", "1"]
+    argv += ["--epochs", "1", "--trees", "10", "--out", str(out), "--no-progress"]
+    argv += ["--data-dir", str(data_root)]
     assert main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     assert (results["dataset"], results["folds"], results["seeds"]) == ("maniac", 2, 1)
-    assert set(results["models"]) == {"temporal", "gnet", "wl", "sec"}
+    assert set(results["models"]) == {"chain", "temporal", "gnet", "wl", "sec"}
     for model, heads in results["models"].items():
         assert results["seconds"][model] > 0
         units = [json.loads(unit_path(out, model, f, 0).read_text()) for f in (0, 1)]
@@ -66,6 +67,15 @@ def test_cv_end_to_end_and_resumes(
     # A learned model is far above the 12.5 % of chance even this short; WL and SEC fit fully.
     assert results["models"]["wl"]["recognition"]["demo"]["mean"] > 40
     assert results["models"]["sec"]["recognition"]["demo"]["mean"] > 25
+    # Ten trees already beat every one-epoch network; its perturbed answers are reported.
+    chain = results["models"]["chain"]["recognition"]["demo"]["mean"]
+    assert chain > 60
+    robustness = json.loads((out / "robustness.json").read_text())
+    assert set(robustness["chain"]) == {"repeated", "spurious", "no_positions", "rescaled"}
+    # A keyframe sent twice is no event, and no unit or origin changes the chain's answer.
+    assert robustness["chain"]["repeated"]["recognition"]["demo"]["mean"] == chain
+    rescaled = robustness["chain"]["rescaled"]["recognition"]["demo"]["mean"]
+    assert abs(rescaled - chain) <= 100 / 60  # float32 digits may move one split of one tree
     table = (out / "results.md").read_text()
     assert "| temporal | recognition |" in table and "majority vote" in table
     assert (out / "early.png").stat().st_size > 0
@@ -74,7 +84,7 @@ def test_cv_end_to_end_and_resumes(
 
     # Resumed: no unit is trained again (their files are left as they were).
     stamps = {p: p.stat().st_mtime_ns for p in (out / "units").rglob("*.json")}
-    assert len(stamps) == 8
+    assert len(stamps) == 10
     assert main(argv) == 0
     assert {p: p.stat().st_mtime_ns for p in (out / "units").rglob("*.json")} == stamps
     assert json.loads((out / "results.json").read_text())["models"] == results["models"]

@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # no display on servers and CI
 import matplotlib.pyplot as plt
 import numpy as np
 
+from training.cv import PERTURBATIONS
 from training.demo_answers import FRACTIONS, HEADS
 from training.families import FAMILIES
 from training.report import _plot_confusion
@@ -92,15 +93,18 @@ def robustness_markdown(results: dict[str, Any], robust: dict[str, Any]) -> str:
         "## Robustness (reported, not asserted): demo accuracy, recognition / prediction (%)",
         "",
         "`repeated`: every keyframe sent twice; `spurious`: one hallucinated object (a random "
-        "class) touching a random real node in every keyframe.",
+        "class) touching a random real node in every keyframe; `no positions`: every node "
+        "without its position; `rescaled`: every coordinate × 1000, shifted by 7. A model "
+        "that reads no positions (temporal, gnet) answers the last two as recorded by "
+        "construction; — where a unit did not measure it.",
         "",
-        "| model | as recorded | repeated | spurious |",
-        "|---|---|---|---|",
+        "| model | as recorded | repeated | spurious | no positions | rescaled |",
+        "|---|---|---|---|---|---|",
     ]
     for model, conditions in robust.items():
         if not conditions:
             continue
-        cells = [results["models"][model]] + [conditions.get(c) for c in ("repeated", "spurious")]
+        cells = [results["models"][model]] + [conditions.get(c) for c in PERTURBATIONS]
         row = ["—" if c is None else " / ".join(_cell(c[h]["demo"]) for h in HEADS) for c in cells]
         lines.append(f"| {model} | " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
