@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from training.families.chain import CHAIN_DEFAULT
 from training.recipe import recipe_for
 from training.reproduce import reproduce, summary
 from training.train_temporal import TEMPORAL_DEFAULT
@@ -57,12 +58,17 @@ def test_maniac_results_files(tmp_path: Path, data_root: Path) -> None:
         recipe=recipe,
         progress=False,
         temporal_recipe=TEMPORAL_DEFAULT.with_overrides(epochs=1),
+        chain_recipe=CHAIN_DEFAULT.with_overrides(trees=10),
     )
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["dataset"] == "maniac" and on_disk["seeds"] == [0, 1]
     for split, folder in (("val", "validation"), ("test", "test")):
         for head in ("recognition", "prediction"):
-            for key, prefix in (("gnet", "seed"), ("temporal", "temporal-seed")):
+            for key, prefix in (
+                ("gnet", "seed"),
+                ("temporal", "temporal-seed"),
+                ("chain", "chain-seed"),
+            ):
                 per_seed = [
                     json.loads((tmp_path / f"{prefix}{s}" / "metrics.json").read_text())
                     for s in (0, 1)
@@ -76,6 +82,7 @@ def test_maniac_results_files(tmp_path: Path, data_root: Path) -> None:
     assert results["paper"]["recognition"]["test"] == 77.56
     table = (tmp_path / "results.md").read_text()
     assert "WL subtree + SVM" in table and "77.56" in table and "Temporal GNet" in table
+    assert "Event-chain model" in table
     assert (tmp_path / "seed1" / "metrics.json").is_file()
 
 

@@ -27,6 +27,8 @@ from training.experiment import (
     prepare_msrc9,
     run,
 )
+from training.families.chain import CHAIN_DEFAULT, train_chain
+from training.families.chain_model import ChainRecipe
 from training.metrics import head_metrics
 from training.paper import PAPER
 from training.recipe import Recipe, recipe_for
@@ -103,6 +105,7 @@ def reproduce(
     progress: bool = True,
     recipe: Recipe | None = None,
     temporal_recipe: TemporalRecipe | None = None,
+    chain_recipe: ChainRecipe | None = None,
 ) -> dict[str, Any]:
     """Run the reproduction and write ``out/results.json`` and ``out/results.md``.
 
@@ -126,6 +129,7 @@ def reproduce(
     to_best: list[float] = []
     early: list[dict[str, list[dict[str, float]]]] = []
     temporal_runs: list[dict[str, dict[str, dict[str, float]]]] = []
+    chain_runs: list[dict[str, dict[str, dict[str, float]]]] = []
     graphs = load_msrc9(root) if dataset == "msrc9" else None
     maniac = prepare_maniac(root, recipe) if dataset == "maniac" else None
     for seed in seeds:
@@ -152,6 +156,10 @@ def reproduce(
                 progress=progress,
             )
             temporal_runs.append(_gnet_figures(temporal.metrics))
+            _, _, chain_metrics = train_chain(
+                root, chain_recipe or CHAIN_DEFAULT, seed, out / f"chain-seed{seed}"
+            )
+            chain_runs.append(_gnet_figures(chain_metrics))
 
     results: dict[str, Any] = {
         "dataset": dataset,
@@ -161,6 +169,7 @@ def reproduce(
         **_tabulate(gnet_runs),
         "baseline_wl": _tabulate(wl_runs),
         **({"temporal": _tabulate(temporal_runs)} if temporal_runs else {}),
+        **({"chain": _tabulate(chain_runs)} if chain_runs else {}),
         "train_seconds": {
             "mean": float(np.mean(seconds)),
             "std": float(np.std(seconds)),

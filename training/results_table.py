@@ -27,6 +27,8 @@ def results_markdown(results: dict[str, Any]) -> str:
     tables = [("GNet", results), ("WL subtree + SVM", results["baseline_wl"])]
     if "temporal" in results:
         tables.append(("Temporal GNet (per keyframe; demo = last step)", results["temporal"]))
+    if "chain" in results:
+        tables.append(("Event-chain model (per keyframe; demo = last keyframe)", results["chain"]))
     for name, table in tables:
         for key in ("val", "test"):
             for head, s in table[key].items():
