@@ -8,7 +8,16 @@ GNET := $(VENV)/bin/gnet
 GNET_STORE ?= store
 export GNET_STORE
 
-.PHONY: install run test test-docker test-browser lint typecheck unit clean proto
+.PHONY: install run test test-docker test-browser lint typecheck unit clean proto \
+	test-packages browser-packages
+
+# The Debian packages the tests run for real, installed (as root, with apt-get) only
+# when missing; without root or apt-get, one line names them within seconds.
+# COMMAND:PACKAGE where the two differ (scripts/ensure-debian-packages).
+TEST_PACKAGES := haproxy nginx
+BROWSER_PACKAGES := chromium chromedriver:chromium-driver
+BENCH_PACKAGES := wrk
+ENSURE := sh scripts/ensure-debian-packages
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -49,13 +58,18 @@ typecheck: install
 unit: install
 	$(PY) -m pytest
 
-test: lint typecheck unit
+test-packages:
+	@$(ENSURE) $(TEST_PACKAGES)
+
+browser-packages:
+	@$(ENSURE) $(BROWSER_PACKAGES)
+
+# The packages first: a machine without them stops before the venv is built.
+test: test-packages lint typecheck unit
 
 # The /demo page in Debian's headless chromium (selenium + chromedriver) against
 # a real `gnet serve` (tests/test_browser.py); screenshots go to tests/artifacts/.
-test-browser: install
-	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
-		{ echo "chromium is missing: apt-get install -y chromium chromium-driver"; exit 1; }
+test-browser: browser-packages install
 	$(PY) -m pytest -m browser -v tests/test_browser.py
 
 # The second test command (CI runs both): build the service image with the
@@ -75,7 +89,7 @@ clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache
 
 # Benchmarks (benchmarks/README.md): each script prints a table and saves JSON
-# under benchmarks/results/. wrk is Debian's (apt-get install -y wrk); the
+# under benchmarks/results/. wrk is Debian's (installed as root when missing); the
 # bench extra adds py-spy. Run nothing else meanwhile: the machine has 2 cores.
 .PHONY: bench soak bench-peers
 
@@ -84,7 +98,7 @@ $(VENV)/.bench-installed: $(VENV)/.installed
 	touch $@
 
 bench: $(VENV)/.bench-installed
-	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	@$(ENSURE) $(BENCH_PACKAGES)
 	$(PY) -m benchmarks.model_path
 	$(PY) -m benchmarks.scatter_export
 	$(PY) -m benchmarks.http_load
@@ -100,12 +114,12 @@ bench: $(VENV)/.bench-installed
 # The same ONNX model under MLServer and KServe (each in its own venv under
 # benchmarks/.peers-venv, made on first use and kept), side by side with this service.
 bench-peers: $(VENV)/.bench-installed
-	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	@$(ENSURE) $(BENCH_PACKAGES)
 	@command -v taskset >/dev/null || { echo "taskset is missing (util-linux)"; exit 1; }
 	$(PY) -m benchmarks.peers
 
 # Ten minutes at concurrency 16: memory growth and errors (benchmarks/soak.py).
 soak: $(VENV)/.bench-installed
-	@command -v wrk >/dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
+	@$(ENSURE) $(BENCH_PACKAGES)
 	$(PY) -m benchmarks.soak
 	$(PY) -m benchmarks.report
