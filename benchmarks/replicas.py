@@ -28,7 +28,7 @@ from typing import Any
 from benchmarks.common import WORK, build_store, save, table
 from benchmarks.http_load import write_bodies, wrk
 from benchmarks.server import Server
-from model_store import ModelStore
+from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
 
@@ -49,20 +49,8 @@ def s3_copy(source: Path) -> S3Store:
     from tests.seaweedfs import BUCKET
 
     store = S3Store(Objects(make_client(), BUCKET, f"bench-{uuid.uuid4().hex[:8]}/"))
-    found = ModelStore(source).load("maniac")
-    m = found.manifest
-    store.publish(
-        "maniac",
-        {rel: found.file(rel) for rel in m.files},
-        training=m.training,
-        data_fingerprint=m.data_fingerprint,
-        input_spec=m.input_spec,
-        classes=m.classes,
-        metrics=m.metrics,
-        onnx=m.onnx,
-        git_commit=m.git_commit,
-        family=m.family,
-    )
+    trained = ModelStore(source)
+    copy_version(trained, store, "maniac", trained.load("maniac").version)
     store.promote("maniac", 1)
     return store
 

@@ -2,7 +2,10 @@
 
 A store is a plain folder (``$GNET_STORE``, default ``store/``) or a bucket
 (``s3://bucket/prefix``); ``open_store(url)`` returns either, behind one
-protocol (``Store``). Training
+protocol (``Store``), and ``open_store(url, cache_dir=…)`` either read through
+a verified local cache (``CachingStore``: serves on while the bucket is down,
+LRU-bounded by ``cache_max_mb``). ``copy_version`` publishes a version of one
+store into another. Training
 publishes a folder of files as the next version of a model; serving resolves
 a version (by number, by alias such as ``production``, or ``latest``),
 verifies every file against the manifest, and loads it. It imports only the
@@ -18,6 +21,7 @@ standard library and pydantic, so the service never pulls in torch.
     store.promote("maniac", m.version, alias="production")
     found = store.load("maniac")                           # production, else latest
     onnx_bytes = store.read_bytes(found, "model.onnx")    # hashed as it is read
+    copy_version(store, open_store("s3://bucket/models"), "maniac", m.version)
 
 Guarantees: a version becomes visible by one atomic rename after its files
 are fsynced, so a killed publisher never leaves a partial version;
@@ -47,6 +51,8 @@ Errors, one hierarchy (every message names the model, version, alias or file)::
 """
 
 from model_store._aliases import default_who
+from model_store._cache import CachingStore
+from model_store._copy import copy_version
 from model_store._exceptions import (
     AliasError,
     AliasNotFoundError,
@@ -85,6 +91,7 @@ __all__ = [
     "AliasChange",
     "AliasError",
     "AliasNotFoundError",
+    "CachingStore",
     "ChecksumMismatchError",
     "ConflictError",
     "CorruptManifestError",
@@ -109,6 +116,7 @@ __all__ = [
     "VerifyReport",
     "VersionInUseError",
     "VersionNotFoundError",
+    "copy_version",
     "default_store_root",
     "default_store_url",
     "default_who",

@@ -3,7 +3,8 @@
 ``alias_at`` (which version an alias named at a time) and ``version_of``
 (which version an alias names now, ``latest`` included) need nothing but a
 backend's ``versions``, ``aliases`` and ``history``; the folder store and the
-S3 store both take them from here.
+S3 store both take them from here, and ``rollback_target`` (where a rollback
+goes) too, each under its own kind of write guard.
 """
 
 from __future__ import annotations
@@ -13,6 +14,27 @@ from datetime import datetime
 from model_store._exceptions import AliasError, AliasNotFoundError, VersionNotFoundError
 from model_store._history import AliasChange, alias_at
 from model_store._names import LATEST, validate_alias, validate_name
+
+
+def rollback_target(name: str, alias: str, history: list[AliasChange]) -> int:
+    """Where ``alias`` pointed before its last change, from the model's whole history.
+
+    Rolling back twice returns to where it started: each rollback is a change.
+    """
+    mine = [e for e in history if e.alias == alias]
+    if not mine:
+        raise AliasNotFoundError(
+            f"model {name}: alias {alias!r} was never set", name=name, alias=alias
+        )
+    target = mine[-1].from_
+    if target is None:
+        raise AliasError(
+            f"model {name}: alias {alias!r} has no earlier version to roll back to "
+            f"(its last change set it to {mine[-1].to} from nothing)",
+            name=name,
+            alias=alias,
+        )
+    return target
 
 
 class AliasQueries:

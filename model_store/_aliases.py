@@ -12,12 +12,9 @@ import getpass
 import os
 import socket
 
-from model_store._alias_queries import AliasQueries
+from model_store._alias_queries import AliasQueries, rollback_target
 from model_store._base import StoreBase
-from model_store._exceptions import (
-    AliasError,
-    AliasNotFoundError,
-)
+from model_store._exceptions import AliasError, AliasNotFoundError
 from model_store._fs import locked
 from model_store._history import (
     ALIASES,
@@ -103,19 +100,7 @@ class AliasOps(StoreBase, AliasQueries):
         validate_alias(alias)
         model_dir = self._model_dir(name)
         with locked(model_dir):
-            mine = [e for e in read_history(model_dir / HISTORY, name) if e.alias == alias]
-            if not mine:
-                raise AliasNotFoundError(
-                    f"model {name}: alias {alias!r} was never set", name=name, alias=alias
-                )
-            target = mine[-1].from_
-            if target is None:
-                raise AliasError(
-                    f"model {name}: alias {alias!r} has no earlier version to roll back to "
-                    f"(its last change set it to {mine[-1].to} from nothing)",
-                    name=name,
-                    alias=alias,
-                )
+            target = rollback_target(name, alias, read_history(model_dir / HISTORY, name))
             self._check_target(name, target)
             return self._change(name, alias, target, who)
 

@@ -32,6 +32,11 @@ class StoreBase:
         """Whether the store's folder exists (a missing one reads as empty)."""
         return self.root.is_dir()
 
+    @property
+    def offline(self) -> str | None:
+        """A folder store answers from itself: never offline."""
+        return None
+
     def models(self) -> list[str]:
         """Names of the models in the store, sorted."""
         try:

@@ -12,7 +12,7 @@ import contextlib
 import fcntl
 import hashlib
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 CHUNK = 1 << 20
@@ -87,6 +87,30 @@ def copy_and_hash(
             before_sync()
         os.fsync(dst.fileno())
     return size, digest.hexdigest()
+
+
+def write_chunks(chunks: Iterable[bytes], target: Path) -> tuple[int, str]:
+    """Write ``chunks`` to the new file ``target``, hashing them; fsync it. ``(size, sha256)``.
+
+    One chunk at a time: a file of any size is never held whole in memory.
+    """
+    digest = hashlib.sha256()
+    size = 0
+    with open(target, "xb") as dst:
+        for chunk in chunks:
+            digest.update(chunk)
+            dst.write(chunk)
+            size += len(chunk)
+        dst.flush()
+        os.fsync(dst.fileno())
+    return size, digest.hexdigest()
+
+
+def file_chunks(path: Path) -> Iterator[bytes]:
+    """A file's bytes, ``CHUNK`` at a time."""
+    with open(path, "rb") as source:
+        while chunk := source.read(CHUNK):
+            yield chunk
 
 
 def hash_file(path: Path) -> tuple[int, str]:

@@ -2,7 +2,9 @@
 
 Two backends implement it, each in its own module: the folder store
 (``ModelStore``, ``_store``) and object storage (``S3Store``, ``_s3_store``).
-``open_store`` (``_factory``) picks one from a URL. Both keep the same
+``open_store`` (``_factory``) picks one from a URL, and with a cache folder
+wraps it in the verified cache (``CachingStore``, ``_cache``), which is a
+store too. Both keep the same
 guarantees: a version is visible only once complete, version numbers are
 distinct and never reused, alias moves are atomic and logged, every read
 is checked against the manifest.
@@ -10,7 +12,7 @@ is checked against the manifest.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import datetime, timedelta
 from typing import Any, Protocol
 
@@ -32,6 +34,13 @@ class Store(Protocol):
 
     def exists(self) -> bool:
         """Whether the folder or bucket exists (raises ``StoreUnavailableError`` if unreachable)."""
+
+    @property
+    def offline(self) -> str | None:
+        """Why reads come from a local copy now (a caching store whose source is down).
+
+        None while the store itself answers; the folder and S3 backends always say None.
+        """
 
     def models(self) -> list[str]: ...
 
@@ -78,6 +87,13 @@ class Store(Protocol):
 
     def read_bytes(self, found: ResolvedVersion, relative: str) -> bytes:
         """One listed file, hashed as it is read; ``ChecksumMismatchError`` if it differs."""
+
+    def read_chunks(self, found: ResolvedVersion, relative: str) -> Iterator[bytes]:
+        """One listed file in chunks (never whole in memory), hashed as they pass.
+
+        ``ChecksumMismatchError`` after the last chunk if it differs: keep what
+        was written only once the iteration ended without an error.
+        """
 
     def publish(
         self,

@@ -82,22 +82,52 @@ def check_fields(name: str, fields: Mapping[str, Any]) -> None:
         raise PublishError(f"{name}: invalid manifest fields: {problems}", name=name) from error
 
 
-def _stage(staging: Path, sources: dict[str, Path], phase: PhaseHook) -> dict[str, FileEntry]:
-    """Copy and hash every file into ``staging``, then fsync its folders, deepest first."""
+FileCopy = Callable[[str, Path], tuple[int, str]]
+"""Write one file of the version (its path in the version, the new file) → (size, sha256)."""
+
+
+def stage_files(
+    staging: Path, files: list[str], copy: FileCopy, phase: PhaseHook
+) -> dict[str, FileEntry]:
+    """Write every file into ``staging`` with ``copy``, then fsync its folders, deepest first.
+
+    The publisher copies local files; the verified cache (``_cache``) streams a
+    remote version's files. Both then commit with ``install``.
+    """
     entries: dict[str, FileEntry] = {}
     folders: set[PurePosixPath] = {PurePosixPath(".")}
-    for rel, src in sources.items():
+    for rel in files:
         phase(f"copy:{rel}")
         parent = PurePosixPath(rel).parent
         if parent not in folders:
             (staging / parent).mkdir(parents=True, exist_ok=True)
             folders.update([parent, *parent.parents])
-        size, sha256 = copy_and_hash(src, staging / rel, functools.partial(phase, f"sync:{rel}"))
+        size, sha256 = copy(rel, staging / rel)
         entries[rel] = FileEntry(size=size, sha256=sha256)
     phase("sync-folders")
     for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):
         fsync_dir(staging / folder)
     return entries
+
+
+def install(root: Path, staging: Path, manifest: Manifest, phase: PhaseHook) -> None:
+    """Write the manifest into ``staging`` and rename it to ``versions/<N>``: the commit.
+
+    The caller holds the model's lock and has fsynced the files; after the
+    rename (and the fsync of ``versions/``) the version is visible and whole.
+    """
+    data = manifest.to_json()
+    for own, content in ((MANIFEST, data), (MANIFEST_DIGEST, digest_line(data))):
+        with open(staging / own, "xb") as out:
+            out.write(content)
+            out.flush()
+            os.fsync(out.fileno())
+    fsync_dir(staging)
+    phase(f"rename:{manifest.version}")
+    versions = root / manifest.name / VERSIONS
+    os.rename(staging, versions / str(manifest.version))
+    fsync_dir(versions)
+    fsync_dir(root / STAGING)
 
 
 def publish(
@@ -109,9 +139,13 @@ def publish(
 ) -> Manifest:
     """Publish ``sources`` as the next version of ``name`` (both already validated)."""
     staging: Path | None = None
+
+    def copy(rel: str, target: Path) -> tuple[int, str]:
+        return copy_and_hash(sources[rel], target, functools.partial(phase, f"sync:{rel}"))
+
     try:
         staging = make_staging(root, "publish")
-        entries = _stage(staging, sources, phase)
+        entries = stage_files(staging, list(sources), copy, phase)
         model_dir = root / name
         mkdir_durable(model_dir / VERSIONS)
         phase("lock")
@@ -122,17 +156,7 @@ def publish(
             manifest = Manifest(
                 name=name, version=version, created_at=utc_now(), files=entries, **fields
             )
-            data = manifest.to_json()
-            for own, content in ((MANIFEST, data), (MANIFEST_DIGEST, digest_line(data))):
-                with open(staging / own, "xb") as out:
-                    out.write(content)
-                    out.flush()
-                    os.fsync(out.fileno())
-            fsync_dir(staging)
-            phase(f"rename:{version}")
-            os.rename(staging, model_dir / VERSIONS / str(version))
-            fsync_dir(model_dir / VERSIONS)
-            fsync_dir(root / STAGING)
+            install(root, staging, manifest, phase)
         phase(f"published:{version}")
         return manifest
     except OSError as error:

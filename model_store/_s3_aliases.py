@@ -25,7 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from model_store._alias_queries import AliasQueries
+from model_store._alias_queries import AliasQueries, rollback_target
 from model_store._aliases import default_who
 from model_store._exceptions import (
     AliasError,
@@ -163,19 +163,7 @@ class S3AliasOps(AliasQueries):
         self._require_model(name)
 
         def previous(state: AliasState) -> int:
-            mine = [e for e in self._entries(name, state) if e.alias == alias]
-            if not mine:
-                raise AliasNotFoundError(
-                    f"model {name}: alias {alias!r} was never set", name=name, alias=alias
-                )
-            target = mine[-1].from_
-            if target is None:
-                raise AliasError(
-                    f"model {name}: alias {alias!r} has no earlier version to roll back to "
-                    f"(its last change set it to {mine[-1].to} from nothing)",
-                    name=name,
-                    alias=alias,
-                )
+            target = rollback_target(name, alias, self._entries(name, state))
             self._check_target(name, target)
             return target
 

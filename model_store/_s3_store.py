@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import timedelta
 from typing import Any
 from urllib.parse import urlsplit
@@ -37,7 +37,7 @@ from model_store._history import AliasChange
 from model_store._manifest import MANIFEST, Manifest
 from model_store._names import LATEST, PRODUCTION, validate_name, validate_version
 from model_store._publish import Sources, check_fields, collect_sources
-from model_store._reading import read_verified
+from model_store._reading import verified_chunks
 from model_store._resolved import ResolvedVersion
 from model_store._s3_aliases import S3AliasOps
 from model_store._s3_objects import Objects, make_client
@@ -98,6 +98,11 @@ class S3Store(S3AliasOps):
 
     def exists(self) -> bool:
         return self.objects.bucket_exists()
+
+    @property
+    def offline(self) -> str | None:
+        """Reads go to the bucket itself (an outage raises ``StoreUnavailableError``)."""
+        return None
 
     # -- look-ups -----------------------------------------------------------------
 
@@ -181,10 +186,13 @@ class S3Store(S3AliasOps):
         return verify_version(S3Reader(self.objects, self._base(name, version)), name, version)[0]
 
     def read_bytes(self, found: ResolvedVersion, relative: str) -> bytes:
+        return b"".join(self.read_chunks(found, relative))
+
+    def read_chunks(self, found: ResolvedVersion, relative: str) -> Iterator[bytes]:
         entry = found.entry(relative)
         key = f"{found.name}/versions/{found.version}/{relative}"
         try:
-            return read_verified(
+            yield from verified_chunks(
                 self.objects.stream(key), found.name, found.version, relative, entry
             )
         except FileNotFoundError as error:

@@ -22,14 +22,14 @@ from model_store._exceptions import (
     MissingFileError,
     VersionInUseError,
 )
-from model_store._fs import CHUNK, fsync_dir, locked
+from model_store._fs import file_chunks, fsync_dir, locked
 from model_store._history import AliasChange
 from model_store._layout import VERSIONS, raise_counter
 from model_store._manifest import Manifest
 from model_store._names import LATEST, PRODUCTION, validate_name, validate_version
 from model_store._publish import Sources, check_fields, collect_sources
 from model_store._publish import publish as _publish
-from model_store._reading import read_verified
+from model_store._reading import verified_chunks
 from model_store._resolved import ResolvedVersion
 from model_store._staging import GcReport, collect, trash_path
 from model_store._verify import FolderReader, VerifyReport, read_manifest, verify_version
@@ -88,16 +88,16 @@ class ModelStore(AliasOps):
 
     def read_bytes(self, found: ResolvedVersion, relative: str) -> bytes:
         """One listed file of a resolved version, hashed as it is read (refused if it changed)."""
+        return b"".join(self.read_chunks(found, relative))
+
+    def read_chunks(self, found: ResolvedVersion, relative: str) -> Iterator[bytes]:
+        """One listed file in chunks, hashed as they pass; raises after the last if it changed."""
         entry = found.entry(relative)
-        folder = self._version_dir(found.name, found.version)
-
-        def chunks() -> Iterator[bytes]:
-            with open(folder / relative, "rb") as source:
-                while chunk := source.read(CHUNK):
-                    yield chunk
-
+        path = self._version_dir(found.name, found.version) / relative
         try:
-            return read_verified(chunks(), found.name, found.version, relative, entry)
+            yield from verified_chunks(
+                file_chunks(path), found.name, found.version, relative, entry
+            )
         except FileNotFoundError as error:
             raise MissingFileError(
                 f"{found.name}:{found.version}: {relative}: listed in the manifest but missing",

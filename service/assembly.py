@@ -18,7 +18,6 @@ import anyio.to_thread
 
 from model_store import Store, StoreError, open_store
 from service.batching import MicroBatcher
-from service.cache import CachingStore
 from service.metrics import Metrics
 from service.registry import ModelRegistry
 from service.reload import watch_store
@@ -44,11 +43,14 @@ class Service:
     def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
         self.settings = settings
         self.metrics = metrics or Metrics()
-        store: Store = open_store(settings.store)  # a folder, or s3://bucket/prefix
-        self.origin = store
-        if settings.cache_dir is not None:
-            store = CachingStore(store, settings.cache_dir)
-        self.store = store
+        # a folder, or s3://bucket/prefix; with GNET_CACHE_DIR read through a verified cache,
+        # which never evicts what this process serves, loads, or runs a sequence on
+        self.store: Store = open_store(
+            settings.store,
+            cache_dir=settings.cache_dir,
+            cache_max_mb=settings.cache_max_mb,
+            pinned=self.pinned_versions,
+        )
         self.registry = ModelRegistry(self.store, settings, self.metrics)
         self.batcher = MicroBatcher(
             settings.micro_batch_max, settings.micro_batch_wait_ms / 1000, settings.micro_batch
@@ -65,11 +67,18 @@ class Service:
         )
         self._tasks: list[asyncio.Task[None]] = []
 
+    def pinned_versions(self) -> set[tuple[str, int]]:
+        """What the cache must keep: the versions served, being loaded, or running a sequence.
+
+        Called from the cache's thread: both reads copy what they iterate.
+        """
+        return self.registry.pinned_versions() | self.sequences.versions()
+
     async def start(self) -> None:
         """Start the watcher (whose first tick loads the models) and the sweep."""
         if self._tasks:
             return
-        await anyio.to_thread.run_sync(warn_if_missing, self.origin)
+        await anyio.to_thread.run_sync(warn_if_missing, self.store)
         sweep_every = min(5.0, self.settings.sequence_idle_s / 4)
         self._tasks = [
             asyncio.create_task(watch_store(self.registry, self.settings.reload_interval_s)),

@@ -303,6 +303,11 @@ class ModelRegistry:
         self._keep(served, model)
         return model
 
+    def pinned_versions(self) -> set[tuple[str, int]]:
+        """The default versions and those being loaded now (what a cache must not evict)."""
+        pins = {(n, s.default.version) for n, s in list(self.models.items()) if s.default}
+        return pins | {key for key, lock in list(self._load_locks.items()) if lock.locked()}
+
     def store_problems(self) -> dict[str, str]:
         """Model → why the store could not be read for it on the last poll."""
         return dict(self._store_errors)

@@ -35,6 +35,13 @@ class Settings(BaseSettings):
         "downloaded, checked and renamed in here before it loads; with it a replica starts and "
         "keeps serving while the object store is down. Unset: load straight from the store.",
     )
+    cache_max_mb: float | None = Field(
+        default=None,
+        gt=0,
+        description="Bound of the cache (GNET_CACHE_MAX_MB, megabytes of 10^6 bytes): least "
+        "recently loaded versions go first, never one an alias names, the service serves or "
+        "loads, or a live sequence runs on. Unset: never evicted.",
+    )
     models: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="Models to serve, comma-separated; empty: every model in the store.",

@@ -84,26 +84,6 @@ def copy_store(source: Path, target: Path) -> Path:
     return target
 
 
-def republish(store: ModelStore, name: str, version: int) -> int:
-    """Publish the files of an existing version again, as the next version."""
-    found = store.load(name, version=version)
-    m = found.manifest
-    files = {path: found.file(path) for path in m.files}
-    new = store.publish(
-        name,
-        files,
-        training=m.training,
-        data_fingerprint=m.data_fingerprint,
-        input_spec=m.input_spec,
-        classes=m.classes,
-        metrics=m.metrics,
-        onnx=m.onnx,
-        git_commit=m.git_commit,
-        family=m.family,
-    )
-    return new.version
-
-
 class Server:
     """``gnet serve --port 0`` in a subprocess; its JSON log lines are collected."""
 

@@ -30,7 +30,7 @@ from typing import Any
 import httpx
 import pytest
 
-from model_store import ModelStore
+from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
 from tests.haproxy import Haproxy
@@ -65,32 +65,15 @@ class Fleet:
     folder: Path
 
 
-def copy_to_s3(source: ModelStore, target: S3Store, times: int) -> None:
-    """Publish the trained MANIAC version into the bucket ``times`` times (versions 1..times)."""
-    found = source.load("maniac")
-    m = found.manifest
-    for _ in range(times):
-        target.publish(
-            "maniac",
-            {rel: found.file(rel) for rel in m.files},
-            training=m.training,
-            data_fingerprint=m.data_fingerprint,
-            input_spec=m.input_spec,
-            classes=m.classes,
-            metrics=m.metrics,
-            onnx=m.onnx,
-            git_commit=m.git_commit,
-            family=m.family,
-        )
-
-
 @pytest.fixture(scope="module")
 def fleet(
     trained_store: Path, seaweedfs: SeaweedFS, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[Fleet]:
     folder = tmp_path_factory.mktemp("fleet")
     store = S3Store(Objects(make_client(), BUCKET, f"fleet-{uuid.uuid4().hex[:8]}/"))
-    copy_to_s3(ModelStore(trained_store), store, 3)
+    trained = ModelStore(trained_store)
+    for _ in range(3):  # versions 1..3, the same files
+        copy_version(trained, store, "maniac", trained.version_of("maniac", "production"))
     store.promote("maniac", 1)
     replicas: list[Server] = []
     haproxy: Haproxy | None = None

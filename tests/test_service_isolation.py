@@ -21,10 +21,10 @@ import httpx
 import pytest
 from pydantic import ValidationError
 
-from model_store import ModelStore
+from model_store import ModelStore, copy_version
 from service.app import create_app
 from service.settings import Settings
-from tests.service_fixtures import REPO, copy_store, error_of, gnet, republish, trained_store
+from tests.service_fixtures import REPO, copy_store, error_of, gnet, trained_store
 
 __all__ = ["trained_store"]
 
@@ -98,6 +98,8 @@ def test_service_source_imports_nothing_forbidden() -> None:
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 names = [node.module]
             offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in FORBIDDEN]
+            # the store's internals stay inside it: the service uses its public API only
+            offenders += [f"{path.name}: {n}" for n in names if n.startswith("model_store._")]
     assert offenders == []
 
 
@@ -166,7 +168,7 @@ def test_not_ready_until_a_model_is_loaded(tmp_path: Path, trained_store: Path) 
 
     # A store whose only version is corrupted: alive, never ready, the failure counted.
     store = ModelStore(copy_store(trained_store, tmp_path / "store"))
-    bad = republish(store, "maniac", 1)
+    bad = copy_version(store, store, "maniac", 1).version
     store.promote("maniac", bad)
     store.delete("maniac", 1)
     (store.root / "maniac" / "versions" / str(bad) / "encoder.onnx").write_bytes(b"garbage")

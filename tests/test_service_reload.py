@@ -23,7 +23,7 @@ import httpx
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from model_store import ChecksumMismatchError, ModelStore
+from model_store import ChecksumMismatchError, ModelStore, copy_version
 from model_store._fs import locked
 from tests.service_fixtures import (
     REPO,
@@ -32,7 +32,6 @@ from tests.service_fixtures import (
     copy_store,
     error_of,
     gnet,
-    republish,
     trained_store,
 )
 
@@ -86,7 +85,7 @@ def test_promotion_under_load_is_seamless(
 ) -> None:
     server, store = mutable
     before = serving(server)
-    new = republish(store, "maniac", before)
+    new = copy_version(store, store, "maniac", before).version
     # Published but not promoted: the default stays, the new version answers when asked.
     time.sleep(0.5)
     url = f"{server.url}/v1/models/maniac/predict"
@@ -148,7 +147,7 @@ def test_corrupted_version_is_refused_and_the_old_one_keeps_serving(
 ) -> None:
     server, store = mutable
     good = serving(server)
-    bad = republish(store, "maniac", good)
+    bad = copy_version(store, store, "maniac", good).version
     onnx = store.root / "maniac" / "versions" / str(bad) / "model.onnx"
     data = bytearray(onnx.read_bytes())
     data[len(data) // 2] ^= 0xFF

@@ -14,14 +14,14 @@ from typing import Any
 
 import pytest
 
-from model_store import ModelStore
+from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
 from service.settings import Settings
 from tests.seaweedfs import BUCKET, SeaweedFS
 from tests.service_fixtures import in_process_client, trained_store
 from tests.store_backends import flipped, version_key
-from tests.test_replicas import copy_to_s3, demo
+from tests.test_replicas import demo
 
 __all__ = ["demo", "trained_store"]
 
@@ -29,7 +29,9 @@ __all__ = ["demo", "trained_store"]
 @pytest.fixture
 def bucket_store(trained_store: Path, seaweedfs: SeaweedFS) -> S3Store:
     store = S3Store(Objects(make_client(), BUCKET, f"svc-{uuid.uuid4().hex[:8]}/"))
-    copy_to_s3(ModelStore(trained_store), store, 2)
+    trained = ModelStore(trained_store)
+    for _ in range(2):
+        copy_version(trained, store, "maniac", trained.version_of("maniac", "production"))
     return store
 
 

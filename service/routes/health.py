@@ -14,7 +14,6 @@ from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import BaseModel, Field
 
 from model_store import Store, StoreError
-from service.cache import CachingStore
 from service.deps import StateDep
 from service.errors import ApiError, responses
 from service.registry import ModelRegistry
@@ -49,7 +48,7 @@ async def readyz(state: StateDep) -> Readiness:
     serving = {
         name: (s.default.version if s.default else None) for name, s in registry.models.items()
     }
-    offline = state.store.unavailable if isinstance(state.store, CachingStore) else None
+    offline = state.store.offline  # a caching store whose object store is down says why
     store = f"unavailable, serving from the cache: {offline}" if offline else "ok"
     if not registry.ready:
         missing = [n for n in (state.settings.models or serving) if serving.get(n) is None]

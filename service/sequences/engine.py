@@ -100,6 +100,10 @@ class SequenceEngine:
     def __len__(self) -> int:
         return len(self._live)
 
+    def versions(self) -> set[tuple[str, int]]:
+        """(model, version) of every live sequence: what a cache keeps for them."""
+        return {(e.model.name, e.model.version) for e in list(self._live.values())}
+
     # -- the table ---------------------------------------------------------------
 
     def _forget(self, key: tuple[str, str], entry: LiveSequence, reason: str) -> None:
