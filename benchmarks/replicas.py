@@ -28,6 +28,8 @@ from typing import Any
 from benchmarks.common import WORK, build_store, save, table
 from benchmarks.http_load import write_bodies, wrk
 from benchmarks.server import Server
+from gnet_testing.haproxy import Haproxy
+from gnet_testing.seaweedfs import BUCKET, SeaweedFS
 from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
@@ -36,9 +38,7 @@ SECONDS = 10
 CONNECTIONS = 16
 
 
-def seaweedfs(folder: Path) -> Any:
-    from tests.seaweedfs import SeaweedFS
-
+def seaweedfs(folder: Path) -> SeaweedFS:
     server = SeaweedFS(folder).start()
     os.environ.update(server.env())
     return server
@@ -46,8 +46,6 @@ def seaweedfs(folder: Path) -> Any:
 
 def s3_copy(source: Path) -> S3Store:
     """The trained MANIAC version, published into a fresh prefix of the bucket."""
-    from tests.seaweedfs import BUCKET
-
     store = S3Store(Objects(make_client(), BUCKET, f"bench-{uuid.uuid4().hex[:8]}/"))
     trained = ModelStore(source)
     copy_version(trained, store, "maniac", trained.load("maniac").version)
@@ -56,8 +54,6 @@ def s3_copy(source: Path) -> S3Store:
 
 
 def haproxy(folder: Path, servers: list[str]) -> tuple[subprocess.Popen[str], str]:
-    from tests.haproxy import Haproxy
-
     folder.mkdir(parents=True, exist_ok=True)
     proxy = Haproxy(folder, servers)
     proxy.wait_routing()

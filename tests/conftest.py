@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.seaweedfs import SeaweedFS
+from gnet_testing.seaweedfs import SeaweedFS
 from training.paths import data_dir
 
 

@@ -11,12 +11,12 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
+from gnet_testing.seaweedfs import BUCKET
 from model_store import ModelStore, Store
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_publish import claimed
 from model_store._s3_store import S3Store
 from model_store._staging import STAGING
-from tests.seaweedfs import BUCKET
 
 
 def version_key(name: str, version: int, rel: str) -> str:

@@ -30,11 +30,11 @@ from typing import Any
 import httpx
 import pytest
 
+from gnet_testing.haproxy import Haproxy
+from gnet_testing.seaweedfs import BUCKET, SeaweedFS
 from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
-from tests.haproxy import Haproxy
-from tests.seaweedfs import BUCKET, SeaweedFS
 from tests.service_fixtures import REPO, Server, gnet, trained_store
 
 __all__ = ["trained_store"]  # the fixture: MANIAC trained by `gnet train`, once a session

@@ -3,7 +3,8 @@
 The configuration is ``deploy/haproxy/haproxy.cfg.template`` rendered by
 ``deploy/haproxy/render.py`` for the replicas' ports — the same file the
 compose stack uses, so the tests exercise the shipped routing, health
-checks and retries.
+checks and retries. (``REPO`` is this checkout: the package is installed
+editable, as ``make install`` does.)
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from types import ModuleType
 
 import httpx
 
-from tests.seaweedfs import free_ports
+from gnet_testing.seaweedfs import free_ports
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,7 +37,9 @@ def render_module() -> ModuleType:
 def haproxy_binary() -> str:
     found = shutil.which("haproxy") or shutil.which("haproxy", path="/usr/sbin:/sbin")
     if not found:
-        raise RuntimeError("haproxy is missing: apt-get install -y haproxy (.ci/run does)")
+        raise RuntimeError(
+            "haproxy is missing: apt-get install -y haproxy (make test does, as root)"
+        )
     return found
 
 
