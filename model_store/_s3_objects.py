@@ -15,10 +15,13 @@ a server that cannot be reached raises ``StoreUnavailableError``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import boto3
@@ -31,6 +34,9 @@ if TYPE_CHECKING:
     from mypy_boto3_s3 import S3Client
 
 CHUNK = 1 << 20
+# Files are uploaded a part at a time: at most one part is in memory (S3's minimum part is
+# 5 MiB; 8 MiB parts take a 200 MB file in 25 requests).
+PART = 8 << 20
 _MISSING = {"404", "NoSuchKey", "NotFound"}
 _PRECONDITION = {"412", "PreconditionFailed", "409", "ConditionalRequestConflict"}
 
@@ -164,6 +170,54 @@ class Objects:
             kwargs["IfMatch"] = if_match
         reply = self._call(relative, "put_object", **kwargs)
         return str(reply.get("ETag", ""))
+
+    def upload(self, relative: str, path: Path) -> tuple[int, str]:
+        """Stream a local file into an object, hashing what is sent: ``(size, sha256)``.
+
+        A file up to one part is one PUT; a larger one is a multipart upload, read
+        and sent one part at a time, so a file is never held whole in memory. An
+        upload that fails midway is aborted (its parts are dropped); the version's
+        manifest is written only after every file, so nothing half-sent is visible.
+        """
+        digest, size = hashlib.sha256(), 0
+        with open(path, "rb") as source:
+            part = source.read(PART)
+            digest.update(part)
+            size += len(part)
+            if len(part) < PART:
+                self._call(relative, "put_object", Key=self.key(relative), Body=part)
+                return size, digest.hexdigest()
+            started = self._call(relative, "create_multipart_upload", Key=self.key(relative))
+            upload_id = str(started["UploadId"])
+            try:
+                parts: list[dict[str, Any]] = []
+                while part:
+                    reply = self._call(
+                        relative,
+                        "upload_part",
+                        Key=self.key(relative),
+                        UploadId=upload_id,
+                        PartNumber=len(parts) + 1,
+                        Body=part,
+                    )
+                    parts.append({"ETag": reply["ETag"], "PartNumber": len(parts) + 1})
+                    part = source.read(PART)
+                    digest.update(part)
+                    size += len(part)
+                self._call(
+                    relative,
+                    "complete_multipart_upload",
+                    Key=self.key(relative),
+                    UploadId=upload_id,
+                    MultipartUpload={"Parts": parts},
+                )
+            except BaseException:
+                with contextlib.suppress(Exception):  # the first error is the one to report
+                    self.client.abort_multipart_upload(
+                        Bucket=self.bucket, Key=self.key(relative), UploadId=upload_id
+                    )
+                raise
+        return size, digest.hexdigest()
 
     def delete(self, relative: str) -> None:
         self._call(relative, "delete_object", Key=self.key(relative))

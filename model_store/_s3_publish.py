@@ -7,7 +7,8 @@ There is no rename in S3, so the order of writes is the protocol:
    (``publish.<host>.<pid>.<start>.<random>``, as the folder store's staging
    folders do), so numbers are distinct and, claims never being deleted,
    never reused.
-2. **upload** every file to ``<name>/versions/<N>/…``, hashing as it goes.
+2. **upload** every file to ``<name>/versions/<N>/…``, hashing as it goes
+   (multipart, one part in memory at a time, for files over one part).
 3. **commit**: ``manifest.sha256``, then ``manifest.json`` (sizes and sha256
    of every file), both ``If-None-Match: *``. A version exists exactly when
    the key ``<name>/versions/<N>/manifest.json`` does; a publisher killed
@@ -17,7 +18,6 @@ There is no rename in S3, so the order of writes is the protocol:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -85,12 +85,11 @@ def publish(
     entries: dict[str, FileEntry] = {}
     for rel, src in sources.items():
         phase(f"copy:{rel}")
-        try:
-            data = src.read_bytes()
+        try:  # streamed, a part at a time, hashed as it is sent
+            size, sha256 = objects.upload(base + rel, src)
         except OSError as error:
             raise PublishError(f"{name}: {rel}: cannot read {src}: {error}", name=name) from error
-        objects.put(base + rel, data)
-        entries[rel] = FileEntry(size=len(data), sha256=hashlib.sha256(data).hexdigest())
+        entries[rel] = FileEntry(size=size, sha256=sha256)
     manifest = Manifest(name=name, version=version, created_at=utc_now(), files=entries, **fields)
     data = manifest.to_json()
     phase(f"manifest:{version}")
