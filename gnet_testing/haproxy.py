@@ -3,13 +3,11 @@
 The configuration is ``deploy/haproxy/haproxy.cfg.template`` rendered by
 ``deploy/haproxy/render.py`` for the replicas' ports — the same file the
 compose stack uses, so the tests exercise the shipped routing, health
-checks and retries. (``REPO`` is this checkout: the package is installed
-editable, as ``make install`` does.)
+checks and retries.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import subprocess
 import threading
@@ -19,19 +17,12 @@ from types import ModuleType
 
 import httpx
 
+from gnet_testing.deploy import renderer
 from gnet_testing.seaweedfs import free_ports
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def render_module() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "haproxy_render", REPO / "deploy" / "haproxy" / "render.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return renderer("haproxy")
 
 
 def haproxy_binary() -> str:

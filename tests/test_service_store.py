@@ -19,9 +19,9 @@ from model_store import ModelStore, copy_version
 from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
 from service.settings import Settings
+from tests.routing import demo
 from tests.service_fixtures import in_process_client, trained_store
 from tests.store_backends import flipped, version_key
-from tests.test_replicas import demo
 
 __all__ = ["demo", "trained_store"]
 
