@@ -50,7 +50,8 @@ run: install
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/hadolint docker/service.Dockerfile docker/train.Dockerfile
+	$(VENV)/bin/hadolint docker/service.Dockerfile docker/train.Dockerfile \
+		docker/seaweedfs.Dockerfile docker/haproxy.Dockerfile
 
 typecheck: install
 	$(VENV)/bin/mypy
@@ -74,9 +75,11 @@ test-browser: browser-packages install
 
 # The second test command (CI runs both): build the service image with the
 # private daemon of ../shared/tools/docker-local, run it against a store that
-# `gnet train` publishes, and bring the compose stack up (tests/test_docker_service.py).
+# `gnet train` publishes, and bring the compose stack up (tests/test_docker_service.py);
+# then the scale-out stack: SeaweedFS, haproxy and three replicas, promoted, a replica
+# killed and the store stopped under load (tests/test_docker_scale.py).
 test-docker: install
-	$(PY) -m pytest -m docker -v -s tests/test_docker_service.py
+	$(PY) -m pytest -m docker -v -s tests/test_docker_service.py tests/test_docker_scale.py
 
 # Regenerate the v2 gRPC protobuf code (committed) from service/grpc/grpc_predict_v2.proto,
 # loaded into a private descriptor pool: tritonclient's copy of the same names sits in the

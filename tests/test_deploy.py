@@ -123,3 +123,15 @@ def test_compose_scale_topology() -> None:
         assert replica["environment"]["AWS_ENDPOINT_URL"] == "http://seaweedfs:8333"
         assert f"server {name} {name}:8000 check" in cfg
     assert "-master.telemetry=false" in services["seaweedfs"]["command"]
+    keys = {services[name]["environment"]["GNET_SEQUENCE_KEY"] for name in ("gnet-1", "gnet-2")}
+    assert len(keys) == 1 and all(keys)  # one key for all: a token resumes on any replica
+    # built here, from the service image's base: no registry image is needed
+    for name, dockerfile in (("seaweedfs", "seaweedfs"), ("haproxy", "haproxy")):
+        build = services[name]["build"]
+        assert build["dockerfile"] == f"docker/{dockerfile}.Dockerfile"
+        assert build["args"]["BASE_IMAGE"] == "${BASE_IMAGE:-python:3.11-slim}"
+        assert services[name]["image"].startswith(f"${{{dockerfile.upper()}_IMAGE:-gnet-")
+    # published ports live in their own file, so a host-network daemon (CI) can leave them out
+    assert not any("ports" in service for service in services.values())
+    ports = yaml.safe_load((REPO / "docker-compose.scale.ports.yml").read_text())["services"]
+    assert ports["haproxy"]["ports"] == ["127.0.0.1:8080:8080"]
