@@ -17,10 +17,13 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from tests.store_backends import Backend
+from model_store import StoreUnavailableError
+from model_store._s3_objects import PART, Objects
+from tests.store_backends import Backend, S3Backend
 from tests.test_model_store import REPO, backend
 
 __all__ = ["backend"]
@@ -94,3 +97,31 @@ def test_a_200_mb_file_is_published_verified_cached_and_copied_in_bounded_memory
     assert result["cached_file"] == SIZE
     print(f"\n{backend.kind}: peak RSS {result['growth'] / 1e6:.1f} MB over the idle process")
     assert result["growth"] < GROWTH_LIMIT, f"peak RSS grew by {result['growth'] / 1e6:.1f} MB"
+
+
+def test_a_multipart_upload_cut_short_is_aborted_and_publishes_nothing(
+    seaweedfs: object, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    store = S3Backend().new("abort")
+    payload = tmp_path / "run"
+    payload.mkdir()
+    (payload / "weights.bin").write_bytes(os.urandom(PART + PART // 2))  # two parts
+    real = Objects._call
+
+    def second_part_fails(self: Objects, relative: str, method: str, **kwargs: Any) -> Any:
+        if method == "upload_part" and kwargs["PartNumber"] == 2:
+            raise StoreUnavailableError(f"{relative}: connection reset (injected)")
+        return real(self, relative, method, **kwargs)
+
+    monkeypatch.setattr(Objects, "_call", second_part_fails)
+    with pytest.raises(StoreUnavailableError, match="injected"):
+        store.publish(
+            "big", payload, training={}, data_fingerprint="x",
+            input_spec={"window": 4}, classes={"recognition": ["a", "b"]},
+        )  # fmt: skip
+    monkeypatch.undo()
+    assert store.versions("big") == []  # claimed, never committed: gc's to collect
+    objects = store.objects
+    pending = objects.client.list_multipart_uploads(Bucket=objects.bucket, Prefix=objects.prefix)
+    assert pending.get("Uploads", []) == []  # the parts already sent were dropped
+    assert "weights.bin" not in " ".join(objects.list(""))
