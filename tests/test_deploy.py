@@ -60,6 +60,8 @@ def test_deployment_probes_and_the_images_security_settings() -> None:
     assert container["securityContext"]["readOnlyRootFilesystem"] is True
     env = {e["name"]: e.get("value") for e in container["env"]}
     assert env["GNET_STORE"].startswith("s3://") and env["GNET_CACHE_DIR"] == "/cache"
+    cache = next(v for v in pod["volumes"] if v["name"] == "cache")["emptyDir"]["sizeLimit"]
+    assert cache.endswith("Gi") and float(env["GNET_CACHE_MAX_MB"]) * 1e6 < int(cache[:-2]) * 2**30
     mounts = {m["mountPath"] for m in container["volumeMounts"]}
     assert {"/cache", "/tmp"} <= mounts  # the only writable places
     selector = load("service.yaml")["spec"]["selector"]

@@ -30,6 +30,9 @@ spec:
           env:
             - {name: GNET_STORE, value: "s3://gnet/store"}
             - {name: GNET_CACHE_DIR, value: /cache}
+            # below the cache volume's sizeLimit (2Gi), so the kubelet never evicts the pod
+            # for it: least recently loaded versions go first, pinned ones never
+            - {name: GNET_CACHE_MAX_MB, value: "1500"}
             - {name: GNET_MODELS, value: maniac}
             - {name: GNET_RELOAD_INTERVAL_S, value: "1"}
             - {name: AWS_ENDPOINT_URL, value: "http://seaweedfs:8333"}

@@ -24,6 +24,7 @@ spec:
         env:
           - {name: GNET_STORE, value: "s3://gnet/store"}
           - {name: GNET_CACHE_DIR, value: /cache}
+          - {name: GNET_CACHE_MAX_MB, value: "1500"}  # below the volume's 2Gi sizeLimit
           - {name: GNET_MODELS, value: maniac}
           - {name: AWS_ENDPOINT_URL, value: "http://seaweedfs:8333"}
           - {name: AWS_REGION, value: us-east-1}
