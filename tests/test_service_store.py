@@ -20,7 +20,7 @@ from model_store._s3_objects import Objects, make_client
 from model_store._s3_store import S3Store
 from service.settings import Settings
 from tests.routing import demo
-from tests.service_fixtures import in_process_client, trained_store
+from tests.service_fixtures import copy_store, in_process_client, trained_store
 from tests.store_backends import flipped, version_key
 
 __all__ = ["demo", "trained_store"]
@@ -96,3 +96,37 @@ def test_a_missing_store_is_said_in_readyz(
     assert any(
         "does not exist" in r.getMessage() and r.levelname == "WARNING" for r in caplog.records
     )
+
+
+def test_the_cache_bound_spares_a_live_sequence_s_version(
+    trained_store: Path, tmp_path: Path, demo: dict[str, Any]
+) -> None:
+    """GNET_CACHE_MAX_MB below one version: every copy-in evicts what nothing pins. A live
+    sequence pins its version (the service hands the cache its pins); once it ends, its
+    version goes at the next copy-in."""
+    store = ModelStore(copy_store(trained_store, tmp_path / "store"))
+    for _ in range(3):  # maniac 2, 3, 4: the same files; production stays 1
+        copy_version(store, store, "maniac", 1)
+    cache = tmp_path / "cache"
+    settings = Settings(
+        store=str(store.root), cache_dir=cache, cache_max_mb=0.001, models=["maniac"]
+    )
+    keyframes = {"keyframes": demo["keyframes"][:2], "start": True}
+
+    async def scenario() -> list[list[int]]:
+        held = []
+        async with in_process_client(settings) as client:
+            sequence = "/v1/models/maniac/sequences/pinning"
+            started = await client.post(f"{sequence}?version=2", json=keyframes)
+            assert started.status_code == 200 and started.json()["version"] == 2, started.text
+            predict = "/v1/models/maniac/predict"
+            assert (await client.post(f"{predict}?version=3", json=demo)).status_code == 200
+            held.append(ModelStore(cache).versions("maniac"))
+            assert (await client.delete(sequence)).status_code == 200
+            assert (await client.post(f"{predict}?version=4", json=demo)).status_code == 200
+            held.append(ModelStore(cache).versions("maniac"))
+        return held
+
+    while_live, after_end = asyncio.run(scenario())
+    assert while_live == [1, 2, 3]  # 1: production and served; 2: the live sequence's
+    assert after_end == [1, 4]  # 2 and 3 pinned by nothing any more; 4 just loaded (latest)
