@@ -15,6 +15,7 @@ is brought down afterwards, also on failure.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import time
@@ -140,6 +141,26 @@ def store_state(url: str) -> str:
     except httpx.TransportError:
         return "down"
     return str(ready.json().get("store", "")) if ready.status_code == 200 else "not ready"
+
+
+def layers(env: dict[str, str], image: str) -> list[str]:
+    found: list[str] = json.loads(docker.run(env, "docker", "image", "inspect", image))[0][
+        "RootFS"
+    ]["Layers"]
+    return found
+
+
+def test_every_image_of_the_stack_is_built_here_from_the_service_image_s_base(
+    stack: Stack,
+) -> None:
+    base = layers(stack.env, stack.env.get("BASE_IMAGE", "python:3.11-slim"))
+    for service, image in (
+        ("seaweedfs", "gnet-seaweedfs:ci"),
+        ("haproxy", "gnet-haproxy:ci"),
+        ("gnet-1", "gnet-service:ci"),
+    ):
+        assert docker.inspect(stack.env, stack.container(service))["Config"]["Image"] == image
+        assert layers(stack.env, image)[: len(base)] == base, image  # FROM ${BASE_IMAGE}
 
 
 def test_scale_out_stack_promotes_survives_a_dead_replica_and_store_and_resumes_sequences(
