@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,7 @@ class Cached:
     name: str
     version: int
     size: int
-    used: float  # the version folder's mtime: its last load
+    used: int  # the version folder's mtime (ns): its last load
 
 
 class CacheFolder:
@@ -62,15 +63,19 @@ class CacheFolder:
         self.store = ModelStore(root)
         self.root = self.store.root
         self.max_bytes = max_bytes
+        self._last_use = 0
 
     def holds(self, name: str, version: int) -> bool:
         return (self.root / name / VERSIONS / str(version) / "manifest.json").is_file()
 
     def touch(self, name: str, version: int) -> None:
         """Mark a version used now (what the LRU order reads)."""
+        # An explicit time, one nanosecond past the last at least: the kernel's own "now"
+        # for utime is coarse (a clock tick), and two loads within one tick would tie.
+        self._last_use = max(time.time_ns(), self._last_use + 1)
         # evicted meanwhile by another process sharing the folder: load copies it again
         with contextlib.suppress(FileNotFoundError):
-            os.utime(self.root / name / VERSIONS / str(version))
+            os.utime(self.root / name / VERSIONS / str(version), ns=(self._last_use,) * 2)
 
     def fill(self, source: Store, found: ResolvedVersion) -> None:
         """Copy a version of ``source`` in: staged, hashed as it streams, then installed."""
@@ -106,7 +111,7 @@ class CacheFolder:
                 folder = self.root / name / VERSIONS / str(version)
                 try:
                     manifest = self.store.manifest(name, version)
-                    used = folder.stat().st_mtime
+                    used = folder.stat().st_mtime_ns
                 except (StoreError, FileNotFoundError):
                     continue  # damaged or just evicted: load re-copies it when asked
                 size = sum(entry.size for entry in manifest.files.values())
