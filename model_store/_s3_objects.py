@@ -39,10 +39,15 @@ CHUNK = 1 << 20
 PART = 8 << 20
 _MISSING = {"404", "NoSuchKey", "NotFound"}
 _PRECONDITION = {"412", "PreconditionFailed", "409", "ConditionalRequestConflict"}
+_RANGE = {"416", "InvalidRange"}
 
 
 class PreconditionFailed(Exception):
     """A conditional write was refused: the key exists, or its ETag moved."""
+
+
+class RangeNotSatisfiable(Exception):
+    """A ranged read past the end (S3's answer to any range of an empty object)."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,8 @@ class Objects:
         try:
             return getattr(self.client, method)(Bucket=self.bucket, **kwargs)
         except ClientError as error:
+            if _code(error) in _RANGE or _status(error) in _RANGE:
+                raise RangeNotSatisfiable(key) from error
             if _code(error) in _PRECONDITION or _status(error) in _PRECONDITION:
                 raise PreconditionFailed(key) from error
             if _code(error) in _MISSING or _status(error) == "404":
@@ -148,16 +155,48 @@ class Objects:
             return None
 
     def stream(self, relative: str) -> Iterator[bytes]:
-        """The object's bytes in chunks (``FileNotFoundError`` when it does not exist)."""
-        reply = self._call(relative, "get_object", Key=self.key(relative))
-        body = reply["Body"]
-        try:
-            while chunk := body.read(CHUNK):
-                yield chunk
-        except BotoCoreError as error:
-            raise self._fail(error, relative) from error
-        finally:
-            body.close()
+        """The object's bytes in chunks (``FileNotFoundError`` when it does not exist).
+
+        A multipart download: ranged GETs of one part (``PART``) each, read a chunk
+        at a time, so no file is held whole and no request outlives one part. Every
+        part after the first must come from the same object (``If-Match`` on the
+        first part's ETag): an object rewritten midway is refused, never spliced.
+        """
+        start, etag = 0, None
+        while True:
+            kwargs: dict[str, Any] = {
+                "Key": self.key(relative),
+                "Range": f"bytes={start}-{start + PART - 1}",
+            }
+            if etag is not None:
+                kwargs["IfMatch"] = etag
+            try:
+                reply = self._call(relative, "get_object", **kwargs)
+            except RangeNotSatisfiable:
+                if start == 0:
+                    return  # any range of an empty object is past its end
+                raise StoreUnavailableError(f"{self.url}: {relative} shrank while read") from None
+            except PreconditionFailed as error:
+                raise StoreUnavailableError(
+                    f"{self.url}: {relative} was rewritten while it was read"
+                ) from error
+            etag = str(reply["ETag"])
+            ranged = str(reply.get("ContentRange") or "")
+            # "bytes 0-8388607/200000000"; none: the server sent the whole object
+            total = int(ranged.rpartition("/")[2]) if "/" in ranged else None
+            body, before = reply["Body"], start
+            try:
+                while chunk := body.read(CHUNK):
+                    start += len(chunk)
+                    yield chunk
+            except BotoCoreError as error:
+                raise self._fail(error, relative) from error
+            finally:
+                body.close()
+            if total is None or start >= total:
+                return
+            if start == before:  # an empty part before the end: never loop on it
+                raise StoreUnavailableError(f"{self.url}: {relative}: empty part at {start}")
 
     def put(
         self, relative: str, data: bytes, *, create: bool = False, if_match: str | None = None

@@ -125,3 +125,31 @@ def test_a_multipart_upload_cut_short_is_aborted_and_publishes_nothing(
     pending = objects.client.list_multipart_uploads(Bucket=objects.bucket, Prefix=objects.prefix)
     assert pending.get("Uploads", []) == []  # the parts already sent were dropped
     assert "weights.bin" not in " ".join(objects.list(""))
+
+
+def test_a_download_is_ranged_parts_of_one_and_the_same_object(
+    seaweedfs: object, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    objects = S3Backend().new("ranges").objects
+    ranges: list[str] = []
+    real = Objects._call
+
+    def recording(self: Objects, relative: str, method: str, **kwargs: Any) -> Any:
+        if method == "get_object":
+            ranges.append(kwargs.get("Range", "whole"))
+        return real(self, relative, method, **kwargs)
+
+    monkeypatch.setattr(Objects, "_call", recording)
+    for size, parts in ((0, 1), (10, 1), (PART, 1), (2 * PART, 2), (2 * PART + 1, 3)):
+        data = os.urandom(size)
+        objects.put(f"blob-{size}", data)
+        ranges.clear()
+        assert b"".join(objects.stream(f"blob-{size}")) == data, size
+        assert ranges == [f"bytes={i * PART}-{(i + 1) * PART - 1}" for i in range(parts)], size
+    # rewritten between two parts: refused, never half of each
+    objects.put("moving", os.urandom(2 * PART))
+    chunks = objects.stream("moving")
+    next(chunks)
+    objects.put("moving", os.urandom(2 * PART))
+    with pytest.raises(StoreUnavailableError, match="rewritten while it was read"):
+        list(chunks)
