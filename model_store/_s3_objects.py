@@ -15,10 +15,13 @@ a server that cannot be reached raises ``StoreUnavailableError``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import boto3
@@ -31,12 +34,20 @@ if TYPE_CHECKING:
     from mypy_boto3_s3 import S3Client
 
 CHUNK = 1 << 20
+# Files are uploaded a part at a time: at most one part is in memory (S3's minimum part is
+# 5 MiB; 8 MiB parts take a 200 MB file in 25 requests).
+PART = 8 << 20
 _MISSING = {"404", "NoSuchKey", "NotFound"}
 _PRECONDITION = {"412", "PreconditionFailed", "409", "ConditionalRequestConflict"}
+_RANGE = {"416", "InvalidRange"}
 
 
 class PreconditionFailed(Exception):
     """A conditional write was refused: the key exists, or its ETag moved."""
+
+
+class RangeNotSatisfiable(Exception):
+    """A ranged read past the end (S3's answer to any range of an empty object)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,8 @@ class Objects:
         try:
             return getattr(self.client, method)(Bucket=self.bucket, **kwargs)
         except ClientError as error:
+            if _code(error) in _RANGE or _status(error) in _RANGE:
+                raise RangeNotSatisfiable(key) from error
             if _code(error) in _PRECONDITION or _status(error) in _PRECONDITION:
                 raise PreconditionFailed(key) from error
             if _code(error) in _MISSING or _status(error) == "404":
@@ -142,16 +155,48 @@ class Objects:
             return None
 
     def stream(self, relative: str) -> Iterator[bytes]:
-        """The object's bytes in chunks (``FileNotFoundError`` when it does not exist)."""
-        reply = self._call(relative, "get_object", Key=self.key(relative))
-        body = reply["Body"]
-        try:
-            while chunk := body.read(CHUNK):
-                yield chunk
-        except BotoCoreError as error:
-            raise self._fail(error, relative) from error
-        finally:
-            body.close()
+        """The object's bytes in chunks (``FileNotFoundError`` when it does not exist).
+
+        A multipart download: ranged GETs of one part (``PART``) each, read a chunk
+        at a time, so no file is held whole and no request outlives one part. Every
+        part after the first must come from the same object (``If-Match`` on the
+        first part's ETag): an object rewritten midway is refused, never spliced.
+        """
+        start, etag = 0, None
+        while True:
+            kwargs: dict[str, Any] = {
+                "Key": self.key(relative),
+                "Range": f"bytes={start}-{start + PART - 1}",
+            }
+            if etag is not None:
+                kwargs["IfMatch"] = etag
+            try:
+                reply = self._call(relative, "get_object", **kwargs)
+            except RangeNotSatisfiable:
+                if start == 0:
+                    return  # any range of an empty object is past its end
+                raise StoreUnavailableError(f"{self.url}: {relative} shrank while read") from None
+            except PreconditionFailed as error:
+                raise StoreUnavailableError(
+                    f"{self.url}: {relative} was rewritten while it was read"
+                ) from error
+            etag = str(reply["ETag"])
+            ranged = str(reply.get("ContentRange") or "")
+            # "bytes 0-8388607/200000000"; none: the server sent the whole object
+            total = int(ranged.rpartition("/")[2]) if "/" in ranged else None
+            body, before = reply["Body"], start
+            try:
+                while chunk := body.read(CHUNK):
+                    start += len(chunk)
+                    yield chunk
+            except BotoCoreError as error:
+                raise self._fail(error, relative) from error
+            finally:
+                body.close()
+            if total is None or start >= total:
+                return
+            if start == before:  # an empty part before the end: never loop on it
+                raise StoreUnavailableError(f"{self.url}: {relative}: empty part at {start}")
 
     def put(
         self, relative: str, data: bytes, *, create: bool = False, if_match: str | None = None
@@ -164,6 +209,54 @@ class Objects:
             kwargs["IfMatch"] = if_match
         reply = self._call(relative, "put_object", **kwargs)
         return str(reply.get("ETag", ""))
+
+    def upload(self, relative: str, path: Path) -> tuple[int, str]:
+        """Stream a local file into an object, hashing what is sent: ``(size, sha256)``.
+
+        A file up to one part is one PUT; a larger one is a multipart upload, read
+        and sent one part at a time, so a file is never held whole in memory. An
+        upload that fails midway is aborted (its parts are dropped); the version's
+        manifest is written only after every file, so nothing half-sent is visible.
+        """
+        digest, size = hashlib.sha256(), 0
+        with open(path, "rb") as source:
+            part = source.read(PART)
+            digest.update(part)
+            size += len(part)
+            if len(part) < PART:
+                self._call(relative, "put_object", Key=self.key(relative), Body=part)
+                return size, digest.hexdigest()
+            started = self._call(relative, "create_multipart_upload", Key=self.key(relative))
+            upload_id = str(started["UploadId"])
+            try:
+                parts: list[dict[str, Any]] = []
+                while part:
+                    reply = self._call(
+                        relative,
+                        "upload_part",
+                        Key=self.key(relative),
+                        UploadId=upload_id,
+                        PartNumber=len(parts) + 1,
+                        Body=part,
+                    )
+                    parts.append({"ETag": reply["ETag"], "PartNumber": len(parts) + 1})
+                    part = source.read(PART)
+                    digest.update(part)
+                    size += len(part)
+                self._call(
+                    relative,
+                    "complete_multipart_upload",
+                    Key=self.key(relative),
+                    UploadId=upload_id,
+                    MultipartUpload={"Parts": parts},
+                )
+            except BaseException:
+                with contextlib.suppress(Exception):  # the first error is the one to report
+                    self.client.abort_multipart_upload(
+                        Bucket=self.bucket, Key=self.key(relative), UploadId=upload_id
+                    )
+                raise
+        return size, digest.hexdigest()
 
     def delete(self, relative: str) -> None:
         self._call(relative, "delete_object", Key=self.key(relative))

@@ -17,7 +17,7 @@ import kubernetes_validate  # type: ignore[import-untyped]
 import pytest
 import yaml  # type: ignore[import-untyped]
 
-from tests.haproxy import haproxy_binary, render_module
+from gnet_testing.haproxy import haproxy_binary, render_module
 
 REPO = Path(__file__).resolve().parents[1]
 K8S = REPO / "deploy" / "k8s"
@@ -60,6 +60,8 @@ def test_deployment_probes_and_the_images_security_settings() -> None:
     assert container["securityContext"]["readOnlyRootFilesystem"] is True
     env = {e["name"]: e.get("value") for e in container["env"]}
     assert env["GNET_STORE"].startswith("s3://") and env["GNET_CACHE_DIR"] == "/cache"
+    cache = next(v for v in pod["volumes"] if v["name"] == "cache")["emptyDir"]["sizeLimit"]
+    assert cache.endswith("Gi") and float(env["GNET_CACHE_MAX_MB"]) * 1e6 < int(cache[:-2]) * 2**30
     mounts = {m["mountPath"] for m in container["volumeMounts"]}
     assert {"/cache", "/tmp"} <= mounts  # the only writable places
     selector = load("service.yaml")["spec"]["selector"]
@@ -123,3 +125,15 @@ def test_compose_scale_topology() -> None:
         assert replica["environment"]["AWS_ENDPOINT_URL"] == "http://seaweedfs:8333"
         assert f"server {name} {name}:8000 check" in cfg
     assert "-master.telemetry=false" in services["seaweedfs"]["command"]
+    keys = {services[name]["environment"]["GNET_SEQUENCE_KEY"] for name in ("gnet-1", "gnet-2")}
+    assert len(keys) == 1 and all(keys)  # one key for all: a token resumes on any replica
+    # built here, from the service image's base: no registry image is needed
+    for name, dockerfile in (("seaweedfs", "seaweedfs"), ("haproxy", "haproxy")):
+        build = services[name]["build"]
+        assert build["dockerfile"] == f"docker/{dockerfile}.Dockerfile"
+        assert build["args"]["BASE_IMAGE"] == "${BASE_IMAGE:-python:3.11-slim}"
+        assert services[name]["image"].startswith(f"${{{dockerfile.upper()}_IMAGE:-gnet-")
+    # published ports live in their own file, so a host-network daemon (CI) can leave them out
+    assert not any("ports" in service for service in services.values())
+    ports = yaml.safe_load((REPO / "docker-compose.scale.ports.yml").read_text())["services"]
+    assert ports["haproxy"]["ports"] == ["127.0.0.1:8080:8080"]

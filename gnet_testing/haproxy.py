@@ -8,7 +8,6 @@ checks and retries.
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import subprocess
 import threading
@@ -18,25 +17,20 @@ from types import ModuleType
 
 import httpx
 
-from tests.seaweedfs import free_ports
-
-REPO = Path(__file__).resolve().parents[1]
+from gnet_testing.deploy import renderer
+from gnet_testing.seaweedfs import free_ports
 
 
 def render_module() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "haproxy_render", REPO / "deploy" / "haproxy" / "render.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return renderer("haproxy")
 
 
 def haproxy_binary() -> str:
     found = shutil.which("haproxy") or shutil.which("haproxy", path="/usr/sbin:/sbin")
     if not found:
-        raise RuntimeError("haproxy is missing: apt-get install -y haproxy (.ci/run does)")
+        raise RuntimeError(
+            "haproxy is missing: apt-get install -y haproxy (make test does, as root)"
+        )
     return found
 
 
