@@ -24,6 +24,16 @@ from benchmarks.common import REPO, STORE, WORK
 GNET = Path(sys.executable).with_name("gnet")
 
 
+UNBOUNDED = {
+    "max_inflight": "4096",
+    "caller_max_inflight": "4096",
+    "caller_max_sequences": "1000000",
+    "caller_starts_per_s": "1000000",
+    "caller_max_websockets": "4096",
+    "caller_sequence_memory_mb": "4096",
+}
+
+
 class Server:
     """One ``gnet serve --port 0`` process; ``url``, ``pid`` and ``ready_s`` once started."""
 
@@ -43,6 +53,9 @@ class Server:
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
         env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1", GNET_GRPC_PORT="0")
+        # A load test is one caller (127.0.0.1) at up to 64 clients: the admission and
+        # per-caller quotas of issue 18 would shed it, so they are lifted unless given.
+        env.update({f"GNET_{k.upper()}": v for k, v in UNBOUNDED.items()})
         env.update({f"GNET_{k.upper()}": str(v) for k, v in settings.items()})
         command = [str(GNET), "serve", "--port", "0"]
         if tree is not None:

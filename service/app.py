@@ -21,7 +21,7 @@ from service.assembly import Service
 from service.demo_files import DemoFiles
 from service.errors import install_error_handlers
 from service.metrics import Metrics
-from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from service.middleware import AdmissionMiddleware, BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
 from service.routes import bench, demo, health, models, predictions, sequences, v2
 from service.settings import Settings
@@ -73,8 +73,10 @@ def create_app(settings: Settings | None = None, service: Service | None = None)
     app.state.demo_files = DemoFiles(settings.demo_examples, settings.demo_images)
     if settings.bench_echo:
         app.include_router(bench.router)
-    # Added innermost first: the request context wraps the body limit, so a 413 has an id.
+    # Added innermost first: the request context wraps admission and the body limit, so a
+    # 413, 431 or 503 has an id; admission comes before the body is read.
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
+    app.add_middleware(AdmissionMiddleware, max_header_bytes=settings.max_header_bytes)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 
     def openapi() -> dict[str, Any]:

@@ -19,11 +19,14 @@ import anyio.to_thread
 from model_store import Store, StoreError, open_store
 from service.batching import MicroBatcher
 from service.cache import CachingStore
+from service.dataplane.admission import Admission
+from service.dataplane.callers import Callers
+from service.dataplane.limits import RequestLimits
 from service.metrics import Metrics
 from service.registry import ModelRegistry
 from service.reload import watch_store
 from service.sequences.engine import SequenceEngine
-from service.sequences.tokens import new_key
+from service.sequences.tokens import StateTokens, new_key
 from service.settings import Settings
 
 log = logging.getLogger("gnet.service")
@@ -36,6 +39,22 @@ def warn_if_missing(store: Store) -> None:
             log.warning("store %s does not exist: nothing to serve until it does", store.url)
     except StoreError as error:
         log.warning("store %s cannot be reached: %s", store.url, error)
+
+
+def state_tokens(settings: Settings) -> StateTokens:
+    """The tokens under ``GNET_SEQUENCE_KEY`` (the first key issues), or a random key."""
+    keys = [k.get_secret_value().encode() for k in settings.sequence_key]
+    if not keys:
+        log.warning(
+            "GNET_SEQUENCE_KEY is not set: state tokens are valid on this process only, so "
+            "replicas cannot resume each other's sequences (set one shared key on every replica)"
+        )
+    return StateTokens(
+        keys or [new_key()],
+        ttl_s=settings.sequence_token_ttl_s,
+        max_token_bytes=settings.state_token_limit,
+        max_document_bytes=settings.max_sequence_bytes,
+    )
 
 
 class Service:
@@ -51,17 +70,25 @@ class Service:
         self.store = store
         self.registry = ModelRegistry(self.store, settings, self.metrics)
         self.batcher = MicroBatcher(
-            settings.micro_batch_max, settings.micro_batch_wait_ms / 1000, settings.micro_batch
+            settings.micro_batch_max,
+            settings.micro_batch_wait_ms / 1000,
+            settings.micro_batch,
+            max_queue=settings.micro_batch_queue,
         )
-        key = settings.sequence_key.get_secret_value().encode() if settings.sequence_key else None
+        self.limits = RequestLimits.of(settings)
+        self.admission = Admission(settings.max_inflight, settings.caller_max_inflight)
+        self.callers = Callers(settings)
         self.sequences = SequenceEngine(
             self.registry,
             self.batcher,
             self.metrics,
-            key=key or new_key(),
+            tokens=state_tokens(settings),
+            callers=self.callers,
             idle_s=settings.sequence_idle_s,
             max_sequences=settings.max_sequences,
             max_keyframes=settings.max_keyframes,
+            max_sequence_bytes=settings.max_sequence_bytes,
+            memory_bytes=int(settings.sequence_memory_mb * 2**20),
         )
         self._tasks: list[asyncio.Task[None]] = []
 

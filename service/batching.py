@@ -19,6 +19,11 @@ run at once — the same code, the same checks. The output check (finite
 probabilities) lives here and only here: a non-finite row fails its own
 caller with :class:`~service.failures.NonFiniteOutput` (the predictors raise
 the same class when a whole call's output is not finite).
+
+The queues are bounded (``GNET_MICRO_BATCH_QUEUE`` items waiting per queue, and
+as many one-off calls waiting for a batch thread): one more is shed at once
+with :class:`~service.failures.Overloaded` (503 and ``Retry-After``) rather
+than left to grow memory and latency without end.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import numpy as np
 
 from scene_graph import GraphArrays, Sequence, featurize_last_window
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS
-from service.failures import NonFiniteOutput
+from service.failures import NonFiniteOutput, Overloaded
 from service.predictors import Predictor, PreparedStep, StepResult
 from service.runtime import LoadedModel
 
@@ -99,8 +104,12 @@ class _Queue(Generic[T, R]):
 class MicroBatcher:
     """Queues per loaded model version (dropped with the version on a reload)."""
 
-    def __init__(self, max_batch: int, wait_s: float, enabled: bool = True) -> None:
+    def __init__(
+        self, max_batch: int, wait_s: float, enabled: bool = True, max_queue: int = 256
+    ) -> None:
         self.enabled = enabled
+        self.max_queue = max_queue
+        self._calls_waiting = 0
         self.max_batch = max_batch if enabled else 1
         self.wait_s = wait_s
         # Its own threads and the loop's own executor call, not anyio's to_thread: a
@@ -162,7 +171,20 @@ class MicroBatcher:
 
     async def call(self, function: Callable[[], R]) -> R:
         """Run ``function`` on the batch threads (one-off calls: the encoder, v2 infer)."""
-        return await asyncio.get_running_loop().run_in_executor(self._threads, function)
+        if self._calls_waiting >= self.max_queue:
+            raise self._shed("one-off calls")
+        self._calls_waiting += 1
+        try:
+            return await asyncio.get_running_loop().run_in_executor(self._threads, function)
+        finally:
+            self._calls_waiting -= 1
+
+    def _shed(self, what: str) -> Overloaded:
+        return Overloaded(
+            f"the batch queue of {what} is full: the limit GNET_MICRO_BATCH_QUEUE = "
+            f"{self.max_queue} is reached; retry shortly",
+            retry_after_s=1.0,
+        )
 
     async def submit(self, model: LoadedModel, kind: str, item: T, run: Runner[T, R]) -> R:
         """``item``'s result, from ``run`` over the batch it joined (``kind`` names the queue)."""
@@ -173,6 +195,8 @@ class MicroBatcher:
             return result
         queues = self._queues.setdefault(model, {})
         queue: _Queue[T, R] = queues.setdefault(kind, _Queue(run))
+        if len(queue.waiting) >= self.max_queue:
+            raise self._shed(kind)
         future: asyncio.Future[R] = asyncio.get_running_loop().create_future()
         queue.waiting.append((item, future))
         if not queue.running:

@@ -75,6 +75,11 @@ def _serve(args: argparse.Namespace) -> int:
         log_level=settings.log_level,
         timeout_graceful_shutdown=10,
         ws_max_size=settings.max_body_bytes,
+        ws_max_queue=settings.ws_max_queue,
+        # Connections at once (503 past it); h11's incomplete-event cap bounds a header
+        # block while it is still arriving (httptools has no such cap: the app's 431).
+        limit_concurrency=settings.max_connections,
+        h11_max_incomplete_event_size=settings.max_header_bytes,
     )
     try:
         with asyncio.Runner(loop_factory=config.get_loop_factory()) as runner:

@@ -14,6 +14,7 @@ from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.assembly import Service
+from service.dataplane.callers import KEY_HEADER
 from service.errors import ApiError
 from service.middleware import note_model
 from service.runtime import LoadedModel
@@ -59,6 +60,16 @@ async def selected_model(
 
 
 ModelDep = Annotated[LoadedModel, Depends(selected_model)]
+
+
+async def caller_of(request: Request, state: StateDep) -> str:
+    """The caller's name (its API key's client, else its peer address): 401 when keys are
+    on and none or a bad one came. Declared before the body, so that 401 comes first."""
+    peer = request.client.host if request.client else None
+    return state.callers.identify(request.headers.get(KEY_HEADER), peer)
+
+
+CallerDep = Annotated[str, Depends(caller_of)]
 
 _bearer = HTTPBearer(
     auto_error=False, description="The admin token (GNET_ADMIN_TOKEN) as a bearer token."

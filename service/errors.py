@@ -22,7 +22,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, ValidationError
 from starlette.exceptions import HTTPException
 from starlette.routing import Match
 
@@ -31,11 +31,13 @@ from service.failures import (
     InvalidInput,
     NonFiniteOutput,
     NotFound,
+    QuotaExceeded,
     SequenceUnknown,
     ServiceError,
-    TooManySequences,
+    Unauthenticated,
     Unavailable,
 )
+from service.fields import field_from_loc
 from service.logs import current_request_id
 
 log = logging.getLogger("gnet.service")
@@ -99,7 +101,8 @@ HTTP_STATUS: dict[type[ServiceError], int] = {
     NotFound: 404,
     InvalidInput: 422,
     SequenceUnknown: 409,
-    TooManySequences: 429,
+    QuotaExceeded: 429,
+    Unauthenticated: 401,
     Unavailable: 503,
     NonFiniteOutput: 422,
 }
@@ -127,14 +130,25 @@ def as_api_error(error: ServiceError) -> ApiError:
     )
 
 
-class BodyTooLarge(HTTPException):
-    """Raised while the body streams in; an ``HTTPException`` so FastAPI passes it on."""
+def api_error_of(error: Exception) -> ApiError | None:
+    """Any failure a route may see, as the one HTTP error (None: an unexpected one)."""
+    if isinstance(error, ApiError):
+        return error
+    if isinstance(error, ServiceError):
+        return as_api_error(error)
+    if isinstance(error, FeaturizationError):
+        return ApiError(
+            422, "invalid_graph", error.message, field=error.field, allowed=error.allowed
+        )
+    if isinstance(error, ValidationError):
+        first = error.errors(include_url=False)[0]
+        message = str(first.get("msg", "invalid")).removeprefix("Value error, ")
+        return ApiError(422, "invalid_request", message, field=field_from_loc(first["loc"]))
+    return None
 
-    def __init__(self, limit: int) -> None:
-        super().__init__(413, f"request body exceeds the limit of {limit} bytes")
 
-
-def error_response(error: ApiError) -> JSONResponse:
+def error_body(error: ApiError) -> dict[str, Any]:
+    """The one error shape as a JSON-ready dict (a WebSocket message sends it as is)."""
     detail = ErrorDetail(
         status=error.status,
         code=error.code,
@@ -143,25 +157,18 @@ def error_response(error: ApiError) -> JSONResponse:
         allowed=error.allowed,
         request_id=current_request_id(),
     )
-    return JSONResponse(
-        ErrorBody(error=error.message, detail=detail).model_dump(mode="json"),
-        status_code=error.status,
-        headers=error.headers,
-    )
+    return ErrorBody(error=error.message, detail=detail).model_dump(mode="json")
 
 
-def field_from_loc(loc: Sequence[int | str]) -> str:
-    """``("body", "keyframes", 0, "nodes", 1, "label")`` → ``keyframes[0].nodes[1].label``."""
-    parts = list(loc)
-    if parts and parts[0] in ("body", "query", "path", "header", "cookie") and len(parts) > 1:
-        parts = parts[1:]
-    text = ""
-    for part in parts:
-        if isinstance(part, int):
-            text += f"[{part}]"
-        else:
-            text += f".{part}" if text else str(part)
-    return text or "body"
+class BodyTooLarge(HTTPException):
+    """Raised while the body streams in; an ``HTTPException`` so FastAPI passes it on."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"request body exceeds the limit GNET_MAX_BODY_BYTES = {limit} bytes")
+
+
+def error_response(error: ApiError) -> JSONResponse:
+    return JSONResponse(error_body(error), status_code=error.status, headers=error.headers)
 
 
 _SUBFIELD = re.compile(r"^(edges\[\d+\](?:\.(?:source|target))?)")
@@ -231,9 +238,9 @@ def _allowed_methods(request: Request) -> list[str]:
 
 async def _on_featurization(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, FeaturizationError)
-    return error_response(
-        ApiError(422, "invalid_graph", exc.message, field=exc.field, allowed=exc.allowed)
-    )
+    api = api_error_of(exc)
+    assert api is not None
+    return error_response(api)
 
 
 async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -10,10 +10,15 @@ failure. The hierarchy, httpx-style::
     ServiceError                  code, message, field, allowed, retry_after_s
     ├── NotFound                  404 · NOT_FOUND: an unknown model, version or alias
     ├── InvalidInput              422 · INVALID_ARGUMENT: a request that cannot be answered
-    │   └── InvalidStateToken     a state token that is forged, truncated or for another model
+    │   ├── InvalidStateToken     a state token that is forged, truncated, expired or not ours
+    │   └── LimitExceeded         a request past a cost limit (the message names the setting)
     ├── SequenceUnknown           409 · FAILED_PRECONDITION: a step for no live sequence
-    ├── TooManySequences          429 · RESOURCE_EXHAUSTED: the sequence cap is reached
+    ├── QuotaExceeded             429 · RESOURCE_EXHAUSTED: a caller's quota, or a shared cap
+    │   └── TooManySequences      the sequence cap (global, or the caller's) is reached
+    ├── Unauthenticated           401 · UNAUTHENTICATED: API keys are on and none (or a bad
+    │                             one) was sent
     ├── Unavailable               503 · UNAVAILABLE: no version loaded (yet), or it failed
+    │   └── Overloaded            the server sheds this request (in-flight or queue bound)
     └── NonFiniteOutput           422 · INVALID_ARGUMENT: the model gave NaN or infinity
 
 ``code`` is the machine-readable name (``model_not_found``,
@@ -60,6 +65,10 @@ class InvalidStateToken(InvalidInput):
     default_code = "invalid_state"
 
 
+class LimitExceeded(InvalidInput):
+    default_code = "limit_exceeded"
+
+
 class SequenceUnknown(ServiceError):
     """A step for a sequence that is not live; ``reason`` says why (the client's next move)."""
 
@@ -74,12 +83,24 @@ class SequenceUnknown(ServiceError):
         self.reason = reason
 
 
-class TooManySequences(ServiceError):
+class QuotaExceeded(ServiceError):
+    default_code = "quota_exceeded"
+
+
+class TooManySequences(QuotaExceeded):
     default_code = "too_many_sequences"
+
+
+class Unauthenticated(ServiceError):
+    default_code = "unauthorized"
 
 
 class Unavailable(ServiceError):
     default_code = "model_unavailable"
+
+
+class Overloaded(Unavailable):
+    default_code = "overloaded"
 
 
 class NonFiniteOutput(ServiceError):

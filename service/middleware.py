@@ -1,4 +1,4 @@
-"""Pure ASGI middleware: request id, access log and metrics; the body limit.
+"""Pure ASGI middleware: request id, access log and metrics; the body limit; admission.
 
 Pure ASGI (not ``BaseHTTPMiddleware``) so that nothing buffers or re-wraps
 the body and a streamed request can be cut off as soon as it passes the
@@ -9,13 +9,17 @@ limit. Routes tell the middleware which model and version answered through
 from __future__ import annotations
 
 import logging
+import re
 import time
 from contextvars import ContextVar
 from dataclasses import dataclass
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.errors import ApiError, BodyTooLarge, error_response
+from service.dataplane.admission import Admission
+from service.dataplane.callers import KEY_HEADER
+from service.errors import ApiError, BodyTooLarge, as_api_error, error_response
+from service.failures import Overloaded, ServiceError
 from service.logs import request_id_from, reset_request_id, set_request_id
 from service.metrics import Metrics
 
@@ -203,8 +207,68 @@ class BodyLimitMiddleware:
             ApiError(
                 413,
                 "body_too_large",
-                f"request body exceeds the limit of {self.limit} bytes",
+                f"request body exceeds the limit GNET_MAX_BODY_BYTES = {self.limit} bytes",
                 field="body",
             )
         )
         await response(scope, receive, send)
+
+
+# The POST routes that run a model: admitted against GNET_MAX_INFLIGHT before their body
+# is read, so that a shed request costs neither its parsing nor its memory.
+MODEL_WORK = re.compile(
+    r"^/(v1/models/[^/]+/(predict(/batch)?|embed|echo|sequences/[^/]+)"
+    r"|v2/models/[^/]+(/versions/[^/]+)?/infer)$"
+)
+
+
+KEY_HEADER_BYTES = KEY_HEADER.encode()
+
+
+class AdmissionMiddleware:
+    """503 with Retry-After for model work past the in-flight limits (all callers, and
+    this caller: :mod:`service.dataplane.admission`); 431 for headers past
+    ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
+
+    def __init__(self, app: ASGIApp, max_header_bytes: int) -> None:
+        self.app = app
+        self.max_header_bytes = max_header_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        size = sum(len(k) + len(v) for k, v in scope.get("headers", []))
+        if size > self.max_header_bytes:
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008})
+                return
+            refused = ApiError(
+                431,
+                "headers_too_large",
+                f"request headers of {size} bytes exceed the limit "
+                f"GNET_MAX_HEADER_BYTES = {self.max_header_bytes}",
+                field="headers",
+            )
+            await error_response(refused)(scope, receive, send)
+            return
+        if scope["type"] != "http" or scope.get("method") != "POST":
+            await self.app(scope, receive, send)
+            return
+        if not MODEL_WORK.match(scope.get("path", "")):
+            await self.app(scope, receive, send)
+            return
+        service = scope["app"].state.gnet  # Starlette puts the app in the scope
+        client = scope.get("client")
+        try:
+            caller = service.callers.identify(
+                _header(scope, KEY_HEADER_BYTES), client and client[0]
+            )
+        except ServiceError:
+            caller = "unauthenticated"  # the route answers 401, before reading the body
+        admission: Admission = service.admission
+        try:
+            with admission.admit(caller):
+                await self.app(scope, receive, send)
+        except Overloaded as error:
+            await error_response(as_api_error(error))(scope, receive, send)

@@ -10,14 +10,15 @@ for raw bytes, as Triton answers.
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from scene_graph.contract import TensorSpec
-from service.errors import ApiError, field_from_loc
+from service.dataplane.parsing import parse_json
+from service.failures import InvalidInput
+from service.fields import field_from_loc
 
 # The contract's dtypes by their Open Inference Protocol names, and their bytes on the wire.
 DATATYPES = {"float32": "FP32", "int64": "INT64"}
@@ -70,38 +71,35 @@ class InferenceResponse(BaseModel):
     outputs: list[TensorOutput]
 
 
-def parse_request(raw: bytes, header_length: str | None) -> tuple[InferenceRequest, bytes]:
-    """Split off the binary part (if any) and validate the JSON header."""
+def parse_request(
+    raw: bytes, header_length: str | None, max_depth: int = 32
+) -> tuple[InferenceRequest, bytes]:
+    """Split off the binary part (if any) and validate the JSON header (at most
+    ``max_depth`` deep: :mod:`service.dataplane.parsing`)."""
     size = len(raw)
     if header_length is not None:
         if not header_length.isdigit() or not 0 < int(header_length) <= size:
-            raise ApiError(
-                422,
-                "invalid_request",
+            raise InvalidInput(
                 f"Inference-Header-Content-Length {header_length!r} is not in 1…{size}",
                 field="Inference-Header-Content-Length",
+                code="invalid_request",
             )
         size = int(header_length)
     header = raw[:size]
     try:
         # pydantic-core parses and validates in one pass, 2-3x faster than json.loads and
         # then model_validate (benchmarks/README.md). Anything it refuses goes the old way,
-        # which gives the exact old error (or accepts what only json.loads accepts).
+        # which gives the exact old error (or accepts what only the plain parse accepts).
         return InferenceRequest.model_validate_json(header), raw[size:]
     except ValidationError:
         pass
-    try:
-        document = json.loads(header)
-    except (ValueError, UnicodeDecodeError) as error:
-        raise ApiError(
-            422, "invalid_request", f"body is not valid JSON: {error}", field="body"
-        ) from error
+    document = parse_json(header, max_depth, "body")
     try:
         request = InferenceRequest.model_validate(document)
     except ValidationError as error:
         first = error.errors()[0]
-        raise ApiError(
-            422, "invalid_request", first["msg"], field=field_from_loc(first["loc"])
+        raise InvalidInput(
+            first["msg"], field=field_from_loc(first["loc"]), code="invalid_request"
         ) from error
     return request, raw[size:]
 
@@ -114,20 +112,18 @@ def select_outputs(request: InferenceRequest, available: list[str]) -> list[tupl
     chosen = []
     for i, output in enumerate(request.outputs):
         if output.name not in available:
-            raise ApiError(
-                422,
-                "invalid_tensor",
+            raise InvalidInput(
                 f"unknown output {output.name!r}",
                 field=f"outputs[{i}].name",
                 allowed=available,
+                code="invalid_tensor",
             )
         parameters = output.parameters or {}
         if parameters.get("classification"):
-            raise ApiError(
-                422,
-                "unsupported",
+            raise InvalidInput(
                 "the classification extension is not supported",
                 field=f"outputs[{i}].parameters.classification",
+                code="unsupported",
             )
         chosen.append((output.name, bool(parameters.get("binary_data", binary_default))))
     return chosen

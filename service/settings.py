@@ -46,6 +46,41 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=1 << 20, ge=1, description="Request body limit (413).")
     max_keyframes: int = Field(default=256, ge=1, description="Keyframes per sequence.")
     max_nodes: int = Field(default=256, ge=1, description="Nodes per keyframe.")
+    max_edges: int = Field(default=1024, ge=1, description="Edges per keyframe (422).")
+    max_request_edges: int = Field(
+        default=24_576, ge=1, description="Edges of all keyframes of one request together (422)."
+    )
+    max_request_work: int = Field(
+        default=32_768,
+        ge=1,
+        description="Work budget of one request: nodes + edges of every keyframe it carries "
+        "(v2: N + E of its tensors), what validation and featurization cost grows with (422).",
+    )
+    max_inflight: int = Field(
+        default=32,
+        ge=1,
+        description="Model requests (predict, infer, sequence steps, on every transport) in "
+        "progress at once; one more is shed with 503 and Retry-After.",
+    )
+    caller_max_inflight: int = Field(
+        default=16,
+        ge=1,
+        description="Model requests of one caller in progress at once (503 and Retry-After).",
+    )
+    max_connections: int = Field(
+        default=512,
+        ge=1,
+        description="Open HTTP and WebSocket connections (uvicorn's limit_concurrency: 503).",
+    )
+    max_header_bytes: int = Field(
+        default=16_384, ge=1024, description="All request headers together (431)."
+    )
+    max_json_depth: int = Field(
+        default=32,
+        ge=4,
+        le=200,
+        description="Nesting depth of a JSON body or message (422); pydantic-core stops at 200.",
+    )
     max_batch: int = Field(default=64, ge=1, description="Instances (graphs) per batch.")
     max_loaded_versions: int = Field(
         default=4, ge=0, description="Non-default versions kept loaded per model (LRU)."
@@ -76,10 +111,62 @@ class Settings(BaseSettings):
     max_sequences: int = Field(
         default=10_000, ge=1, description="Live sequences at most; a start past it is refused."
     )
-    sequence_key: SecretStr | None = Field(
+    sequence_memory_mb: float = Field(
+        default=256,
+        gt=0,
+        description="What all live sequences may hold together (their estimated bytes); a "
+        "start or a step past it is refused with 429.",
+    )
+    max_sequence_bytes: int = Field(
+        default=1 << 20,
+        ge=1024,
+        description="What one live sequence may hold (estimated bytes); a step that would "
+        "grow it past this is refused with 422 limit_exceeded.",
+    )
+    max_state_token_bytes: int = Field(
+        default=256 << 10,
+        ge=1024,
+        description="The largest state token issued, and accepted back; a step whose token "
+        "would be larger is refused with 422 limit_exceeded.",
+    )
+    sequence_token_ttl_s: float = Field(
+        default=3600.0, gt=0, description="A state token older than this is refused (422)."
+    )
+    sequence_key: Annotated[list[SecretStr], NoDecode] = Field(
+        default_factory=list,
+        description="AEAD keys of state tokens, comma-separated, each at least 32 bytes: the "
+        "first encrypts, all decrypt (rotation); replicas sharing them resume each other's "
+        "sequences (unset: a random key per process, and a warning).",
+    )
+    api_keys_file: Path | None = Field(
         default=None,
-        description="HMAC key of state tokens; replicas sharing it resume each other's "
-        "sequences (unset: a random key per process).",
+        description="JSON file of API keys, each naming a client and its quotas; set: every "
+        "model request needs X-API-Key. Unset: the caller is the peer address.",
+    )
+    caller_max_sequences: int = Field(
+        default=1000, ge=1, description="Live sequences per caller (429; keys may override)."
+    )
+    caller_starts_per_s: float = Field(
+        default=50.0, gt=0, description="Sequence starts per second per caller (429)."
+    )
+    caller_sequence_memory_mb: float = Field(
+        default=64,
+        gt=0,
+        description="What one caller's live sequences may hold together (estimated; 429).",
+    )
+    caller_max_websockets: int = Field(
+        default=16, ge=1, description="Open WebSocket streams per caller (close 1008)."
+    )
+    ws_max_queue: int = Field(
+        default=4,
+        ge=1,
+        description="WebSocket messages read ahead per connection; past it the server stops "
+        "reading (back-pressure on the sender).",
+    )
+    ws_allowed_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="Origins a browser WebSocket may come from, comma-separated; the "
+        "server's own host always passes, a client sending no Origin too ('*': any).",
     )
     log_level: LogLevel = "info"
     micro_batch: bool = Field(
@@ -87,6 +174,12 @@ class Settings(BaseSettings):
         description="Run concurrent /predict requests of one model version as one batch.",
     )
     micro_batch_max: int = Field(default=32, ge=1, description="Windows per micro-batch.")
+    micro_batch_queue: int = Field(
+        default=256,
+        ge=1,
+        description="Items waiting per micro-batch queue (and one-off calls waiting for a "
+        "batch thread); one more is shed with 503 and Retry-After.",
+    )
     micro_batch_wait_ms: float = Field(
         default=0.0,
         ge=0,
@@ -109,7 +202,7 @@ class Settings(BaseSettings):
         description="The dataset's maniac_keyframes folder: /demo shows each keyframe's image.",
     )
 
-    @field_validator("demo_examples", "demo_images", mode="before")
+    @field_validator("demo_examples", "demo_images", "api_keys_file", mode="before")
     @classmethod
     def _empty_is_unset(cls, value: object) -> object:
         return None if isinstance(value, str) and not value.strip() else value
@@ -130,7 +223,7 @@ class Settings(BaseSettings):
         """A folder may be given as a ``Path``; the store is a URL or a folder, kept as text."""
         return os.fspath(value) if isinstance(value, os.PathLike) else value
 
-    @field_validator("models", mode="before")
+    @field_validator("models", "ws_allowed_origins", "sequence_key", mode="before")
     @classmethod
     def _split(cls, value: object) -> object:
         if isinstance(value, str):
@@ -143,6 +236,21 @@ class Settings(BaseSettings):
         for name in value:
             Tag(name)  # validates the name as the store does
         return list(dict.fromkeys(value))
+
+    @field_validator("sequence_key")
+    @classmethod
+    def _long_keys(cls, value: list[SecretStr]) -> list[SecretStr]:
+        for i, key in enumerate(value):
+            size = len(key.get_secret_value().encode())
+            if size < 32:
+                raise ValueError(f"key {i + 1} is {size} bytes: a key needs at least 32")
+        return value
+
+    @property
+    def state_token_limit(self) -> int:
+        """The largest token issued and accepted: never more than half a body, so that a
+        step carrying the token and a keyframe fits the body limit (it is resumed with)."""
+        return min(self.max_state_token_bytes, self.max_body_bytes // 2)
 
     @field_validator("admin_token")
     @classmethod

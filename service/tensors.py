@@ -6,7 +6,8 @@ bytes sized by ``parameters.binary_data_size``, in input order after the JSON
 header. Every check names the offending field, and the graph checks (shapes,
 dtypes, finite values, indices in range, edges inside one graph,
 ``graph_sizes`` summing to N) all happen before onnxruntime sees anything: a
-malformed tensor is a 422, never a crash inside the model.
+malformed tensor is a 422 (:class:`~service.failures.InvalidInput`), never a
+crash inside the model.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from scene_graph import GraphArrays, InputSpec
 from scene_graph.contract import GRAPH_INPUTS, GraphContract, TensorSpec
-from service.errors import ApiError
+from service.failures import InvalidInput, LimitExceeded
 from service.oip import DATATYPES, WIRE, InferenceRequest, TensorInput
 
 
@@ -26,7 +27,7 @@ def _flatten(values: list[Any], depth: int, where: str) -> list[Any]:
     if not any(isinstance(v, list) for v in values):
         return values
     if depth <= 1 or not all(isinstance(v, list) for v in values):
-        raise ApiError(422, "invalid_tensor", "data nests deeper than the shape", field=where)
+        raise InvalidInput("data nests deeper than the shape", field=where, code="invalid_tensor")
     return [x for v in values for x in _flatten(v, depth - 1, where)]
 
 
@@ -40,20 +41,20 @@ def _from_json(values: list[Any], datatype: str, rank: int, where: str) -> np.nd
         kinds = set(map(type, flat))
     if datatype == "INT64":
         if not kinds <= {int}:
-            raise ApiError(422, "invalid_tensor", "INT64 data must be integers", field=where)
+            raise InvalidInput("INT64 data must be integers", field=where, code="invalid_tensor")
         try:
             return np.asarray(flat, dtype=np.int64)
         except OverflowError as error:  # an integer beyond int64
-            raise ApiError(
-                422, "invalid_tensor", "INT64 data must be integers", field=where
+            raise InvalidInput(
+                "INT64 data must be integers", field=where, code="invalid_tensor"
             ) from error
     if not kinds <= {int, float}:
-        raise ApiError(422, "invalid_tensor", "FP32 data must be numbers", field=where)
+        raise InvalidInput("FP32 data must be numbers", field=where, code="invalid_tensor")
     try:
         with np.errstate(over="ignore"):  # beyond FP32 becomes inf, refused as non-finite
             return np.asarray(flat, dtype=np.float64).astype(np.float32)
     except OverflowError as error:  # an integer beyond any float
-        raise ApiError(422, "invalid_tensor", "FP32 value out of range", field=where) from error
+        raise InvalidInput("FP32 value out of range", field=where, code="invalid_tensor") from error
 
 
 def _tensor(
@@ -64,38 +65,33 @@ def _tensor(
     datatype, rank = DATATYPES[want.dtype], len(want.shape)
     dtype = WIRE[datatype].newbyteorder("=")
     if tensor.datatype != datatype:
-        raise ApiError(
-            422,
-            "invalid_tensor",
+        raise InvalidInput(
             f"{tensor.name} must be {datatype}, got {tensor.datatype!r}",
             field=f"{where}.datatype",
             allowed=[datatype],
+            code="invalid_tensor",
         )
     if len(tensor.shape) != rank or any(d < 0 for d in tensor.shape):
-        raise ApiError(
-            422,
-            "invalid_tensor",
+        raise InvalidInput(
             f"{tensor.name} must have {rank} non-negative dimensions, got {tensor.shape}",
             field=f"{where}.shape",
+            code="invalid_tensor",
         )
     count = math.prod(tensor.shape)
     if count > max_elements:  # more values than the body could carry
-        raise ApiError(
-            422, "limit_exceeded", f"{count} elements exceed the body limit", field=f"{where}.shape"
-        )
+        raise LimitExceeded(f"{count} elements exceed the body limit", field=f"{where}.shape")
     binary_size = (tensor.parameters or {}).get("binary_data_size")
     if binary_size is not None:
         expected = count * WIRE[datatype].itemsize
         if type(binary_size) is not int or binary_size != expected:
-            raise ApiError(
-                422,
-                "invalid_tensor",
+            raise InvalidInput(
                 f"binary_data_size {binary_size!r} is not {expected} (shape {tensor.shape})",
                 field=f"{where}.parameters.binary_data_size",
+                code="invalid_tensor",
             )
         if offset + expected > len(tail):
-            raise ApiError(
-                422, "invalid_tensor", "binary data is shorter than declared", field=where
+            raise InvalidInput(
+                "binary data is shorter than declared", field=where, code="invalid_tensor"
             )
         chunk = tail[offset : offset + expected]
         array = np.frombuffer(chunk, dtype=WIRE[datatype]).astype(dtype)
@@ -103,14 +99,13 @@ def _tensor(
     elif tensor.data is not None:
         array = _from_json(tensor.data, datatype, rank, f"{where}.data")
         if array.size != count:
-            raise ApiError(
-                422,
-                "invalid_tensor",
+            raise InvalidInput(
                 f"{array.size} values for shape {tensor.shape} ({count} expected)",
                 field=f"{where}.data",
+                code="invalid_tensor",
             )
     else:
-        raise ApiError(422, "invalid_tensor", "no data and no binary_data_size", field=where)
+        raise InvalidInput("no data and no binary_data_size", field=where, code="invalid_tensor")
     return np.ascontiguousarray(array.reshape(tensor.shape)), offset
 
 
@@ -129,31 +124,29 @@ def decode_inputs(
     offset = 0
     for i, tensor in enumerate(request.inputs):
         if tensor.name not in expected:
-            raise ApiError(
-                422,
-                "invalid_tensor",
+            raise InvalidInput(
                 f"unknown input {tensor.name!r}",
                 field=f"inputs[{i}].name",
                 allowed=list(expected),
+                code="invalid_tensor",
             )
         if tensor.name in arrays:
-            raise ApiError(
-                422, "invalid_tensor", f"input {tensor.name} given twice", field=f"inputs[{i}]"
+            raise InvalidInput(
+                f"input {tensor.name} given twice", field=f"inputs[{i}]", code="invalid_tensor"
             )
         arrays[tensor.name], offset = _tensor(
             tensor, expected[tensor.name], i, tail, offset, max_bytes
         )
         index[tensor.name] = i
     if missing := [name for name in expected if name not in arrays]:
-        raise ApiError(
-            422, "invalid_tensor", f"missing input(s) {', '.join(missing)}", field="inputs"
+        raise InvalidInput(
+            f"missing input(s) {', '.join(missing)}", field="inputs", code="invalid_tensor"
         )
     if offset != len(tail):
-        raise ApiError(
-            422,
-            "invalid_tensor",
+        raise InvalidInput(
             f"{len(tail) - offset} bytes of binary data belong to no input",
             field="body",
+            code="invalid_tensor",
         )
     graph = _check_graph(arrays, index, spec, max_batch)
     feeds = graph.feeds()
@@ -168,15 +161,14 @@ def _check_state(array: np.ndarray, i: int, graph: GraphArrays, shape: list[int]
     """A state input: one row of the contract's size per graph, every value finite."""
     want = [graph.num_graphs, *shape]
     if list(array.shape) != want:
-        raise ApiError(
-            422,
-            "invalid_tensor",
+        raise InvalidInput(
             f"state must be {want} (one row per graph), got {[*array.shape]}",
             field=f"inputs[{i}].shape",
+            code="invalid_tensor",
         )
     if not np.all(np.isfinite(array)):
-        raise ApiError(
-            422, "invalid_tensor", "state holds a non-finite value", field=f"inputs[{i}].data"
+        raise InvalidInput(
+            "state holds a non-finite value", field=f"inputs[{i}].data", code="invalid_tensor"
         )
     return array
 
@@ -186,8 +178,8 @@ def _check_graph(
 ) -> GraphArrays:
     x, edges, types, sizes = (arrays[n] for n in GRAPH_INPUTS)
 
-    def fail(name: str, part: str, message: str) -> ApiError:
-        return ApiError(422, "invalid_tensor", message, field=f"inputs[{index[name]}].{part}")
+    def fail(name: str, part: str, message: str) -> InvalidInput:
+        return InvalidInput(message, field=f"inputs[{index[name]}].{part}", code="invalid_tensor")
 
     nodes, features = x.shape
     if features != spec.num_node_features or nodes == 0:

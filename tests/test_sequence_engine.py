@@ -115,7 +115,7 @@ def test_steps_of_one_sequence_apply_in_arrival_order(
             len(k.nodes) for k in keyframes[18:21]
         ]
 
-    run(trained_store, body, micro_batch_wait_ms=2)
+    run(trained_store, body, micro_batch_wait_ms=2, caller_starts_per_s=1000)
 
 
 def test_a_bad_keyframe_changes_nothing(trained_store: Path, keyframes: list[Keyframe]) -> None:
@@ -132,7 +132,7 @@ def test_a_bad_keyframe_changes_nothing(trained_store: Path, keyframes: list[Key
             await engine.step("maniac", "fresh", [dog], start=True)
         with pytest.raises(SequenceUnknown, match="never started"):
             await engine.step("maniac", "fresh", keyframes[:1])
-        with pytest.raises(InvalidStateToken, match="signature does not verify"):
+        with pytest.raises(InvalidStateToken, match="does not verify"):
             await engine.step("maniac", "y", keyframes[:1], start=True, token=first.token[:-3])
         with pytest.raises(InvalidStateToken, match="model 'maniac', not 'msrc9'"):
             await engine.step("msrc9", "y", keyframes[:1], start=True, token=first.token)
@@ -180,4 +180,13 @@ def test_two_thousand_live_sequences(trained_store: Path, keyframes: list[Keyfra
             for head, p in a.probabilities.items():
                 np.testing.assert_allclose(p, same[0].probabilities[head], atol=1e-6, rtol=0)
 
-    run(trained_store, body, micro_batch_wait_ms=1)
+    # 2,000 starts at once from one caller: its quotas raised to let them in.
+    run(
+        trained_store,
+        body,
+        micro_batch_wait_ms=1,
+        caller_max_sequences=5000,
+        caller_starts_per_s=5000,
+        caller_sequence_memory_mb=1024,
+        micro_batch_queue=4096,
+    )

@@ -58,8 +58,10 @@ def batch_sizes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 async def _answers(settings: Settings, bodies: list[dict[str, Any]]) -> list[httpx.Response]:
-    """All ``bodies`` posted to /predict at once, against an in-process app."""
-    async with in_process_client(settings) as client:
+    """All ``bodies`` posted to /predict at once, against an in-process app (whose
+    in-flight limits are raised to let them all in at once: admission is not tested here)."""
+    admitted = {"max_inflight": 1000, "caller_max_inflight": 1000}
+    async with in_process_client(settings.model_copy(update=admitted)) as client:
         url = "/v1/models/maniac/predict"
         return list(await asyncio.gather(*(client.post(url, json=b) for b in bodies)))
 

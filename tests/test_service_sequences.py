@@ -214,8 +214,9 @@ def test_v2_steps_carry_a_state_token_that_resumes(
     model: str,
     transport: str,
 ) -> None:
-    """Every v2 step answers ``parameters.sequence_state``; half a demo under one id, the
-    rest under another started from that token: the answers of the demo streamed whole."""
+    """Every v2 step answers ``parameters.sequence_state``; half a demo, then the sequence
+    started again from that token (a token resumes its own sequence id only): the answers
+    of the demo streamed whole; under another id the token is refused."""
     demo, spec, classes = demos[2], models[model]["spec"], models[model]["classes"]
     graphs, half = windows(demo, spec), len(demo.keyframes) // 2
     if transport == "grpc":
@@ -239,7 +240,7 @@ def test_v2_steps_carry_a_state_token_that_resumes(
             result = client.infer(
                 model,
                 _tensors(graphs[t], module),
-                sequence_id=sid + (1 if t >= half else 0),
+                sequence_id=sid,
                 sequence_start=t == 0 or resumed,
                 sequence_end=t == len(graphs) - 1,
                 parameters={"sequence_state": token} if resumed else None,
@@ -248,13 +249,21 @@ def test_v2_steps_carry_a_state_token_that_resumes(
             token = token_of(result)
             assert token
         assert max_difference(got, expected[model][2]) <= 1e-5
-        with pytest.raises(InferenceServerException, match="state token signature"):
+        with pytest.raises(InferenceServerException, match="state token does not verify"):
+            client.infer(
+                model,
+                _tensors(graphs[0], module),
+                sequence_id=sid,
+                sequence_start=True,
+                parameters={"sequence_state": token[:-4]},
+            )
+        with pytest.raises(InferenceServerException, match="belongs to sequence"):
             client.infer(
                 model,
                 _tensors(graphs[0], module),
                 sequence_id=sid + 5,
                 sequence_start=True,
-                parameters={"sequence_state": token[:-4]},
+                parameters={"sequence_state": token},
             )
     finally:
         client.close()

@@ -17,7 +17,8 @@ import pytest
 from pydantic import ValidationError
 
 from service import oip
-from service.errors import ApiError, field_from_loc
+from service.errors import ApiError, as_api_error, field_from_loc
+from service.failures import ServiceError
 from service.tensors import _from_json
 
 
@@ -63,6 +64,9 @@ def reference_from_json(values: list[Any], datatype: str, rank: int) -> np.ndarr
 def _outcome(call: Any) -> Any:
     try:
         return ("ok", call())
+    except ServiceError as failure:  # the parser raises domain errors; HTTP maps them
+        error = as_api_error(failure)
+        return ("error", error.status, error.code, error.message, error.field)
     except ApiError as error:
         return ("error", error.status, error.code, error.message, error.field)
 

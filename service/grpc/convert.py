@@ -1,4 +1,6 @@
-"""Protobuf in and out, and the one mapping of failures to gRPC status codes.
+"""Protobuf in and out, and the one mapping of failures to gRPC status codes
+(:data:`STATUS`, over the domain errors of :mod:`service.failures`: the shared
+modules raise nothing HTTP-shaped, so there is no HTTP table to translate).
 
 A ``ModelInferRequest`` is turned into the very :class:`~service.oip.InferenceRequest`
 the REST route validates (raw contents become the binary tensor data
@@ -15,16 +17,17 @@ import numpy as np
 from pydantic import ValidationError
 
 from scene_graph import FeaturizationError
-from service.errors import ApiError, field_from_loc
 from service.failures import (
     InvalidInput,
     NonFiniteOutput,
     NotFound,
+    QuotaExceeded,
     SequenceUnknown,
     ServiceError,
-    TooManySequences,
+    Unauthenticated,
     Unavailable,
 )
+from service.fields import field_from_loc
 from service.grpc import grpc_predict_v2_pb2 as pb
 from service.oip import InferenceRequest
 
@@ -32,19 +35,10 @@ STATUS: dict[type[ServiceError], grpc.StatusCode] = {
     NotFound: grpc.StatusCode.NOT_FOUND,
     InvalidInput: grpc.StatusCode.INVALID_ARGUMENT,
     SequenceUnknown: grpc.StatusCode.FAILED_PRECONDITION,
-    TooManySequences: grpc.StatusCode.RESOURCE_EXHAUSTED,
+    QuotaExceeded: grpc.StatusCode.RESOURCE_EXHAUSTED,
+    Unauthenticated: grpc.StatusCode.UNAUTHENTICATED,
     Unavailable: grpc.StatusCode.UNAVAILABLE,
     NonFiniteOutput: grpc.StatusCode.INVALID_ARGUMENT,
-}
-HTTP_TO_STATUS = {
-    400: grpc.StatusCode.INVALID_ARGUMENT,
-    404: grpc.StatusCode.NOT_FOUND,
-    409: grpc.StatusCode.FAILED_PRECONDITION,
-    413: grpc.StatusCode.RESOURCE_EXHAUSTED,
-    415: grpc.StatusCode.INVALID_ARGUMENT,
-    422: grpc.StatusCode.INVALID_ARGUMENT,
-    429: grpc.StatusCode.RESOURCE_EXHAUSTED,
-    503: grpc.StatusCode.UNAVAILABLE,
 }
 
 
@@ -54,9 +48,6 @@ def status_of(error: Exception) -> tuple[grpc.StatusCode, str, str]:
         code = next(
             (STATUS[k] for k in type(error).__mro__ if k in STATUS), grpc.StatusCode.INTERNAL
         )
-        name, message, field = error.code, error.message, error.field
-    elif isinstance(error, ApiError):
-        code = HTTP_TO_STATUS.get(error.status, grpc.StatusCode.INTERNAL)
         name, message, field = error.code, error.message, error.field
     elif isinstance(error, FeaturizationError):
         code, name, message, field = (

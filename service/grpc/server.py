@@ -29,25 +29,33 @@ from google.protobuf.message import DecodeError
 from grpc import aio
 
 from service.assembly import Service
-from service.errors import ApiError
+from service.dataplane import v2
+from service.dataplane.callers import KEY_HEADER
 from service.failures import InvalidInput, ServiceError
 from service.grpc import grpc_predict_v2_pb2 as pb
 from service.grpc.convert import infer_request, infer_response, status_of
 from service.logs import request_id_from, reset_request_id, set_request_id
-from service.oip import select_outputs
-from service.routes.v2 import (
-    EXTENSIONS,
-    _gnet_version,
-    _metadata,
-    outputs_of,
-    sequence_step,
-)
 from service.runtime import LoadedModel
-from service.sequences.parameters import STATE_PARAMETER, sequence_parameters
-from service.tensors import decode_inputs
 
 SERVICE_NAME = "inference.GRPCInferenceService"
 access_log = logging.getLogger("gnet.access")
+
+
+def peer_host(peer: str | None) -> str | None:
+    """``ipv4:127.0.0.1:5000`` / ``ipv6:[::1]:5000`` → the address, as REST names a peer."""
+    if not peer:
+        return None
+    _, _, address = peer.partition(":")
+    host = address.rsplit(":", 1)[0] if address.count(":") >= 1 else address
+    return host.strip("[]") or None
+
+
+def caller_of(service: Service, context: aio.ServicerContext) -> str:
+    """The caller, from the ``x-api-key`` metadata or the peer address (as over REST)."""
+    sent = dict(context.invocation_metadata() or ()).get(KEY_HEADER)
+    return service.callers.identify(
+        sent if isinstance(sent, str) else None, peer_host(context.peer())
+    )
 
 
 def _version(text: str) -> int | None:
@@ -75,15 +83,16 @@ class InferenceServicer:
         return pb.ModelReadyResponse(ready=True)
 
     async def server_metadata(self, request: pb.ServerMetadataRequest) -> pb.ServerMetadataResponse:
+        meta = v2.server_metadata()
         return pb.ServerMetadataResponse(
-            name="gnet", version=_gnet_version(), extensions=EXTENSIONS
+            name=meta.name, version=meta.version, extensions=meta.extensions
         )
 
     async def model_metadata(self, request: pb.ModelMetadataRequest) -> pb.ModelMetadataResponse:
         registry = self.service.registry
         model = await registry.get(request.name, _version(request.version))
         versions = registry.served(request.name).versions if not request.version else []
-        meta = _metadata(request.name, model.manifest, versions or [model.version])
+        meta = v2.model_metadata(request.name, model.manifest, versions or [model.version])
         response = pb.ModelMetadataResponse(
             name=meta.name, versions=meta.versions, platform=meta.platform
         )
@@ -94,35 +103,22 @@ class InferenceServicer:
         return response
 
     async def model_infer(
-        self, request: pb.ModelInferRequest, note: Callable[[LoadedModel], None]
+        self, request: pb.ModelInferRequest, note: Callable[[LoadedModel], None], caller: str
     ) -> pb.ModelInferResponse:
-        service, settings = self.service, self.service.settings
+        service = self.service
         version = _version(request.model_version)
         model = await service.registry.get(request.model_name, version)
         parsed, tail = infer_request(request)
-        sequence = sequence_parameters(parsed.parameters)
-        chosen = select_outputs(parsed, outputs_of(model, sequence is not None))
-        parameters: dict[str, str] = {}
-        if sequence is not None:
-            name = request.model_name
-            arrays, model, token = await sequence_step(
-                service, model, name, version, sequence, parsed, tail
-            )
-            parameters[STATE_PARAMETER] = token
-        else:
-            feeds = decode_inputs(
-                parsed,
-                tail,
-                model.contract,
-                model.spec,
-                settings.max_batch,
-                settings.max_body_bytes,
-            )
-            names = [n for n, _ in chosen]
-            arrays = await service.batcher.infer(model, feeds, names)
-        note(model)
-        wanted = {n: arrays[n] for n, _ in chosen}
-        return infer_response(model.name, model.version, parsed.id, wanted, parameters)
+        with service.admission.admit(caller):
+            answer = await v2.infer(service, model, version, parsed, tail, caller)
+        note(answer.model)
+        return infer_response(
+            answer.model.name,
+            answer.model.version,
+            parsed.id,
+            answer.arrays,
+            {k: str(v) for k, v in (answer.parameters or {}).items()},
+        )
 
 
 class _Call:
@@ -144,7 +140,7 @@ class _Call:
         failure: Exception | None = None
         try:
             result = await work()
-        except (ServiceError, ApiError, ValueError) as error:
+        except (ServiceError, ValueError) as error:
             failure = error
         except Exception as error:
             access_log.error("unhandled error in gRPC %s", self.method, exc_info=error)
@@ -188,9 +184,9 @@ def parse(message_type: Any, raw: bytes) -> Any:
 
 
 def _infer_with(
-    servicer: InferenceServicer, raw: bytes, call: _Call
+    servicer: InferenceServicer, raw: bytes, call: _Call, caller: str
 ) -> Callable[[], Awaitable[pb.ModelInferResponse]]:
-    return lambda: servicer.model_infer(parse(pb.ModelInferRequest, raw), call.note)
+    return lambda: servicer.model_infer(parse(pb.ModelInferRequest, raw), call.note, caller)
 
 
 def _handlers(service: Service) -> grpc.GenericRpcHandler:
@@ -204,7 +200,7 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
             async def work() -> Any:
                 request = parse(request_type, raw)
                 if method == "ModelInfer":
-                    return await function(request, call.note)
+                    return await function(request, call.note, caller_of(service, context))
                 return await function(request)
 
             result, failure = await call.run(work)
@@ -225,9 +221,14 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
         await context.send_initial_metadata(
             (("x-request-id", _Call(service, "ModelStreamInfer", context).request_id),)
         )
+        try:
+            caller = caller_of(service, context)
+        except ServiceError as error:
+            code, message, _ = status_of(error)
+            await context.abort(code, message)
         async for raw in requests:
             call = _Call(service, "ModelStreamInfer", context)
-            result, failure = await call.run(_infer_with(servicer, raw, call))
+            result, failure = await call.run(_infer_with(servicer, raw, call, caller))
             if failure is not None:
                 yield pb.ModelStreamInferResponse(error_message=status_of(failure)[1])
             else:

@@ -14,7 +14,6 @@ from pydantic import BaseModel
 
 from service.bodies import SequenceBody
 from service.deps import ModelDep, StateDep
-from service.routes.predictions import check_limits
 
 router = APIRouter(prefix="/v1/models", tags=["benchmark"], include_in_schema=False)
 
@@ -27,5 +26,5 @@ class EchoResponse(BaseModel):
 
 @router.post("/{name}/echo")
 async def echo(model: ModelDep, state: StateDep, body: SequenceBody) -> EchoResponse:
-    check_limits(body, state.settings)
+    state.limits.keyframes(body.keyframes)
     return EchoResponse(model=model.name, version=model.version, keyframes=len(body.keyframes))

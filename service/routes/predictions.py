@@ -18,7 +18,7 @@ from fastapi import APIRouter
 from scene_graph import Sequence, featurize_last_window
 from service.batching import non_finite
 from service.bodies import BatchBody, SequenceBody, body_doc
-from service.deps import ModelDep, StateDep
+from service.deps import CallerDep, ModelDep, StateDep
 from service.errors import ApiError, responses
 from service.runtime import LoadedModel
 from service.schemas import (
@@ -28,7 +28,6 @@ from service.schemas import (
     PredictResponse,
     predictions,
 )
-from service.settings import Settings
 
 router = APIRouter(prefix="/v1/models", tags=["predictions"])
 
@@ -43,25 +42,7 @@ WINDOW = (
     "version is chosen by `?version=N` or `?alias=A`; by default `production` if set, "
     "else `latest`."
 )
-ERRORS = responses(404, 405, 413, 422, 503)
-
-
-def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> None:
-    if len(sequence.keyframes) > settings.max_keyframes:
-        raise ApiError(
-            422,
-            "limit_exceeded",
-            f"{len(sequence.keyframes)} keyframes exceed the limit of {settings.max_keyframes}",
-            field=f"{prefix}keyframes",
-        )
-    for k, keyframe in enumerate(sequence.keyframes):
-        if len(keyframe.nodes) > settings.max_nodes:
-            raise ApiError(
-                422,
-                "limit_exceeded",
-                f"{len(keyframe.nodes)} nodes exceed the limit of {settings.max_nodes}",
-                field=f"{prefix}keyframes[{k}].nodes",
-            )
+ERRORS = responses(401, 404, 405, 413, 422, 503)
 
 
 @router.post(
@@ -71,8 +52,10 @@ def check_limits(sequence: Sequence, settings: Settings, prefix: str = "") -> No
     responses=ERRORS,
     openapi_extra=body_doc(Sequence),
 )
-async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> PredictResponse:
-    check_limits(body, state.settings)
+async def predict(
+    model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
+) -> PredictResponse:
+    state.limits.keyframes(body.keyframes)
     # With its concurrent neighbours, through the one predict path (service/batching.py).
     probabilities = await state.batcher.predict_sequences(model, [body], batch=False)
     (result,) = predictions(model, probabilities, [body])
@@ -88,17 +71,10 @@ async def predict(model: ModelDep, state: StateDep, body: SequenceBody) -> Predi
     responses=ERRORS,
     openapi_extra=body_doc(BatchRequest),
 )
-async def predict_batch(model: ModelDep, state: StateDep, body: BatchBody) -> BatchResponse:
-    limit = state.settings.max_batch
-    if len(body.instances) > limit:
-        raise ApiError(
-            422,
-            "limit_exceeded",
-            f"{len(body.instances)} instances exceed the limit of {limit}",
-            field="instances",
-        )
-    for i, sequence in enumerate(body.instances):
-        check_limits(sequence, state.settings, prefix=f"instances[{i}].")
+async def predict_batch(
+    model: ModelDep, state: StateDep, _: CallerDep, body: BatchBody
+) -> BatchResponse:
+    state.limits.batch([sequence.keyframes for sequence in body.instances])
     probabilities = await state.batcher.predict_sequences(model, body.instances, batch=True)
     return BatchResponse(
         model=model.name,
@@ -121,8 +97,10 @@ def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
     responses=ERRORS,
     openapi_extra=body_doc(Sequence),
 )
-async def embed(model: ModelDep, state: StateDep, body: SequenceBody) -> EmbedResponse:
-    check_limits(body, state.settings)
+async def embed(
+    model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
+) -> EmbedResponse:
+    state.limits.keyframes(body.keyframes)
     if model.encoder is None:
         raise ApiError(
             404, "no_encoder", f"{model.name}:{model.version} was published without an encoder"

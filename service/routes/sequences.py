@@ -8,11 +8,18 @@
   contract's JSON, or a control message (``{"control": "resume", "state"}``,
   ``{"control": "end"}``); each answer has the REST step's shape; a bad
   message gets ``{"error", "detail"}`` and the connection stays open; closing
-  it ends the sequence.
+  it ends the sequence. A resume adopts the token's sequence id (a token is
+  bound to one). The server reads one message at a time and at most
+  ``GNET_WS_MAX_QUEUE`` ahead, so a client that sends without reading is
+  slowed down by TCP, not queued in memory. A browser's ``Origin`` must be
+  the server's own host or in ``GNET_WS_ALLOWED_ORIGINS``; a caller past its
+  WebSocket quota, or one without a valid API key, is closed with 1008 and a
+  reason naming why.
 
-Both are thin: the engine (:mod:`service.sequences.engine`) does the work;
-the domain errors it raises are mapped here (REST: the one error shape via
-:mod:`service.errors`; WebSocket: the same body as a message).
+Both are thin: the engine (:mod:`service.sequences.engine`) does the work, the
+data plane (:mod:`service.dataplane`) the limits, callers and admission; the
+errors are mapped once, by :func:`service.errors.api_error_of` (REST: the one
+error shape; WebSocket: the same body as a message).
 """
 
 from __future__ import annotations
@@ -21,7 +28,9 @@ import contextlib
 import json
 import secrets
 import time
+from collections.abc import MutableMapping
 from typing import Annotated, Any
+from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Depends, Path, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
@@ -29,15 +38,16 @@ from pydantic import ValidationError
 from scene_graph import FeaturizationError, Keyframe
 from service.assembly import Service
 from service.bodies import StepBody, body_doc
-from service.deps import AliasQuery, ModelName, StateDep, VersionQuery
-from service.errors import ApiError, ErrorBody, ErrorDetail, as_api_error, field_from_loc, responses
+from service.dataplane.callers import KEY_HEADER
+from service.dataplane.parsing import parse_json
+from service.deps import AliasQuery, CallerDep, ModelName, StateDep, VersionQuery
+from service.errors import ApiError, api_error_of, error_body, responses
 from service.failures import InvalidInput, ServiceError
-from service.logs import current_request_id
 from service.middleware import note_model
-from service.routes.predictions import check_limits
 from service.runtime import LoadedModel
 from service.schemas import SequenceEnded, StepRequest, StepResponse, head_result
 from service.sequences.steps import StepAnswer
+from service.settings import Settings
 
 router = APIRouter(prefix="/v1/models", tags=["sequences"])
 
@@ -53,12 +63,14 @@ SequenceId = Annotated[
 STEP_DOC = (
     "Read the sequence's newest keyframe(s) and answer for the last one. `start: true` "
     "begins it (pinned to the version `?version=`/`?alias=` or the default names), or "
-    "resumes it from `state`, a token from any earlier answer, on any replica sharing "
-    "GNET_SEQUENCE_KEY. Without `start` the sequence must be live: else 409 "
+    "resumes it from `state`, a token from an earlier answer of this sequence, on any "
+    "replica sharing GNET_SEQUENCE_KEY. Without `start` the sequence must be live: else 409 "
     "`sequence_unknown`, whose message says why (expired, never started, ended). "
     "Steps of one sequence apply in arrival order; a bad keyframe changes nothing. "
-    "429 when GNET_MAX_SEQUENCES are live."
+    "A sequence belongs to its caller (API key, else peer address): another caller's "
+    "id of the same name is another sequence. 429 at a sequence cap or quota."
 )
+WS_POLICY_VIOLATION = 1008
 
 
 async def require_served(name: ModelName, state: StateDep) -> None:
@@ -88,7 +100,7 @@ def step_response(answer: StepAnswer) -> StepResponse:
     "/{name}/sequences/{sequence_id}",
     summary="One step of a sequence: its newest keyframe(s) in, the answer out",
     description=STEP_DOC,
-    responses=responses(404, 409, 413, 422, 429, 503),
+    responses=responses(401, 404, 409, 413, 422, 429, 503),
     openapi_extra=body_doc(StepRequest),
 )
 async def step(
@@ -96,11 +108,12 @@ async def step(
     sequence_id: SequenceId,
     state: StateDep,
     _: ServedDep,
+    caller: CallerDep,
     body: StepBody,
     version: VersionQuery = None,
     alias: AliasQuery = None,
 ) -> StepResponse:
-    check_limits(body, state.settings)  # type: ignore[arg-type]
+    state.limits.keyframes(body.keyframes)
     answer = await state.sequences.step(
         name,
         sequence_id,
@@ -110,6 +123,7 @@ async def step(
         token=body.state,
         version=version,
         alias=alias,
+        caller=caller,
     )
     note_model(answer.model.name, answer.model.version)
     return step_response(answer)
@@ -118,11 +132,13 @@ async def step(
 @router.delete(
     "/{name}/sequences/{sequence_id}",
     summary="End a sequence",
-    responses=responses(404, 409, 422),
+    responses=responses(401, 404, 409, 422),
 )
-async def end(name: ModelName, sequence_id: SequenceId, state: StateDep) -> SequenceEnded:
+async def end(
+    name: ModelName, sequence_id: SequenceId, state: StateDep, caller: CallerDep
+) -> SequenceEnded:
     state.registry.served(name)
-    model, steps = await state.sequences.end(name, sequence_id)
+    model, steps = await state.sequences.end(name, sequence_id, caller)
     note_model(model.name, model.version)
     return SequenceEnded(model=name, version=model.version, sequence_id=sequence_id, step=steps)
 
@@ -130,37 +146,24 @@ async def end(name: ModelName, sequence_id: SequenceId, state: StateDep) -> Sequ
 # -- WebSocket --------------------------------------------------------------------
 
 
-def _error_message(error: Exception) -> dict[str, Any]:
-    if isinstance(error, ServiceError):
-        api = as_api_error(error)
-    elif isinstance(error, ApiError):
-        api = error
-    elif isinstance(error, FeaturizationError):
-        api = ApiError(
-            422, "invalid_graph", error.message, field=error.field, allowed=error.allowed
-        )
-    elif isinstance(error, ValidationError):
-        first = error.errors(include_url=False)[0]
-        message = str(first.get("msg", "invalid")).removeprefix("Value error, ")
-        api = ApiError(422, "invalid_request", message, field=field_from_loc(first["loc"]))
-    else:
-        raise error
-    detail = ErrorDetail(
-        status=api.status,
-        code=api.code,
-        message=api.message,
-        field=api.field,
-        allowed=api.allowed,
-        request_id=current_request_id(),
-    )
-    return ErrorBody(error=api.message, detail=detail).model_dump(mode="json")
+def origin_allowed(origin: str | None, host: str | None, settings: Settings) -> bool:
+    """No Origin (not a browser), the server's own host, or a listed origin."""
+    if origin is None:
+        return True
+    allowed = settings.ws_allowed_origins
+    if "*" in allowed or origin.rstrip("/") in (o.rstrip("/") for o in allowed):
+        return True
+    return host is not None and urlsplit(origin).netloc.lower() == host.lower()
 
 
 class _Stream:
     """One WebSocket connection's sequence."""
 
-    def __init__(self, ws: WebSocket, name: str, version: int | None, alias: str | None) -> None:
+    def __init__(
+        self, ws: WebSocket, name: str, version: int | None, alias: str | None, caller: str
+    ) -> None:
         self.ws, self.name, self.version, self.alias = ws, name, version, alias
+        self.caller = caller
         self.state: Service = ws.app.state.gnet
         self.sequence_id = f"ws-{secrets.token_hex(12)}"
         self.started = False
@@ -168,44 +171,23 @@ class _Stream:
 
     async def answer(self, text: str) -> tuple[str, dict[str, Any]]:
         """The reply to one message, and the method it was (keyframe, resume, end)."""
-        try:
-            document = json.loads(text)
-        except ValueError as error:
-            raise InvalidInput(f"message is not valid JSON: {error}", field="message") from error
+        document = parse_json(text, self.state.settings.max_json_depth, "message")
         engine = self.state.sequences
         if isinstance(document, dict) and "control" in document:
             control = document["control"]
             if control == "end":
-                model, steps = await engine.end(self.name, self.sequence_id)
+                model, steps = await engine.end(self.name, self.sequence_id, self.caller)
                 reply = SequenceEnded(
                     model=self.name, version=model.version, sequence_id=self.sequence_id, step=steps
                 )
                 return "end", reply.model_dump(mode="json")
             if control == "resume":
-                token = document.get("state")
-                if not isinstance(token, str):
-                    raise InvalidInput("resume needs a state token string", field="state")
-                answer = await engine.resume(self.name, self.sequence_id, token)
-                self.started, self.model = True, answer.model
-                return "resume", {
-                    "model": answer.model.name,
-                    "version": answer.model.version,
-                    "sequence_id": self.sequence_id,
-                    "step": answer.step,
-                    "state": answer.token,
-                    "resumed": True,
-                }
+                return "resume", await self._resume(document.get("state"))
             raise InvalidInput(
-                f"unknown control {control!r}", field="control", allowed=["resume", "end"]
+                f"unknown control {control!r}"[:200], field="control", allowed=["resume", "end"]
             )
         keyframe = Keyframe.model_validate(document)
-        limit = self.state.settings.max_nodes
-        if len(keyframe.nodes) > limit:
-            raise InvalidInput(
-                f"{len(keyframe.nodes)} nodes exceed the limit of {limit}",
-                code="limit_exceeded",
-                field="nodes",
-            )
+        self.state.limits.keyframes([keyframe])
         answer = await engine.step(
             self.name,
             self.sequence_id,
@@ -213,9 +195,41 @@ class _Stream:
             start=not self.started,
             version=self.version,
             alias=self.alias,
+            caller=self.caller,
         )
         self.started, self.model = True, answer.model
         return "keyframe", step_response(answer).model_dump(mode="json")
+
+    async def _resume(self, token: object) -> dict[str, Any]:
+        """Carry on from ``token`` under the sequence id it is bound to."""
+        if not isinstance(token, str):
+            raise InvalidInput("resume needs a state token string", field="state")
+        engine = self.state.sequences
+        sequence_id = engine.token_sequence(self.name, token, self.caller)
+        answer = await engine.resume(self.name, sequence_id, token, self.caller)
+        if self.started and sequence_id != self.sequence_id:
+            with contextlib.suppress(ServiceError):  # the connection's own, now left
+                await engine.end(self.name, self.sequence_id, self.caller)
+        self.sequence_id, self.started, self.model = sequence_id, True, answer.model
+        return {
+            "model": answer.model.name,
+            "version": answer.model.version,
+            "sequence_id": self.sequence_id,
+            "step": answer.step,
+            "state": answer.token,
+            "resumed": True,
+        }
+
+
+def _text_of(message: MutableMapping[str, Any]) -> str:
+    # A binary frame is read as UTF-8 JSON too (bad bytes: a JSON error reply).
+    return message.get("text") or (message.get("bytes") or b"").decode("utf-8", "replace")
+
+
+async def _refuse(ws: WebSocket, reason: str) -> None:
+    """Accept, then close with 1008 and the reason (a refused handshake tells no reason)."""
+    await ws.accept()
+    await ws.close(code=WS_POLICY_VIOLATION, reason=reason.encode()[:120].decode(errors="ignore"))
 
 
 @router.websocket("/{name}/stream")
@@ -223,23 +237,39 @@ async def stream(
     ws: WebSocket, name: str, version: int | None = None, alias: str | None = None
 ) -> None:
     """One sequence per connection (see the module docstring)."""
-    await ws.accept()
-    stream = _Stream(ws, name, version, alias)
-    metrics = stream.state.metrics
+    service: Service = ws.app.state.gnet
+    if not origin_allowed(ws.headers.get("origin"), ws.headers.get("host"), service.settings):
+        await _refuse(ws, "origin not allowed: see GNET_WS_ALLOWED_ORIGINS")
+        return
+    peer = ws.client.host if ws.client else None
+    with contextlib.ExitStack() as held:
+        try:
+            caller = service.callers.identify(ws.headers.get(KEY_HEADER), peer)
+            held.enter_context(service.callers.websocket(caller))  # one of its places
+        except ServiceError as error:
+            await _refuse(ws, error.message)
+            return
+        await ws.accept()
+        await _serve(ws, _Stream(ws, name, version, alias, caller))
+
+
+async def _serve(ws: WebSocket, stream: _Stream) -> None:
+    service = stream.state
+    metrics = service.metrics
     try:
         while True:
             message = await ws.receive()
             if message["type"] == "websocket.disconnect":
                 break
-            # A binary frame is read as UTF-8 JSON too (bad bytes: a JSON error reply).
-            text = message.get("text") or (message.get("bytes") or b"").decode("utf-8", "replace")
             started = time.perf_counter()
             method, outcome = "message", "ok"
             try:
-                method, reply = await stream.answer(text)
+                with service.admission.admit(stream.caller):
+                    method, reply = await stream.answer(_text_of(message))
             except (ServiceError, ApiError, FeaturizationError, ValidationError) as error:
-                reply = _error_message(error)
-                outcome = reply["detail"]["code"]
+                api = api_error_of(error)
+                assert api is not None
+                reply, outcome = error_body(api), api.code
             await ws.send_text(json.dumps(reply))
             model = stream.model
             if model is not None:
@@ -253,4 +283,4 @@ async def stream(
     finally:
         if stream.started:
             with contextlib.suppress(ServiceError):  # already expired or ended
-                await stream.state.sequences.end(name, stream.sequence_id)
+                await service.sequences.end(stream.name, stream.sequence_id, stream.caller)

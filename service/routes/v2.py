@@ -4,49 +4,33 @@ Inputs and outputs are the ONNX graph's own tensors (x, edge_index,
 edge_type, graph_sizes in; recognition_probs, prediction_probs out), so a
 client that featurizes itself — or any KServe v2 tooling — can use the
 service without the scene-graph JSON. ``/versions/{v}`` picks a version;
-without it the default version answers, exactly as ``/v1`` does.
+without it the default version answers, exactly as ``/v1`` does. The
+protocol itself (metadata, infer, the sequence extension) lives in
+:mod:`service.dataplane.v2`, shared with gRPC; this router only reads the
+HTTP body (inflating gzip or deflate) and writes the HTTP response.
 """
 
 from __future__ import annotations
 
 import zlib
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as package_version
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field
+from pydantic import BaseModel
 
-from model_store import Manifest
-from scene_graph import GraphArrays
-from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
-from service.assembly import Service
-from service.deps import ModelName, StateDep
+from service.dataplane import v2
+from service.dataplane.v2 import ModelMetadata, ServerMetadata
+from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
-from service.failures import InvalidInput, version_not_found
+from service.failures import version_not_found
 from service.middleware import note_model
-from service.runtime import LoadedModel, ModelLoadError, model_contracts
-from service.sequences.parameters import (
-    STATE_PARAMETER,
-    SequenceParameters,
-    sequence_parameters,
-)
-from service.tensors import decode_inputs
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
 
 VersionPath = Annotated[int, Path(ge=1, le=2**31 - 1, description="Version number.")]
 ERRORS = responses(404, 422, 503)
-EXTENSIONS = ["binary_tensor_data", "sequence"]
-
-
-class ServerMetadata(BaseModel):
-    name: str
-    version: str
-    extensions: list[str]
 
 
 class Live(BaseModel):
@@ -63,34 +47,9 @@ class ModelReady(BaseModel):
     ready: bool
 
 
-class TensorMetadata(BaseModel):
-    name: str
-    datatype: str
-    shape: list[int]
-
-
-class ModelMetadata(BaseModel):
-    name: str
-    versions: list[str]
-    platform: str
-    inputs: list[TensorMetadata]
-    outputs: list[TensorMetadata]
-    parameters: dict[str, Any] = Field(
-        description="The model's family, and its state tensors (fed back from step to step: "
-        "a state output is the next request's state input; zeros before the first keyframe)."
-    )
-
-
-def _gnet_version() -> str:
-    try:
-        return package_version("gnet")
-    except PackageNotFoundError:
-        return "unknown"
-
-
 @router.get("", summary="Server metadata")
 async def server_metadata() -> ServerMetadata:
-    return ServerMetadata(name="gnet", version=_gnet_version(), extensions=EXTENSIONS)
+    return v2.server_metadata()
 
 
 @router.get("/health/live", summary="Server liveness")
@@ -105,36 +64,10 @@ async def ready(state: StateDep) -> Ready:
     return Ready(ready=True)
 
 
-def _metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelMetadata:
-    try:
-        _, contract, _, _ = model_contracts(manifest)
-    except ModelLoadError as error:
-        raise ApiError(
-            503, "model_unavailable", f"{name}:{manifest.version}: {error}", field="version"
-        ) from error
-
-    def listed(tensors: list[TensorSpec]) -> list[TensorMetadata]:
-        return [
-            TensorMetadata(
-                name=t.name, datatype=oip.DATATYPES[t.dtype], shape=oip.metadata_shape(t)
-            )
-            for t in tensors
-        ]
-
-    return ModelMetadata(
-        name=name,
-        versions=[str(v) for v in versions],
-        platform="onnxruntime_onnx",
-        inputs=listed(contract.inputs),
-        outputs=listed(contract.outputs),
-        parameters={"family": manifest.family, "state": [st.model_dump() for st in contract.state]},
-    )
-
-
 @router.get("/models/{name}", summary="Model metadata (default version)", responses=ERRORS)
 async def model_metadata(name: ModelName, state: StateDep) -> ModelMetadata:
     model = await state.registry.get(name)
-    return _metadata(name, model.manifest, state.registry.served(name).versions)
+    return v2.model_metadata(name, model.manifest, state.registry.served(name).versions)
 
 
 @router.get(
@@ -145,7 +78,7 @@ async def version_metadata(name: ModelName, version: VersionPath, state: StateDe
     manifest = served.manifests.get(version)
     if manifest is None:
         raise version_not_found(name, version, served.versions)
-    return _metadata(name, manifest, [version])
+    return v2.model_metadata(name, manifest, [version])
 
 
 @router.get("/models/{name}/ready", summary="Model readiness (default version)", responses=ERRORS)
@@ -192,28 +125,20 @@ async def _body(request: Request, limit: int) -> bytes:
     return inflated
 
 
-async def _infer(request: Request, state: StateDep, name: str, version: int | None) -> Response:
-    model = await state.registry.get(name, version)
+async def _infer(
+    request: Request, state: StateDep, name: str, version: int | None, caller: str
+) -> Response:
+    model = await state.registry.get(name, version)  # 404 / 503 before the body is read
     note_model(model.name, model.version)
     settings = state.settings
     raw = await _body(request, settings.max_body_bytes)
-    parsed, tail = oip.parse_request(raw, request.headers.get("inference-header-content-length"))
-    sequence = sequence_parameters(parsed.parameters)
-    chosen = oip.select_outputs(parsed, outputs_of(model, sequence is not None))
-    parameters = None
-    if sequence is not None:  # the sequence extension: this window is one step
-        arrays, model, token = await sequence_step(
-            state, model, name, version, sequence, parsed, tail
-        )
-        parameters = {STATE_PARAMETER: token}
-    else:
-        feeds = decode_inputs(
-            parsed, tail, model.contract, model.spec, settings.max_batch, settings.max_body_bytes
-        )
-        arrays = await state.batcher.infer(model, feeds, [n for n, _ in chosen])
-    arrays = {n: arrays[n] for n, _ in chosen}
+    header_length = request.headers.get("inference-header-content-length")
+    parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
+    answer = await v2.infer(state, model, version, parsed, tail, caller)
+    model = answer.model
+    note_model(model.name, model.version)
     header, binary = oip.response_body(
-        model.name, model.version, parsed.id, arrays, chosen, parameters
+        model.name, model.version, parsed.id, answer.arrays, answer.chosen, answer.parameters
     )
     if not binary:
         return Response(header, media_type="application/json")
@@ -222,59 +147,6 @@ async def _infer(request: Request, state: StateDep, name: str, version: int | No
         media_type="application/octet-stream",
         headers={"Inference-Header-Content-Length": str(len(header))},
     )
-
-
-def outputs_of(model: LoadedModel, in_sequence: bool) -> list[str]:
-    """The outputs a request may ask for: in a sequence the state stays on the server."""
-    if not in_sequence:
-        return model.output_names
-    return [HEAD_OUTPUTS[head] for head in model.classes]
-
-
-async def sequence_step(
-    state: Service,
-    model: LoadedModel,
-    name: str,
-    version: int | None,
-    sequence: SequenceParameters,
-    parsed: oip.InferenceRequest,
-    tail: bytes,
-) -> tuple[dict[str, np.ndarray], LoadedModel, str]:
-    """One step of a sequence from v2 tensors (REST and gRPC): the inputs are the newest
-    window's graph tensors only; the server keeps the state (Triton's implicit state),
-    so a stateful family's ``state`` input is not sent. Output name → [1, C], and the
-    state token after this step (``parameters.sequence_state``)."""
-    settings = state.settings
-    graph_only = model.contract.model_copy(
-        update={
-            "inputs": [t for t in model.contract.inputs if t.name in GRAPH_INPUTS],
-            "state": [],
-        }
-    )
-    feeds = decode_inputs(
-        parsed, tail, graph_only, model.spec, settings.max_batch, settings.max_body_bytes
-    )
-    try:
-        answer = await state.sequences.step(
-            name,
-            sequence.sequence_id,
-            [],
-            start=sequence.start,
-            end=sequence.end,
-            token=sequence.state,
-            version=version,
-            window=GraphArrays(**feeds),
-        )
-    except InvalidInput as error:
-        if error.field != "state":
-            raise
-        # The token travels as a request parameter here, not as a body field.
-        field = f"parameters.{STATE_PARAMETER}"
-        raise type(error)(error.message, code=error.code, field=field) from error
-    model = answer.model
-    note_model(model.name, model.version)
-    arrays = {HEAD_OUTPUTS[h]: p[np.newaxis] for h, p in answer.probabilities.items()}
-    return arrays, model, answer.token
 
 
 INFER_DOC = {
@@ -299,28 +171,29 @@ INFER_DOC = {
         }
     },
 }
+INFER_ERRORS = responses(401, 404, 409, 413, 415, 422, 429, 503)
 
 
 @router.post(
     "/models/{name}/infer",
     summary="Run the default version on graph tensors",
     openapi_extra=INFER_DOC,
-    responses=responses(404, 409, 413, 415, 422, 429, 503),
+    responses=INFER_ERRORS,
 )
-async def infer(request: Request, name: ModelName, state: StateDep) -> Response:
-    return await _infer(request, state, name, None)
+async def infer(request: Request, name: ModelName, state: StateDep, caller: CallerDep) -> Response:
+    return await _infer(request, state, name, None, caller)
 
 
 @router.post(
     "/models/{name}/versions/{version}/infer",
     summary="Run one version on graph tensors",
     openapi_extra=INFER_DOC,
-    responses=responses(404, 409, 413, 415, 422, 429, 503),
+    responses=INFER_ERRORS,
 )
 async def infer_version(
-    request: Request, name: ModelName, version: VersionPath, state: StateDep
+    request: Request, name: ModelName, version: VersionPath, state: StateDep, caller: CallerDep
 ) -> Response:
-    return await _infer(request, state, name, version)
+    return await _infer(request, state, name, version, caller)
 
 
 def openapi_components() -> dict[str, Any]:

@@ -1,28 +1,34 @@
 """The sequence engine: live sequences, one keyframe at a time, for every transport.
 
-A table of live sequences keyed by (model, sequence id). Each is pinned to
-the :class:`~service.runtime.LoadedModel` that started it (moving
-``production`` changes nothing for a running sequence; a new one takes the
-new version) and carries its family's :class:`SequenceState` — the last
-W − 1 keyframes of a windowed model, the state tensor of a temporal one —
-which the model's predictor advances one keyframe at a time.
+A table of live sequences keyed by (caller, model, sequence id): a caller's
+sequences are its own namespace (:mod:`service.dataplane.callers`), so one
+caller can neither see, step nor end another's, whatever the transport. Each
+is pinned to the :class:`~service.runtime.LoadedModel` that started it
+(moving ``production`` changes nothing for a running sequence; a new one
+takes the new version) and carries its family's :class:`SequenceState` — the
+last W − 1 keyframes of a windowed model, the state tensor of a temporal one
+— which the model's predictor advances one keyframe at a time.
 
 * Order: one sequence's steps take its lock (FIFO), so concurrent steps of
   one sequence apply in arrival order; steps of different sequences of one
   version meet in the micro-batcher and run as one onnxruntime call.
 * All or nothing: a request's keyframes are applied to a copy of the state,
-  committed only when every one succeeded; a bad keyframe leaves the
-  sequence exactly as it was.
+  committed only when every one succeeded and the result fits the limits
+  below; a refused step leaves the sequence exactly as it was.
 * Idle timeout (``GNET_SEQUENCE_IDLE_S``): a sequence untouched that long is
   expired, by :meth:`SequenceEngine.sweep` (a background task) or when next
   touched; the clock is injectable, so tests move time instead of sleeping.
-* Cap (``GNET_MAX_SEQUENCES``): a start past it is refused
-  (:class:`TooManySequences`) — a live sequence is never evicted for it.
+* Caps, each refused and never met by evicting a live sequence: all live
+  sequences (``GNET_MAX_SEQUENCES``), a caller's (``GNET_CALLER_MAX_SEQUENCES``
+  or its key's quota), a caller's starts per second, the estimated bytes of
+  one sequence (``GNET_MAX_SEQUENCE_BYTES``) and of all of them together
+  (``GNET_SEQUENCE_MEMORY_MB``).
 * Why not live: ended and expired ids are remembered (a bounded table), so a
   step for them says which, and an id never seen says "never started".
-* Portable state: every answer carries a signed state token
-  (:mod:`service.sequences.tokens`); a start with it resumes exactly there,
-  on any replica sharing the key.
+* Portable state: every answer carries an encrypted state token
+  (:mod:`service.sequences.tokens`) bound to the model, the sequence id and
+  the caller; a start with it resumes exactly there, on any replica sharing
+  the key.
 
 Nothing here imports a web framework: REST, WebSocket and gRPC call
 :meth:`SequenceEngine.step` and map :mod:`service.failures` themselves.
@@ -40,9 +46,11 @@ import numpy as np
 
 from scene_graph import GraphArrays, Keyframe
 from service.batching import MicroBatcher, run_steps
+from service.dataplane.callers import Callers
 from service.failures import (
     InvalidInput,
     InvalidStateToken,
+    LimitExceeded,
     SequenceUnknown,
     TooManySequences,
 )
@@ -56,10 +64,13 @@ from service.sequences.steps import (
     compact,
     ended,
     keyframe_error,
+    state_bytes,
 )
 from service.sequences.tokens import StateTokens
 
 FORGET_AFTER = 100_000  # ended / expired ids remembered for their reason
+LOCAL = "local"  # the caller of in-process use (tests, benchmarks)
+Key = tuple[str, str, str]  # caller, model, sequence id
 
 
 @dataclass(eq=False)
@@ -67,6 +78,7 @@ class LiveSequence:
     model: LoadedModel
     state: SequenceState
     last_used: float
+    bytes: int = 0
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     gone: str | None = None  # why it stopped being live, once it has
 
@@ -80,31 +92,40 @@ class SequenceEngine:
         batcher: MicroBatcher,
         metrics: Metrics,
         *,
-        key: bytes,
+        tokens: StateTokens,
+        callers: Callers,
         idle_s: float,
         max_sequences: int,
         max_keyframes: int,
+        max_sequence_bytes: int,
+        memory_bytes: int,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.registry = registry
         self.batcher = batcher
         self.metrics = metrics
-        self.tokens = StateTokens(key)
+        self.tokens = tokens
+        self.callers = callers
         self.idle_s = idle_s
         self.max_sequences = max_sequences
         self.max_keyframes = max_keyframes
+        self.max_sequence_bytes = max_sequence_bytes
+        self.memory_bytes = memory_bytes
         self.clock = clock
-        self._live: OrderedDict[tuple[str, str], LiveSequence] = OrderedDict()  # oldest use first
-        self._gone: OrderedDict[tuple[str, str], str] = OrderedDict()
+        self._live: OrderedDict[Key, LiveSequence] = OrderedDict()  # oldest use first
+        self._gone: OrderedDict[Key, str] = OrderedDict()
+        self._per_caller: dict[str, int] = {}
+        self._caller_bytes: dict[str, int] = {}
+        self.held_bytes = 0  # the estimated bytes of every live sequence
 
     def __len__(self) -> int:
         return len(self._live)
 
     # -- the table ---------------------------------------------------------------
 
-    def _forget(self, key: tuple[str, str], entry: LiveSequence, reason: str) -> None:
+    def _forget(self, key: Key, entry: LiveSequence, reason: str) -> None:
         if self._live.get(key) is entry:
-            del self._live[key]
+            self._remove(key, entry)
         entry.gone = reason
         self._gone[key] = reason
         self._gone.move_to_end(key)
@@ -113,8 +134,25 @@ class SequenceEngine:
         counter = (
             self.metrics.sequences_ended if reason == "ended" else self.metrics.sequences_expired
         )
-        counter.labels(key[0]).inc()
-        self.metrics.sequences_live.labels(key[0]).dec()
+        counter.labels(key[1]).inc()
+
+    def _remove(self, key: Key, entry: LiveSequence) -> None:
+        del self._live[key]
+        self._held(key[0], -entry.bytes)
+        left = self._per_caller[key[0]] - 1
+        if left:
+            self._per_caller[key[0]] = left
+        else:
+            del self._per_caller[key[0]]
+            self._caller_bytes.pop(key[0], None)
+        self.metrics.sequences_live.labels(key[1]).dec()
+
+    def _held(self, caller: str, change: int) -> None:
+        self.held_bytes += change
+        self._caller_bytes[caller] = self._caller_bytes.get(caller, 0) + change
+
+    def live_of(self, caller: str) -> int:
+        return self._per_caller.get(caller, 0)
 
     def _idle(self, entry: LiveSequence, now: float) -> bool:
         return now - entry.last_used >= self.idle_s and not entry.lock.locked()
@@ -130,25 +168,27 @@ class SequenceEngine:
                 expired += 1
         return expired
 
-    def _lookup(self, key: tuple[str, str]) -> LiveSequence | None:
+    def _lookup(self, key: Key) -> LiveSequence | None:
         entry = self._live.get(key)
         if entry is not None and self._idle(entry, self.clock()):
             self._forget(key, entry, "expired")
             return None
         return entry
 
-    def _unknown(self, key: tuple[str, str]) -> SequenceUnknown:
-        return SequenceUnknown(key[0], key[1], self._gone.get(key, "never started"))
+    def _unknown(self, key: Key) -> SequenceUnknown:
+        return SequenceUnknown(key[1], key[2], self._gone.get(key, "never started"))
 
     # -- starting ----------------------------------------------------------------
 
     async def _starting(
-        self, name: str, version: int | None, alias: str | None, token: str | None
+        self, key: Key, version: int | None, alias: str | None, token: str | None
     ) -> tuple[LoadedModel, SequenceState]:
+        caller, name, sequence_id = key
+        self.callers.note_start(caller)
         if token is None:
             model = await self.registry.get(name, version, alias)
             return model, model.predictor.initial_state()
-        content = self.tokens.verify(token, name)
+        content = self.tokens.verify(token, name, sequence_id=sequence_id, caller=caller)
         model = await self.registry.get(name, content.version)
         family = model.predictor.family
         if content.family != family:
@@ -158,26 +198,77 @@ class SequenceEngine:
             )
         return model, content.state
 
-    def _admit(
-        self, key: tuple[str, str], model: LoadedModel, state: SequenceState
-    ) -> LiveSequence:
-        if len(self._live) >= self.max_sequences:
+    def _admit(self, key: Key, model: LoadedModel, state: SequenceState) -> LiveSequence:
+        caller = key[0]
+        quota = self.callers.quotas(caller).max_sequences
+        size = state_bytes(state)
+        if self._full(caller, quota, size):
             self.sweep()
         if len(self._live) >= self.max_sequences:
-            self.metrics.sequences_refused.labels(key[0]).inc()
-            raise TooManySequences(
+            raise self._refuse(
+                key,
                 f"{len(self._live)} live sequences: the limit GNET_MAX_SEQUENCES "
-                f"= {self.max_sequences} is reached; retry after idle ones expire",
-                field="sequence_id",
-                retry_after_s=min(self.idle_s, 60.0),
+                f"= {self.max_sequences} is reached",
             )
-        entry = LiveSequence(model, state, self.clock())
+        if self.live_of(caller) >= quota:
+            raise self._refuse(
+                key,
+                f"caller {caller} has {self.live_of(caller)} live sequences: its quota "
+                f"GNET_CALLER_MAX_SEQUENCES = {quota} is reached",
+            )
+        self._check_memory(key, size, 0)
+        entry = LiveSequence(model, state, self.clock(), bytes=size)
         self._live[key] = entry
+        self._held(caller, size)
+        self._per_caller[caller] = self.live_of(caller) + 1
         self._gone.pop(key, None)
         how = "new" if state.steps == 0 else "resumed"
-        self.metrics.sequences_started.labels(key[0], how).inc()
-        self.metrics.sequences_live.labels(key[0]).inc()
+        self.metrics.sequences_started.labels(key[1], how).inc()
+        self.metrics.sequences_live.labels(key[1]).inc()
         return entry
+
+    def _full(self, caller: str, quota: int, size: int) -> bool:
+        """Would a start be refused as things are? (Then expired ones are swept first.)"""
+        memory = self.callers.quotas(caller).sequence_memory_mb * 2**20
+        return (
+            len(self._live) >= self.max_sequences
+            or self.live_of(caller) >= quota
+            or self.held_bytes + size > self.memory_bytes
+            or self._caller_bytes.get(caller, 0) + size > memory
+        )
+
+    def _refuse(self, key: Key, message: str) -> TooManySequences:
+        self.metrics.sequences_refused.labels(key[1]).inc()
+        return TooManySequences(
+            f"{message}; retry after idle ones expire",
+            field="sequence_id",
+            retry_after_s=min(self.idle_s, 60.0),
+        )
+
+    def _check_memory(self, key: Key, size: int, held: int) -> None:
+        """A state of ``size`` bytes in place of one of ``held``: within both byte limits?"""
+        if size > self.max_sequence_bytes:
+            raise LimitExceeded(
+                f"the sequence would hold ~{size} bytes, over the limit "
+                f"GNET_MAX_SEQUENCE_BYTES = {self.max_sequence_bytes}: send smaller keyframes; "
+                "the sequence is unchanged",
+                field="keyframes",
+            )
+        caller = key[0]
+        mine = self._caller_bytes.get(caller, 0)
+        quota = self.callers.quotas(caller).sequence_memory_mb
+        if mine - held + size > quota * 2**20:
+            raise self._refuse(
+                key,
+                f"caller {caller}'s live sequences hold ~{mine} bytes: its quota "
+                f"GNET_CALLER_SEQUENCE_MEMORY_MB = {quota:g} is reached",
+            )
+        if self.held_bytes - held + size > self.memory_bytes:
+            raise self._refuse(
+                key,
+                f"live sequences hold ~{self.held_bytes} bytes: the limit "
+                f"GNET_SEQUENCE_MEMORY_MB = {self.memory_bytes / 2**20:g} is reached",
+            )
 
     # -- steps -------------------------------------------------------------------
 
@@ -193,6 +284,7 @@ class SequenceEngine:
         version: int | None = None,
         alias: str | None = None,
         window: GraphArrays | None = None,
+        caller: str = LOCAL,
     ) -> StepAnswer:
         """Apply ``keyframes`` in order; the answer for the last one.
 
@@ -202,8 +294,9 @@ class SequenceEngine:
         version at a start (a resumed sequence keeps its token's version).
         ``window`` instead of keyframes: the newest window, already featurized
         (the v2 protocols send tensors); the state then carries no keyframes.
+        ``caller`` names the namespace the sequence lives in.
         """
-        key = (name, check_sequence_id(sequence_id))
+        key = (caller, name, check_sequence_id(sequence_id))
         if window is not None:
             if window.num_graphs != 1:
                 raise InvalidInput(
@@ -214,9 +307,9 @@ class SequenceEngine:
         elif not keyframes:
             raise InvalidInput("a step needs at least one keyframe", field="keyframes")
         if len(keyframes) > self.max_keyframes:
-            raise InvalidInput(
-                f"{len(keyframes)} keyframes exceed the limit of {self.max_keyframes}",
-                code="limit_exceeded",
+            raise LimitExceeded(
+                f"{len(keyframes)} keyframes exceed the limit GNET_MAX_KEYFRAMES = "
+                f"{self.max_keyframes}",
                 field="keyframes",
             )
         if token is not None and not start:
@@ -224,7 +317,7 @@ class SequenceEngine:
         entry = self._lookup(key)
         created = False
         if start:
-            model, state = await self._starting(name, version, alias, token)
+            model, state = await self._starting(key, version, alias, token)
             entry = self._lookup(key)  # the await may have let another request in
             if entry is None:
                 entry, created = self._admit(key, model, state), True
@@ -236,29 +329,32 @@ class SequenceEngine:
             if not start:
                 model, state = entry.model, entry.state
             try:
-                answer = await self._apply(model, state, sequence_id, keyframes, window)
+                answer = await self._apply(model, state, key, keyframes, window)
+                size = state_bytes(answer.state)
+                self._check_memory(key, size, entry.bytes)
             except BaseException:
                 if created:
                     self._drop_unstarted(key, entry)
                 raise
+            self._held(key[0], size - entry.bytes)
+            entry.bytes = size
             entry.model, entry.state, entry.last_used = model, answer.state, self.clock()
             self._live.move_to_end(key)
             if end:
                 self._forget(key, entry, "ended")
         return answer if not end else ended(answer)
 
-    def _drop_unstarted(self, key: tuple[str, str], entry: LiveSequence) -> None:
+    def _drop_unstarted(self, key: Key, entry: LiveSequence) -> None:
         """A start whose first keyframes failed never existed: no trace, no tombstone."""
         if self._live.get(key) is entry:
-            del self._live[key]
+            self._remove(key, entry)
             entry.gone = "never started"
-            self.metrics.sequences_live.labels(key[0]).dec()
 
     async def _apply(
         self,
         model: LoadedModel,
         state: SequenceState,
-        sequence_id: str,
+        key: Key,
         keyframes: Sequence[Keyframe],
         window: GraphArrays | None,
     ) -> StepAnswer:
@@ -279,24 +375,44 @@ class SequenceEngine:
             )
             probabilities, state = result.probabilities, result.state
         state = compact(state, model.spec)
-        token = self.tokens.sign(model.name, model.version, predictor.family, state)
+        caller, _, sequence_id = key
+        token = self.tokens.sign(
+            model.name,
+            model.version,
+            predictor.family,
+            state,
+            sequence_id=sequence_id,
+            caller=caller,
+        )
         return StepAnswer(model, sequence_id, state.steps, probabilities, state, token, False)
 
-    async def resume(self, name: str, sequence_id: str, token: str) -> StepAnswer:
+    def token_sequence(self, name: str, token: str, caller: str = LOCAL) -> str:
+        """The sequence id a valid token of ``caller`` belongs to (the WebSocket adopts it)."""
+        return self.tokens.verify(token, name, sequence_id=None, caller=caller).sequence_id
+
+    async def resume(
+        self, name: str, sequence_id: str, token: str, caller: str = LOCAL
+    ) -> StepAnswer:
         """Start (or restart) a sequence from ``token``'s state, without a keyframe."""
-        key = (name, check_sequence_id(sequence_id))
-        model, state = await self._starting(name, None, None, token)
+        key = (caller, name, check_sequence_id(sequence_id))
+        model, state = await self._starting(key, None, None, token)
         entry = self._lookup(key)
         if entry is None:
             self._admit(key, model, state)
         else:
             async with entry.lock:
+                size = state_bytes(state)
+                self._check_memory(key, size, entry.bytes)
+                self._held(key[0], size - entry.bytes)
+                entry.bytes = size
                 entry.model, entry.state, entry.last_used = model, state, self.clock()
         return StepAnswer(model, sequence_id, state.steps, {}, state, token, False)
 
-    async def end(self, name: str, sequence_id: str) -> tuple[LoadedModel, int]:
+    async def end(
+        self, name: str, sequence_id: str, caller: str = LOCAL
+    ) -> tuple[LoadedModel, int]:
         """End a live sequence; its version and the keyframes it read."""
-        key = (name, check_sequence_id(sequence_id))
+        key = (caller, name, check_sequence_id(sequence_id))
         entry = self._lookup(key)
         if entry is None:
             raise self._unknown(key)

@@ -80,3 +80,16 @@ def keyframe_error(error: Exception, index: int) -> Exception:
         rest = error.field.split("]", 1)[1]
         return FeaturizationError(f"keyframes[{index}]{rest}", error.message, error.allowed)
     return error
+
+
+# Measured with tracemalloc on parsed keyframes: ~490 bytes per node or edge object
+# (the pydantic model, its dict and its strings); rounded up so the estimate errs high.
+BYTES_PER_ELEMENT = 512
+BYTES_PER_SEQUENCE = 2048  # the table entry, its lock, the answer it keeps
+
+
+def state_bytes(state: SequenceState) -> int:
+    """What a live sequence holding ``state`` costs the process, estimated."""
+    elements = sum(len(k.nodes) + len(k.edges) for k in state.keyframes)
+    tensor = state.tensor.nbytes if state.tensor is not None else 0
+    return BYTES_PER_SEQUENCE + BYTES_PER_ELEMENT * elements + tensor

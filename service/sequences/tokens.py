@@ -1,18 +1,29 @@
-"""State tokens: a live sequence's state, signed, so that it can move to another replica.
+"""State tokens: a live sequence's state, encrypted and bound, so it can move to another replica.
 
-Every step's answer carries ``state``: ``base64url(payload) "." base64url(mac)``,
-where the payload is zlib-compressed compact JSON ``{"model", "version", "family", "steps",
-"keyframes", "tensor"}`` (``tensor`` the stateful family's state as base64 of
-little-endian float32, or null) and the MAC is HMAC-SHA256 of the payload
-bytes under ``GNET_SEQUENCE_KEY``. A replica that shares the key resumes the
-sequence exactly where the token was cut; without the key (a random one per
-process when it is unset) nobody can mint a token, so a client can never feed
-the model a state it did not produce. Keyframes are re-validated by the
-contract's schema on the way in, even under a good MAC.
+Every step's answer carries ``state``:
+``"g2." base64url(key id [4] | nonce [12] | AES-256-GCM ciphertext and tag)``.
+The plaintext is zlib-compressed compact JSON ``{"iat", "model", "version",
+"family", "caller", "sequence_id", "steps", "keyframes", "tensor"}``
+(``tensor`` the stateful family's state as base64 of little-endian float32, or
+null). AEAD, not a MAC: a token no longer shows the keyframes it carries, and
+nobody without the key can mint or alter one.
 
-Every refusal is an :class:`~service.failures.InvalidStateToken` naming the
-field ``state`` and what is wrong with it: not a token, a bad signature
-(forged, truncated, or signed under another key), or made by another model.
+* Keys (``GNET_SEQUENCE_KEY``): a list; the first encrypts, every one decrypts,
+  so a key is rotated by putting the new one first and dropping the old one
+  once ``GNET_SEQUENCE_TOKEN_TTL_S`` has passed. Each secret (≥ 32 bytes,
+  refused at start-up otherwise) is stretched by HKDF-SHA256 into the AES key;
+  the key id (4 bytes of a hash of that key) picks the key without trying all.
+* Binding: a token resumes only the model, the sequence id and the caller it
+  was issued to, and only within its maximum age (``iat`` + TTL).
+* Size: the server never issues a token larger than it accepts back
+  (``GNET_MAX_STATE_TOKEN_BYTES``): the step that would grow it is refused
+  with :class:`~service.failures.LimitExceeded`, and the sequence stays as it
+  was. The inflated document is capped as well, so a token never inflates
+  into more than a live sequence may hold.
+
+Every refusal on the way in is an :class:`~service.failures.InvalidStateToken`
+naming the field ``state`` and what is wrong — never anything else, whatever
+the bytes.
 """
 
 from __future__ import annotations
@@ -20,25 +31,33 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-import hmac
 import json
 import secrets
+import time
 import zlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from cryptography.exceptions import InvalidTag
+from cryptography.hazmat.primitives import hashes
+from cryptography.hazmat.primitives.ciphers.aead import AESGCM
+from cryptography.hazmat.primitives.kdf.hkdf import HKDF
 from pydantic import ValidationError
 
 from scene_graph import Keyframe
-from service.failures import InvalidStateToken
+from service.failures import InvalidStateToken, LimitExceeded
 from service.predictors import SequenceState
 
-MAX_TOKEN_CHARS = 1 << 20
+PREFIX = "g2."
+NONCE = 12
+KEY_ID = 4
+CLOCK_SKEW_S = 60.0  # replicas' clocks may differ this much
 
 
 def new_key() -> bytes:
-    """The per-process key used when ``GNET_SEQUENCE_KEY`` is unset."""
+    """The per-process secret used when ``GNET_SEQUENCE_KEY`` is unset."""
     return secrets.token_bytes(32)
 
 
@@ -50,6 +69,11 @@ def _unb64(text: str) -> bytes:
     return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
 
 
+def _aes_key(secret: bytes) -> bytes:
+    kdf = HKDF(algorithm=hashes.SHA256(), length=32, salt=None, info=b"gnet state token v2")
+    return kdf.derive(secret)
+
+
 @dataclass(frozen=True)
 class TokenContent:
     """What a verified token says."""
@@ -57,65 +81,174 @@ class TokenContent:
     model: str
     version: int
     family: str
+    sequence_id: str
+    caller: str
+    issued_at: float
     state: SequenceState
 
 
+def _refused(message: str) -> InvalidStateToken:
+    return InvalidStateToken(message, field="state")
+
+
 class StateTokens:
-    """Signs and verifies state tokens under one key."""
+    """Issues and opens state tokens under a list of keys (the first issues)."""
 
-    def __init__(self, key: bytes) -> None:
-        self._key = key
+    def __init__(
+        self,
+        keys: Sequence[bytes],
+        *,
+        ttl_s: float = 3600.0,
+        max_token_bytes: int = 256 << 10,
+        max_document_bytes: int = 1 << 20,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        if not keys:
+            raise ValueError("at least one key")
+        self._ciphers: dict[bytes, AESGCM] = {}
+        for secret in keys:
+            aes = _aes_key(secret)
+            self._ciphers.setdefault(hashlib.sha256(aes).digest()[:KEY_ID], AESGCM(aes))
+        self._signing = next(iter(self._ciphers))
+        self.ttl_s = ttl_s
+        self.max_token_bytes = max_token_bytes
+        self.max_document_bytes = max_document_bytes
+        self.clock = clock
 
-    def _mac(self, payload: bytes) -> bytes:
-        return hmac.new(self._key, payload, hashlib.sha256).digest()
+    # -- issuing -------------------------------------------------------------------
 
-    def sign(self, model: str, version: int, family: str, state: SequenceState) -> str:
+    def sign(
+        self,
+        model: str,
+        version: int,
+        family: str,
+        state: SequenceState,
+        *,
+        sequence_id: str,
+        caller: str,
+    ) -> str:
+        """The token of ``state``; :class:`LimitExceeded` if it would be too large to take back."""
         tensor = None
         if state.tensor is not None:
             tensor = _b64(np.ascontiguousarray(state.tensor, dtype="<f4").tobytes())
         document = {
+            "iat": round(self.clock(), 3),
             "model": model,
             "version": version,
             "family": family,
+            "caller": caller,
+            "sequence_id": sequence_id,
             "steps": state.steps,
-            "keyframes": [k.model_dump(mode="json") for k in state.keyframes],
+            "keyframes": [k.model_dump(mode="json", exclude_none=True) for k in state.keyframes],
             "tensor": tensor,
         }
-        payload = zlib.compress(json.dumps(document, separators=(",", ":")).encode(), 6)
-        return f"{_b64(payload)}.{_b64(self._mac(payload))}"
+        plain = json.dumps(document, separators=(",", ":")).encode()
+        if len(plain) > self.max_document_bytes:
+            raise self._too_large(f"a {len(plain)}-byte state document")
+        nonce = secrets.token_bytes(NONCE)
+        sealed = self._ciphers[self._signing].encrypt(nonce, zlib.compress(plain, 6), None)
+        token = PREFIX + _b64(self._signing + nonce + sealed)
+        if len(token) > self.max_token_bytes:
+            raise self._too_large(f"a {len(token)}-byte state token")
+        return token
 
-    def verify(self, token: str, model: str) -> TokenContent:
-        """The token's content; :class:`InvalidStateToken` unless it is ours and ``model``'s."""
-        if len(token) > MAX_TOKEN_CHARS:
-            raise InvalidStateToken(f"state token longer than {MAX_TOKEN_CHARS}", field="state")
-        head, dot, tail = token.partition(".")
+    def _too_large(self, what: str) -> LimitExceeded:
+        return LimitExceeded(
+            f"after this step the sequence's state would be {what}, over the limit "
+            f"GNET_MAX_STATE_TOKEN_BYTES = {self.max_token_bytes} the server accepts back: "
+            "send smaller keyframes (fewer nodes or edges); the sequence is unchanged",
+            field="keyframes",
+        )
+
+    # -- opening -------------------------------------------------------------------
+
+    def verify(
+        self, token: str, model: str, *, sequence_id: str | None, caller: str
+    ) -> TokenContent:
+        """The token's content, if it is ours, unexpired, and ``model``'s, ``caller``'s and
+        ``sequence_id``'s (None: any of the caller's sequences, which the WebSocket adopts)."""
+        if len(token) > self.max_token_bytes:
+            raise _refused(
+                f"state token of {len(token)} characters is longer than the limit "
+                f"GNET_MAX_STATE_TOKEN_BYTES = {self.max_token_bytes}"
+            )
+        document = self._open(token)
         try:
-            payload, mac = _unb64(head), _unb64(tail)
-        except (binascii.Error, ValueError):
-            dot = ""
-        if not dot or not head or not tail:
-            raise InvalidStateToken(
-                "state is not a state token (base64url.base64url)", field="state"
+            content = self._content(document)
+        except (KeyError, TypeError, ValueError) as error:  # only a key holder could get here
+            raise _refused(f"state token content is malformed: {error}"[:300]) from error
+        if content.model != model:
+            raise _refused(f"state token was made by model {content.model!r}, not {model!r}")
+        if content.caller != caller:
+            raise _refused("state token was issued to another caller")
+        if sequence_id is not None and content.sequence_id != sequence_id:
+            raise _refused(
+                f"state token belongs to sequence {content.sequence_id!r}, not {sequence_id!r}"
             )
-        if not hmac.compare_digest(mac, self._mac(payload)):
-            raise InvalidStateToken(
-                "state token signature does not verify: forged, truncated, or signed "
-                "under another GNET_SEQUENCE_KEY",
-                field="state",
+        age = self.clock() - content.issued_at
+        if age > self.ttl_s:
+            raise _refused(
+                f"state token expired: issued {age:.0f} s ago, past the limit "
+                f"GNET_SEQUENCE_TOKEN_TTL_S = {self.ttl_s:g}"
             )
+        if age < -CLOCK_SKEW_S:
+            raise _refused("state token was issued in the future")
+        return content
+
+    def _open(self, token: str) -> dict[str, Any]:
+        if not token.startswith(PREFIX):
+            raise _refused("state is not a state token (g2.base64url)")
+        try:
+            raw = _unb64(token[len(PREFIX) :])
+        except (binascii.Error, ValueError) as error:
+            raise _refused("state token does not verify: not base64url (truncated?)") from error
+        if len(raw) < KEY_ID + NONCE + 16:
+            raise _refused("state token does not verify: truncated")
+        cipher = self._ciphers.get(raw[:KEY_ID])
+        if cipher is None:
+            raise _refused(
+                "state token was issued under a key this server does not hold "
+                "(GNET_SEQUENCE_KEY differs, or the key was rotated out)"
+            )
+        nonce, sealed = raw[KEY_ID : KEY_ID + NONCE], raw[KEY_ID + NONCE :]
+        try:
+            packed = cipher.decrypt(nonce, sealed, None)
+        except InvalidTag as error:
+            raise _refused("state token does not verify: forged, truncated, or altered") from error
         inflater = zlib.decompressobj()
-        document: dict[str, Any] = json.loads(inflater.decompress(payload, MAX_TOKEN_CHARS))
-        if document["model"] != model:
-            raise InvalidStateToken(
-                f"state token was made by model {document['model']!r}, not {model!r}",
-                field="state",
+        try:
+            plain = inflater.decompress(packed, self.max_document_bytes)
+        except zlib.error as error:
+            raise _refused(f"state token does not inflate: {error}") from error
+        if not inflater.eof:
+            raise _refused(
+                f"state token inflates past {self.max_document_bytes} bytes "
+                "(GNET_MAX_SEQUENCE_BYTES)"
             )
+        try:
+            document = json.loads(plain)
+        except (ValueError, RecursionError) as error:
+            raise _refused("state token content is not JSON") from error
+        if not isinstance(document, dict):
+            raise _refused("state token content is not an object")
+        return document
+
+    @staticmethod
+    def _content(document: dict[str, Any]) -> TokenContent:
         try:
             keyframes = tuple(Keyframe.model_validate(k) for k in document["keyframes"])
-        except ValidationError as error:  # only a key holder could get here
-            raise InvalidStateToken(f"state token keyframes: {error}", field="state") from error
+        except ValidationError as error:
+            raise ValueError(f"keyframes: {error.errors()[0]['msg']}") from error
         tensor = None
         if document["tensor"] is not None:
             tensor = np.frombuffer(_unb64(document["tensor"]), dtype="<f4").astype(np.float32)
         state = SequenceState(keyframes=keyframes, tensor=tensor, steps=int(document["steps"]))
-        return TokenContent(model, int(document["version"]), str(document["family"]), state)
+        return TokenContent(
+            model=str(document["model"]),
+            version=int(document["version"]),
+            family=str(document["family"]),
+            sequence_id=str(document["sequence_id"]),
+            caller=str(document["caller"]),
+            issued_at=float(document["iat"]),
+            state=state,
+        )

@@ -1,0 +1,61 @@
+"""How many model requests run at once: all callers together, and each caller.
+
+A request that passed the body limit and the cost limits still holds memory
+(its parsed body, its arrays) and CPU until it is answered. Bounding how many
+are in progress bounds both, whatever the clients do: all together
+(``GNET_MAX_INFLIGHT``) and one caller's (``GNET_CALLER_MAX_INFLIGHT``), so
+that one caller sending as fast as it can takes its share and leaves the
+rest to the others. One more is shed at once with
+:class:`~service.failures.Overloaded` (503 and ``Retry-After``) instead of
+queueing without end. Only model work is counted (predict, embed, v2 infer,
+sequence steps, on every transport); health, metadata and metrics are never
+shed, so probes keep answering under load.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from service.failures import Overloaded
+
+RETRY_AFTER_S = 1.0
+
+
+class Admission:
+    def __init__(self, limit: int, per_caller: int) -> None:
+        self.limit = limit
+        self.per_caller = per_caller
+        self.inflight = 0
+        self._by_caller: dict[str, int] = {}
+
+    @contextmanager
+    def admit(self, caller: str) -> Iterator[None]:
+        """Hold one place for the block; :class:`Overloaded` if none is free.
+
+        Counted on the event loop (no lock needed: no await between test and increment).
+        """
+        mine = self._by_caller.get(caller, 0)
+        if mine >= self.per_caller:
+            raise Overloaded(
+                f"caller {caller} has {mine} requests in progress: its limit "
+                f"GNET_CALLER_MAX_INFLIGHT = {self.per_caller} is reached; retry shortly",
+                retry_after_s=RETRY_AFTER_S,
+            )
+        if self.inflight >= self.limit:
+            raise Overloaded(
+                f"{self.inflight} requests in progress: the limit GNET_MAX_INFLIGHT = "
+                f"{self.limit} is reached; retry shortly",
+                retry_after_s=RETRY_AFTER_S,
+            )
+        self.inflight += 1
+        self._by_caller[caller] = mine + 1
+        try:
+            yield
+        finally:
+            self.inflight -= 1
+            left = self._by_caller[caller] - 1
+            if left:
+                self._by_caller[caller] = left
+            else:
+                del self._by_caller[caller]

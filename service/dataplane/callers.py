@@ -1,0 +1,177 @@
+"""Who a request comes from, and what that caller may still do.
+
+A caller is named by its API key when ``GNET_API_KEYS_FILE`` is set (every
+model request must then send ``X-API-Key``; gRPC: the ``x-api-key``
+metadata), else by its peer address (``peer:127.0.0.1``) — behind a proxy
+every client then shares the proxy's address, which is why a deployment
+with a proxy in front sets keys. The caller's name is the namespace of its
+sequences (:mod:`service.sequences.engine`) and of its state tokens, so one
+caller can neither see, step nor end another's sequence on any transport.
+
+Quotas are per caller, so one caller at its quota leaves the others served:
+live sequences (``GNET_CALLER_MAX_SEQUENCES``) and the bytes they hold
+(``GNET_CALLER_SEQUENCE_MEMORY_MB``), both counted by the engine, starts per
+second (``GNET_CALLER_STARTS_PER_S``, a token bucket here) and open WebSocket
+streams (``GNET_CALLER_MAX_WEBSOCKETS``). A key's entry in the file may
+override each one. The file::
+
+    {"clients": [{"client": "robot-7", "key": "<at least 24 characters>",
+                  "max_sequences": 100, "starts_per_s": 5, "max_websockets": 4,
+                  "sequence_memory_mb": 16}]}
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from service.failures import QuotaExceeded, Unauthenticated
+from service.settings import Settings
+
+KEY_HEADER = "x-api-key"
+MAX_BUCKETS = 100_000  # peer-address callers remembered for their start rate
+
+
+@dataclass(frozen=True)
+class Quotas:
+    max_sequences: int
+    starts_per_s: float
+    max_websockets: int
+    sequence_memory_mb: float
+
+
+class _Client(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    client: str = Field(pattern=r"^[A-Za-z0-9._-]{1,64}$")
+    key: str = Field(min_length=24, max_length=512)
+    max_sequences: int | None = Field(default=None, ge=1)
+    starts_per_s: float | None = Field(default=None, gt=0)
+    max_websockets: int | None = Field(default=None, ge=1)
+    sequence_memory_mb: float | None = Field(default=None, gt=0)
+
+
+class _KeysFile(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    clients: list[_Client]
+
+
+def _digest(key: str) -> bytes:
+    # Looked up by hash: what a timing attack could learn is about the digest, not the key.
+    return hashlib.sha256(key.encode("utf-8", "surrogateescape")).digest()
+
+
+def load_keys(path: Path, defaults: Quotas) -> dict[bytes, tuple[str, Quotas]]:
+    """Key digest → (caller name, quotas); ``ValueError`` naming the problem otherwise."""
+    try:
+        parsed = _KeysFile.model_validate_json(path.read_bytes())
+    except OSError as error:
+        raise ValueError(f"cannot read API keys file {path}: {error.strerror or error}") from error
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise ValueError(f"API keys file {path}: {where}: {first['msg']}") from error
+    keys: dict[bytes, tuple[str, Quotas]] = {}
+    names: set[str] = set()
+    for entry in parsed.clients:
+        if entry.client in names or _digest(entry.key) in keys:
+            raise ValueError(f"API keys file {path}: client {entry.client!r} or its key repeats")
+        names.add(entry.client)
+        quotas = Quotas(
+            entry.max_sequences or defaults.max_sequences,
+            entry.starts_per_s or defaults.starts_per_s,
+            entry.max_websockets or defaults.max_websockets,
+            entry.sequence_memory_mb or defaults.sequence_memory_mb,
+        )
+        keys[_digest(entry.key)] = (f"key:{entry.client}", quotas)
+    return keys
+
+
+class Callers:
+    """Identifies callers and keeps their per-second and per-connection counts."""
+
+    def __init__(self, settings: Settings, clock: Callable[[], float] = time.monotonic) -> None:
+        self.defaults = Quotas(
+            settings.caller_max_sequences,
+            settings.caller_starts_per_s,
+            settings.caller_max_websockets,
+            settings.caller_sequence_memory_mb,
+        )
+        path = settings.api_keys_file
+        self.keys = load_keys(path, self.defaults) if path is not None else None
+        self._quotas: dict[str, Quotas] = {name: q for name, q in (self.keys or {}).values()}
+        self.clock = clock
+        self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
+        self._websockets: dict[str, int] = {}
+
+    def identify(self, key: str | None, peer: str | None) -> str:
+        """The caller's name; :class:`Unauthenticated` when keys are on and this one is not."""
+        if self.keys is None:
+            return f"peer:{peer or 'unknown'}"
+        if not key:
+            raise Unauthenticated(
+                f"an API key is required: send it as {KEY_HEADER.title()} (GNET_API_KEYS_FILE)",
+                field=KEY_HEADER,
+            )
+        found = self.keys.get(_digest(key))
+        if found is None:
+            raise Unauthenticated("invalid API key", field=KEY_HEADER)
+        return found[0]
+
+    def quotas(self, caller: str) -> Quotas:
+        return self._quotas.get(caller, self.defaults)
+
+    def note_start(self, caller: str) -> None:
+        """One sequence start, within the caller's starts per second (a token bucket whose
+        burst is one second's worth)."""
+        rate = self.quotas(caller).starts_per_s
+        now = self.clock()
+        tokens, last = self._buckets.pop(caller, (rate, now))
+        tokens = min(rate, tokens + (now - last) * rate)
+        if tokens < 1:
+            self._buckets[caller] = (tokens, now)
+            raise QuotaExceeded(
+                f"caller {caller} starts sequences faster than its quota "
+                f"GNET_CALLER_STARTS_PER_S = {rate:g} per second",
+                code="start_rate_exceeded",
+                field="start",
+                retry_after_s=(1 - tokens) / rate,
+            )
+        self._buckets[caller] = (tokens - 1, now)
+        while len(self._buckets) > MAX_BUCKETS:
+            self._buckets.popitem(last=False)  # the longest idle: its bucket was full again
+
+    @contextmanager
+    def websocket(self, caller: str) -> Iterator[None]:
+        """Hold one of the caller's WebSocket places while the connection is open."""
+        limit = self.quotas(caller).max_websockets
+        open_now = self._websockets.get(caller, 0)
+        if open_now >= limit:
+            raise QuotaExceeded(
+                f"caller {caller} has {open_now} WebSocket streams open: the quota "
+                f"GNET_CALLER_MAX_WEBSOCKETS = {limit} is reached",
+                code="too_many_websockets",
+            )
+        self._websockets[caller] = open_now + 1
+        try:
+            yield
+        finally:
+            left = self._websockets[caller] - 1
+            if left:
+                self._websockets[caller] = left
+            else:
+                del self._websockets[caller]
+
+
+def keys_file_text(clients: list[dict[str, object]]) -> str:
+    """A keys file's text (tests and docs write one this way)."""
+    return json.dumps({"clients": clients}, indent=2)

@@ -1,0 +1,106 @@
+"""The cost limits of one request, checked before any featurization or model call.
+
+What a request costs grows with what it carries: pydantic objects for every
+node and edge (~0.5 KB each), featurization and validation linear in nodes +
+edges. So each request is held to keyframes (``GNET_MAX_KEYFRAMES``), nodes
+and edges per keyframe (``GNET_MAX_NODES``, ``GNET_MAX_EDGES``), edges of the
+whole request (``GNET_MAX_REQUEST_EDGES``) and a work budget, nodes + edges of
+every keyframe it carries (``GNET_MAX_REQUEST_WORK``; v2: N + E of its
+tensors). Every refusal is a :class:`~service.failures.LimitExceeded` whose
+message names the setting and whose field points at what is too big.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from scene_graph import Keyframe
+from service.failures import LimitExceeded
+from service.settings import Settings
+
+
+@dataclass(frozen=True)
+class RequestLimits:
+    max_keyframes: int
+    max_nodes: int
+    max_edges: int
+    max_request_edges: int
+    max_request_work: int
+    max_batch: int
+
+    @classmethod
+    def of(cls, settings: Settings) -> RequestLimits:
+        return cls(
+            settings.max_keyframes,
+            settings.max_nodes,
+            settings.max_edges,
+            settings.max_request_edges,
+            settings.max_request_work,
+            settings.max_batch,
+        )
+
+    def keyframe(self, keyframe: Keyframe, field: str) -> None:
+        """One keyframe's nodes and edges."""
+        if len(keyframe.nodes) > self.max_nodes:
+            raise _exceeded(
+                len(keyframe.nodes), "nodes", "GNET_MAX_NODES", self.max_nodes, f"{field}.nodes"
+            )
+        if len(keyframe.edges) > self.max_edges:
+            raise _exceeded(
+                len(keyframe.edges), "edges", "GNET_MAX_EDGES", self.max_edges, f"{field}.edges"
+            )
+
+    def keyframes(self, keyframes: Sequence[Keyframe], prefix: str = "") -> None:
+        """One sequence's keyframes (a ``/predict`` body, a step's new keyframes)."""
+        if len(keyframes) > self.max_keyframes:
+            raise _exceeded(
+                len(keyframes),
+                "keyframes",
+                "GNET_MAX_KEYFRAMES",
+                self.max_keyframes,
+                f"{prefix}keyframes",
+            )
+        for k, keyframe in enumerate(keyframes):
+            self.keyframe(keyframe, f"{prefix}keyframes[{k}]")
+        self.request(keyframes, f"{prefix}keyframes")
+
+    def batch(self, instances: Sequence[Sequence[Keyframe]]) -> None:
+        """A ``/predict/batch`` body: each instance as a sequence, and all of them together."""
+        if len(instances) > self.max_batch:
+            raise _exceeded(
+                len(instances), "instances", "GNET_MAX_BATCH", self.max_batch, "instances"
+            )
+        for i, keyframes in enumerate(instances):
+            self.keyframes(keyframes, prefix=f"instances[{i}].")
+        self.request([k for keyframes in instances for k in keyframes], "instances")
+
+    def request(self, keyframes: Iterable[Keyframe], field: str) -> None:
+        """The edges and the work of everything one request carries."""
+        nodes = edges = 0
+        for keyframe in keyframes:
+            nodes += len(keyframe.nodes)
+            edges += len(keyframe.edges)
+        self.totals(nodes, edges, field)
+
+    def totals(self, nodes: int, edges: int, field: str) -> None:
+        if edges > self.max_request_edges:
+            raise _exceeded(
+                edges,
+                "edges in one request",
+                "GNET_MAX_REQUEST_EDGES",
+                self.max_request_edges,
+                field,
+            )
+        if nodes + edges > self.max_request_work:
+            raise _exceeded(
+                nodes + edges,
+                "nodes + edges in one request",
+                "GNET_MAX_REQUEST_WORK",
+                self.max_request_work,
+                field,
+            )
+
+
+def _exceeded(count: int, what: str, setting: str, limit: int, field: str) -> LimitExceeded:
+    return LimitExceeded(f"{count} {what} exceed the limit {setting} = {limit}", field=field)

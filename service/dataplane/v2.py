@@ -1,0 +1,188 @@
+"""The Open Inference Protocol (KServe v2) without a transport: metadata, and infer with
+its sequence extension — written once for REST (``service/routes/v2.py``) and gRPC
+(``service/grpc/server.py``), which only decode their wire format into an
+:class:`~service.oip.InferenceRequest` and encode :class:`InferAnswer` back.
+
+An infer request is held to the same cost limits as ``/v1``: its tensors'
+nodes and edges (N + E, ``GNET_MAX_REQUEST_EDGES`` and
+``GNET_MAX_REQUEST_WORK``), checked once they are decoded and before
+onnxruntime sees them. A request naming a sequence (Triton's
+``sequence_id``/``sequence_start``/``sequence_end``) is one step of the
+caller's sequence of that id.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as package_version
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from model_store import Manifest
+from scene_graph import GraphArrays
+from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
+from service import oip
+from service.assembly import Service
+from service.failures import InvalidInput, Unavailable
+from service.runtime import LoadedModel, ModelLoadError, model_contracts
+from service.sequences.parameters import (
+    STATE_PARAMETER,
+    SequenceParameters,
+    sequence_parameters,
+)
+from service.tensors import decode_inputs
+
+EXTENSIONS = ["binary_tensor_data", "sequence"]
+
+
+class ServerMetadata(BaseModel):
+    name: str
+    version: str
+    extensions: list[str]
+
+
+class TensorMetadata(BaseModel):
+    name: str
+    datatype: str
+    shape: list[int]
+
+
+class ModelMetadata(BaseModel):
+    name: str
+    versions: list[str]
+    platform: str
+    inputs: list[TensorMetadata]
+    outputs: list[TensorMetadata]
+    parameters: dict[str, Any] = Field(
+        description="The model's family, and its state tensors (fed back from step to step: "
+        "a state output is the next request's state input; zeros before the first keyframe)."
+    )
+
+
+def gnet_version() -> str:
+    try:
+        return package_version("gnet")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def server_metadata() -> ServerMetadata:
+    return ServerMetadata(name="gnet", version=gnet_version(), extensions=EXTENSIONS)
+
+
+def model_metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelMetadata:
+    try:
+        _, contract, _, _ = model_contracts(manifest)
+    except ModelLoadError as error:
+        raise Unavailable(
+            f"{name}:{manifest.version}: {error}", code="model_unavailable", field="version"
+        ) from error
+
+    def listed(tensors: list[TensorSpec]) -> list[TensorMetadata]:
+        return [
+            TensorMetadata(
+                name=t.name, datatype=oip.DATATYPES[t.dtype], shape=oip.metadata_shape(t)
+            )
+            for t in tensors
+        ]
+
+    return ModelMetadata(
+        name=name,
+        versions=[str(v) for v in versions],
+        platform="onnxruntime_onnx",
+        inputs=listed(contract.inputs),
+        outputs=listed(contract.outputs),
+        parameters={"family": manifest.family, "state": [st.model_dump() for st in contract.state]},
+    )
+
+
+@dataclass(frozen=True)
+class InferAnswer:
+    model: LoadedModel
+    arrays: dict[str, np.ndarray]
+    """The chosen outputs by name."""
+    chosen: list[tuple[str, bool]]
+    """Output name, and whether the client asked for it as binary data."""
+    parameters: dict[str, Any] | None
+
+
+def outputs_of(model: LoadedModel, in_sequence: bool) -> list[str]:
+    """The outputs a request may ask for: in a sequence the state stays on the server."""
+    if not in_sequence:
+        return model.output_names
+    return [HEAD_OUTPUTS[head] for head in model.classes]
+
+
+def _decoded(
+    service: Service, parsed: oip.InferenceRequest, tail: bytes, model: LoadedModel, state: bool
+) -> dict[str, np.ndarray]:
+    settings = service.settings
+    contract = model.contract
+    if not state:  # a sequence step: the graph tensors only, the server keeps the state
+        contract = contract.model_copy(
+            update={"inputs": [t for t in contract.inputs if t.name in GRAPH_INPUTS], "state": []}
+        )
+    feeds = decode_inputs(
+        parsed, tail, contract, model.spec, settings.max_batch, settings.max_body_bytes
+    )
+    nodes, edges = feeds["x"].shape[0], feeds["edge_index"].shape[1]
+    service.limits.totals(nodes, edges, "inputs")
+    return feeds
+
+
+async def infer(
+    service: Service,
+    model: LoadedModel,
+    version: int | None,
+    parsed: oip.InferenceRequest,
+    tail: bytes,
+    caller: str,
+) -> InferAnswer:
+    """One v2 infer request of ``caller`` to ``model`` (resolved by the transport from
+    ``version``, before it read the body); a sequence step when its parameters name one."""
+    name = model.name
+    sequence = sequence_parameters(parsed.parameters)
+    chosen = oip.select_outputs(parsed, outputs_of(model, sequence is not None))
+    names = [n for n, _ in chosen]
+    if sequence is None:
+        feeds = _decoded(service, parsed, tail, model, state=True)
+        arrays = await service.batcher.infer(model, feeds, names)
+        return InferAnswer(model, {n: arrays[n] for n in names}, chosen, None)
+    feeds = _decoded(service, parsed, tail, model, state=False)
+    model, arrays, token = await _sequence_step(service, name, version, sequence, feeds, caller)
+    return InferAnswer(model, {n: arrays[n] for n in names}, chosen, {STATE_PARAMETER: token})
+
+
+async def _sequence_step(
+    service: Service,
+    name: str,
+    version: int | None,
+    sequence: SequenceParameters,
+    feeds: dict[str, np.ndarray],
+    caller: str,
+) -> tuple[LoadedModel, dict[str, np.ndarray], str]:
+    """One step from the newest window's tensors (Triton's implicit state: the server keeps
+    the rest). Output name → [1, C], and the state token after it."""
+    try:
+        answer = await service.sequences.step(
+            name,
+            sequence.sequence_id,
+            [],
+            start=sequence.start,
+            end=sequence.end,
+            token=sequence.state,
+            version=version,
+            window=GraphArrays(**feeds),
+            caller=caller,
+        )
+    except InvalidInput as error:
+        if error.field != "state":
+            raise
+        # The token travels as a request parameter here, not as a body field.
+        field = f"parameters.{STATE_PARAMETER}"
+        raise type(error)(error.message, code=error.code, field=field) from error
+    arrays = {HEAD_OUTPUTS[h]: p[np.newaxis] for h, p in answer.probabilities.items()}
+    return answer.model, arrays, answer.token
