@@ -7,6 +7,11 @@
 # haproxy (deploy/haproxy/haproxy.cfg) expects three replicas named gnet-1..3 here;
 # render another count with deploy/haproxy/render.py. Each replica keeps its own
 # verified cache (a tmpfs), so it serves on while the object store is down.
+# The replicas share GNET_SEQUENCE_KEY from deploy/sequence.env, so that each resumes the
+# others' sequences; make one first (it is not committed):
+#   cp deploy/sequence.env.example deploy/sequence.env
+#   echo "GNET_SEQUENCE_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(32))')" \
+#     > deploy/sequence.env
 x-aws: &aws
   AWS_ENDPOINT_URL: http://seaweedfs:8333
   AWS_ACCESS_KEY_ID: ${AWS_ACCESS_KEY_ID:-gnet}
@@ -27,6 +32,9 @@ x-replica: &replica
     GNET_MODELS: maniac
     GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
     GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-0.5}
+  env_file:
+    - path: deploy/sequence.env
+      required: true
   read_only: true
   tmpfs: [/tmp, /cache]
   depends_on: [seaweedfs]

@@ -9,6 +9,7 @@ core ``Pod`` fields they are, and its own fields are checked by name.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ CORE = {
     "service.yaml": "Service",
     "pdb.yaml": "PodDisruptionBudget",
     "hpa.yaml": "HorizontalPodAutoscaler",
+    "networkpolicy.yaml": "NetworkPolicy",
 }
 
 
@@ -73,7 +75,8 @@ def test_inference_service_is_a_custom_v2_predictor_of_the_image() -> None:
     assert (isvc["apiVersion"], isvc["kind"]) == ("serving.kserve.io/v1beta1", "InferenceService")
     predictor = isvc["spec"]["predictor"]
     assert set(predictor) <= {
-        "minReplicas", "maxReplicas", "securityContext", "containers", "volumes"
+        "minReplicas", "maxReplicas", "securityContext", "containers", "volumes",
+        "automountServiceAccountToken",
     }  # fmt: skip
     (container,) = predictor["containers"]
     assert container["name"] == "kserve-container"
@@ -86,7 +89,10 @@ def test_inference_service_is_a_custom_v2_predictor_of_the_image() -> None:
         "apiVersion": "v1",
         "kind": "Pod",
         "metadata": {"name": "gnet-predictor"},
-        "spec": {k: predictor[k] for k in ("securityContext", "containers", "volumes")},
+        "spec": {
+            k: predictor[k]
+            for k in ("securityContext", "containers", "volumes", "automountServiceAccountToken")
+        },
     }
     kubernetes_validate.validate(pod, KUBERNETES, strict=True)
 
@@ -123,3 +129,103 @@ def test_compose_scale_topology() -> None:
         assert replica["environment"]["AWS_ENDPOINT_URL"] == "http://seaweedfs:8333"
         assert f"server {name} {name}:8000 check" in cfg
     assert "-master.telemetry=false" in services["seaweedfs"]["command"]
+
+
+def _pods() -> dict[str, dict[str, Any]]:
+    """The pod specs that serve: the Deployment's and the InferenceService's predictor."""
+    return {
+        "deployment.yaml": load("deployment.yaml")["spec"]["template"]["spec"],
+        "inferenceservice.yaml": load("inferenceservice.yaml")["spec"]["predictor"],
+    }
+
+
+@pytest.mark.parametrize("name", ["deployment.yaml", "inferenceservice.yaml"])
+def test_serving_pods_share_the_sequence_key_and_are_hardened(name: str) -> None:
+    """Issue 18: GNET_SEQUENCE_KEY from a Secret (one key list for every replica), no
+    service-account token, ephemeral storage bounded, a read-only store identity."""
+    pod = _pods()[name]
+    assert pod["automountServiceAccountToken"] is False
+    (container,) = pod["containers"]
+    env = {e["name"]: e for e in container["env"]}
+    key = env["GNET_SEQUENCE_KEY"]
+    assert "value" not in key and key["valueFrom"]["secretKeyRef"]["name"] == "gnet-sequence"
+    assert not key["valueFrom"]["secretKeyRef"].get("optional", False)
+    for aws in ("AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY"):
+        assert env[aws]["valueFrom"]["secretKeyRef"]["name"] == "gnet-s3-readonly"
+    resources = container["resources"]
+    for kind in ("requests", "limits"):
+        assert "ephemeral-storage" in resources[kind]
+    assert resources["limits"]["memory"] == "1Gi"  # what service/README.md sizes the limits for
+
+
+def test_the_network_policy_selects_the_serving_pods() -> None:
+    policy = load("networkpolicy.yaml")
+    pods = load("deployment.yaml")["spec"]["template"]["metadata"]["labels"]
+    assert policy["spec"]["podSelector"]["matchLabels"].items() <= pods.items()
+    assert set(policy["spec"]["policyTypes"]) == {"Ingress", "Egress"}
+    ports = {p["port"] for rule in policy["spec"]["ingress"] for p in rule["ports"]}
+    assert ports == {8000, 8001}
+    out = {p["port"] for rule in policy["spec"]["egress"] for p in rule["ports"]}
+    assert out == {8333, 53}  # the object store and DNS, nothing else
+
+
+def test_compose_replicas_read_the_sequence_key_from_an_env_file() -> None:
+    services = yaml.safe_load((REPO / "docker-compose.scale.yml").read_text())["services"]
+    for name in ("gnet-1", "gnet-2", "gnet-3"):
+        replica = services[name]
+        assert "GNET_SEQUENCE_KEY" not in replica["environment"]
+        assert replica["env_file"] == [{"path": "deploy/sequence.env", "required": True}]
+    example = (REPO / "deploy" / "sequence.env.example").read_text()
+    (line,) = [ln for ln in example.splitlines() if ln.startswith("GNET_SEQUENCE_KEY=")]
+    assert len(line.split("=", 1)[1].encode()) >= 32  # the service refuses a shorter key
+    assert "deploy/sequence.env" in (REPO / ".gitignore").read_text().splitlines()
+
+
+def test_haproxy_pins_v2_sequence_steps_never_retries_them_and_keeps_websockets() -> None:
+    config = render_module().render(":8080", ["a:1", "b:2"])
+    defaults = config.split("defaults", 1)[1].split("frontend", 1)[0]
+    assert "timeout tunnel 1h" in defaults
+    frontend = config.split("frontend gnet", 1)[1].split("backend", 1)[0]
+    assert "req.body,json_query('$.parameters.sequence_id')" in frontend
+    assert "/infer$" in frontend and "http-buffer-request" in defaults
+    sequences = config.split("backend gnet_sequences", 1)[1]
+    retry_rules = [ln.strip() for ln in sequences.splitlines() if "disable-l7-retry" in ln]
+    assert any("/v1/models/" in r for r in retry_rules)
+    assert any("/v2/models/" in r and "/infer$" in r for r in retry_rules)
+
+
+def test_nginx_configuration_is_valid_and_pins_v2_sequence_steps(tmp_path: Path) -> None:
+    """``nginx -t`` on the configuration (replicas pointed at 127.0.0.1 so that it resolves),
+    included in a minimal http block, as the file's header says to use it."""
+    text = (REPO / "deploy" / "nginx" / "gnet.conf").read_text()
+    v2 = text.split("location ~ ^/v2/models/", 1)[1].split("}", 1)[0]
+    assert "proxy_pass http://$gnet_v2_upstream;" in v2
+    retries = [
+        ln.strip() for ln in v2.splitlines() if ln.strip().startswith("proxy_next_upstream ")
+    ]
+    assert retries == ["proxy_next_upstream error timeout;"]  # no non_idempotent: never replayed
+    assert "hash $gnet_v2_sequence consistent;" in text
+    nginx = shutil.which("nginx") or "/usr/sbin/nginx"
+    assert Path(nginx).exists(), "nginx is needed to check deploy/nginx/gnet.conf"
+    (tmp_path / "gnet.conf").write_text(text.replace("gnet-1:8000", "127.0.0.1:1")
+                                        .replace("gnet-2:8000", "127.0.0.1:2")
+                                        .replace("gnet-3:8000", "127.0.0.1:3"))  # fmt: skip
+    temp = " ".join(f"{kind}_temp_path {tmp_path / kind};" for kind in
+                    ("client_body", "proxy", "fastcgi", "uwsgi", "scgi"))  # fmt: skip
+    (tmp_path / "nginx.conf").write_text(
+        f"pid {tmp_path / 'nginx.pid'};\nerror_log stderr;\nevents {{}}\n"
+        f"http {{ access_log off; {temp} include {tmp_path / 'gnet.conf'}; }}\n"
+    )
+    checked = subprocess.run(
+        [nginx, "-t", "-p", str(tmp_path), "-c", str(tmp_path / "nginx.conf"), "-e", "stderr"],
+        capture_output=True,
+        text=True,
+    )
+    assert checked.returncode == 0, checked.stderr
+    broken = tmp_path / "gnet.conf"
+    broken.write_text(broken.read_text().replace("hash $gnet_v2_sequence", "hash_nonsense $x"))
+    again = subprocess.run(
+        [nginx, "-t", "-p", str(tmp_path), "-c", str(tmp_path / "nginx.conf"), "-e", "stderr"],
+        capture_output=True,
+    )
+    assert again.returncode != 0

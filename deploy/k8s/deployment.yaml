@@ -1,4 +1,12 @@
 # N replicas of the service image over an S3 store; each with its own verified cache.
+# Secrets it reads (create them before applying):
+#   gnet-s3-readonly  access-key-id, secret-access-key: an object-store identity that can only
+#                     read (serving never writes; move aliases with `gnet store promote`)
+#   gnet-sequence     keys: GNET_SEQUENCE_KEY, one shared list of >= 32-byte keys, the first
+#                     issuing (rotation: prepend a new key, drop the old after the token TTL);
+#                     shared so that every replica resumes every replica's sequences
+#   gnet-admin        token (optional): GNET_ADMIN_TOKEN
+#   gnet-api-keys     keys.json (optional): GNET_API_KEYS_FILE, callers and their quotas
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -15,6 +23,7 @@ spec:
     metadata:
       labels: {app.kubernetes.io/name: gnet}
     spec:
+      automountServiceAccountToken: false  # the service never talks to the Kubernetes API
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
@@ -35,11 +44,14 @@ spec:
             - {name: AWS_ENDPOINT_URL, value: "http://seaweedfs:8333"}
             - {name: AWS_REGION, value: us-east-1}
             - name: AWS_ACCESS_KEY_ID
-              valueFrom: {secretKeyRef: {name: gnet-s3, key: access-key-id}}
+              valueFrom: {secretKeyRef: {name: gnet-s3-readonly, key: access-key-id}}
             - name: AWS_SECRET_ACCESS_KEY
-              valueFrom: {secretKeyRef: {name: gnet-s3, key: secret-access-key}}
+              valueFrom: {secretKeyRef: {name: gnet-s3-readonly, key: secret-access-key}}
+            - name: GNET_SEQUENCE_KEY
+              valueFrom: {secretKeyRef: {name: gnet-sequence, key: keys}}
             - name: GNET_ADMIN_TOKEN
               valueFrom: {secretKeyRef: {name: gnet-admin, key: token, optional: true}}
+            - {name: GNET_API_KEYS_FILE, value: /etc/gnet/keys.json}
           readinessProbe:
             httpGet: {path: /readyz, port: http}
             periodSeconds: 2
@@ -53,8 +65,10 @@ spec:
             periodSeconds: 2
             failureThreshold: 30
           resources:
-            requests: {cpu: 500m, memory: 512Mi}
-            limits: {cpu: "1", memory: 1Gi}
+            # 1 GiB holds the worst the limits allow (service/README.md, "Limits"):
+            # ~250 MB loaded, GNET_SEQUENCE_MEMORY_MB 256, GNET_MAX_INFLIGHT 32 bodies.
+            requests: {cpu: 500m, memory: 512Mi, ephemeral-storage: 256Mi}
+            limits: {cpu: "1", memory: 1Gi, ephemeral-storage: 2560Mi}
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -62,8 +76,11 @@ spec:
           volumeMounts:
             - {name: cache, mountPath: /cache}
             - {name: tmp, mountPath: /tmp}
+            - {name: api-keys, mountPath: /etc/gnet, readOnly: true}
       volumes:
         - name: cache
           emptyDir: {sizeLimit: 2Gi}
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 64Mi}
+        - name: api-keys
+          secret: {secretName: gnet-api-keys, optional: true}

@@ -1,7 +1,7 @@
 # KServe: the same image as a custom predictor speaking the Open Inference Protocol
 # (v2: /v2/models/{name}/infer, /v2/health/ready). KServe downloads storageUri into
 # /mnt/models; here the service reads the store itself (GNET_STORE), so it keeps its
-# verified cache and hot reload of aliases.
+# verified cache and hot reload of aliases. Secrets: as deploy/k8s/deployment.yaml.
 apiVersion: serving.kserve.io/v1beta1
 kind: InferenceService
 metadata:
@@ -12,6 +12,7 @@ spec:
   predictor:
     minReplicas: 2
     maxReplicas: 8
+    automountServiceAccountToken: false
     securityContext:
       runAsNonRoot: true
       runAsUser: 10001
@@ -28,9 +29,11 @@ spec:
           - {name: AWS_ENDPOINT_URL, value: "http://seaweedfs:8333"}
           - {name: AWS_REGION, value: us-east-1}
           - name: AWS_ACCESS_KEY_ID
-            valueFrom: {secretKeyRef: {name: gnet-s3, key: access-key-id}}
+            valueFrom: {secretKeyRef: {name: gnet-s3-readonly, key: access-key-id}}
           - name: AWS_SECRET_ACCESS_KEY
-            valueFrom: {secretKeyRef: {name: gnet-s3, key: secret-access-key}}
+            valueFrom: {secretKeyRef: {name: gnet-s3-readonly, key: secret-access-key}}
+          - name: GNET_SEQUENCE_KEY
+            valueFrom: {secretKeyRef: {name: gnet-sequence, key: keys}}
         readinessProbe:
           httpGet: {path: /v2/health/ready, port: 8000}
           periodSeconds: 2
@@ -38,8 +41,8 @@ spec:
           httpGet: {path: /healthz, port: 8000}
           periodSeconds: 10
         resources:
-          requests: {cpu: 500m, memory: 512Mi}
-          limits: {cpu: "1", memory: 1Gi}
+          requests: {cpu: 500m, memory: 512Mi, ephemeral-storage: 256Mi}
+          limits: {cpu: "1", memory: 1Gi, ephemeral-storage: 2560Mi}
         securityContext:
           allowPrivilegeEscalation: false
           readOnlyRootFilesystem: true
