@@ -183,3 +183,86 @@ def test_not_ready_until_a_model_is_loaded(tmp_path: Path, trained_store: Path) 
 
     settings = Settings(store=store.root, models=["maniac"], reload_interval_s=0.05)
     asyncio.run(_in_process(settings, corrupted))
+
+
+# -- the layering of issue 18: one transport-neutral data plane, thin transports ---------
+
+HTTP_LAYER = {"app", "bodies", "deps", "errors", "middleware", "openapi"}  # + routes/
+WEB_FRAMEWORKS = ("fastapi", "starlette", "uvicorn", "grpc", "websockets")
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module ``path`` imports (absolute imports, lazy ones included)."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found |= {f"{node.module}.{alias.name}" for alias in node.names}
+    return found
+
+
+def _module(path: Path) -> str:
+    return ".".join(path.relative_to(REPO).with_suffix("").parts)
+
+
+def _shared_modules() -> list[Path]:
+    """The modules no transport owns: everything but the HTTP layer and service/grpc/."""
+    paths = []
+    for path in sorted((REPO / "service").rglob("*.py")):
+        parts = path.relative_to(REPO / "service").parts
+        if parts[0] in ("routes", "grpc") or path.stem in HTTP_LAYER or path.stem == "cli":
+            continue
+        paths.append(path)
+    return paths
+
+
+def test_shared_modules_import_no_web_framework_and_no_http_layer() -> None:
+    """The data plane, the engine, the registry … raise domain errors only
+    (service/failures.py) and know nothing of HTTP or gRPC."""
+    offenders = []
+    for path in _shared_modules():
+        for name in _imports(path):
+            root = name.split(".")[0]
+            http = name.startswith("service.") and (
+                name.split(".")[1] in HTTP_LAYER or name.startswith("service.routes")
+            )
+            if root in WEB_FRAMEWORKS or http or name.startswith("service.grpc"):
+                offenders.append(f"{_module(path)} imports {name}")
+    assert offenders == []
+    assert any(p.parts[-2] == "dataplane" for p in _shared_modules())  # the test sees them
+
+
+def test_grpc_imports_nothing_of_the_http_layer() -> None:
+    offenders = []
+    for path in sorted((REPO / "service" / "grpc").glob("*.py")):
+        for name in _imports(path):
+            parts = name.split(".")
+            if parts[0] in ("fastapi", "starlette") or (
+                parts[0] == "service" and len(parts) > 1 and (
+                    parts[1] in HTTP_LAYER or parts[1] == "routes"
+                )
+            ):  # fmt: skip
+                offenders.append(f"{_module(path)} imports {name}")
+    assert offenders == []
+
+
+def test_no_router_imports_another_router() -> None:
+    offenders = []
+    for path in sorted((REPO / "service" / "routes").glob("*.py")):
+        for name in _imports(path):
+            if name.startswith("service.routes.") and name != _module(path):
+                offenders.append(f"{_module(path)} imports {name}")
+    assert offenders == []
+
+
+def test_each_transport_has_exactly_one_error_table() -> None:
+    """HTTP maps the domain errors in service/errors.py, gRPC in service/grpc/convert.py
+    (the WebSocket sends HTTP's error body); no HTTP-to-gRPC table is left."""
+    tables = []
+    for path in sorted((REPO / "service").rglob("*.py")):
+        text = path.read_text()
+        assert "HTTP_TO_STATUS" not in text, path
+        tables += [_module(path)] * text.count("dict[type[ServiceError],")
+    assert sorted(tables) == ["service.errors", "service.grpc.convert"]

@@ -58,6 +58,7 @@ from service.metrics import Metrics
 from service.predictors import PreparedStep, SequenceState
 from service.registry import ModelRegistry
 from service.runtime import LoadedModel
+from service.sequences.holdings import Holdings
 from service.sequences.steps import (
     StepAnswer,
     check_sequence_id,
@@ -107,16 +108,16 @@ class SequenceEngine:
         self.tokens = tokens
         self.callers = callers
         self.idle_s = idle_s
-        self.max_sequences = max_sequences
         self.max_keyframes = max_keyframes
-        self.max_sequence_bytes = max_sequence_bytes
-        self.memory_bytes = memory_bytes
         self.clock = clock
+        self.holdings = Holdings(
+            callers,
+            max_sequences=max_sequences,
+            max_sequence_bytes=max_sequence_bytes,
+            memory_bytes=memory_bytes,
+        )
         self._live: OrderedDict[Key, LiveSequence] = OrderedDict()  # oldest use first
         self._gone: OrderedDict[Key, str] = OrderedDict()
-        self._per_caller: dict[str, int] = {}
-        self._caller_bytes: dict[str, int] = {}
-        self.held_bytes = 0  # the estimated bytes of every live sequence
 
     def __len__(self) -> int:
         return len(self._live)
@@ -138,21 +139,8 @@ class SequenceEngine:
 
     def _remove(self, key: Key, entry: LiveSequence) -> None:
         del self._live[key]
-        self._held(key[0], -entry.bytes)
-        left = self._per_caller[key[0]] - 1
-        if left:
-            self._per_caller[key[0]] = left
-        else:
-            del self._per_caller[key[0]]
-            self._caller_bytes.pop(key[0], None)
+        self.holdings.remove(key[0], entry.bytes)
         self.metrics.sequences_live.labels(key[1]).dec()
-
-    def _held(self, caller: str, change: int) -> None:
-        self.held_bytes += change
-        self._caller_bytes[caller] = self._caller_bytes.get(caller, 0) + change
-
-    def live_of(self, caller: str) -> int:
-        return self._per_caller.get(caller, 0)
 
     def _idle(self, entry: LiveSequence, now: float) -> bool:
         return now - entry.last_used >= self.idle_s and not entry.lock.locked()
@@ -200,42 +188,20 @@ class SequenceEngine:
 
     def _admit(self, key: Key, model: LoadedModel, state: SequenceState) -> LiveSequence:
         caller = key[0]
-        quota = self.callers.quotas(caller).max_sequences
         size = state_bytes(state)
-        if self._full(caller, quota, size):
-            self.sweep()
-        if len(self._live) >= self.max_sequences:
-            raise self._refuse(
-                key,
-                f"{len(self._live)} live sequences: the limit GNET_MAX_SEQUENCES "
-                f"= {self.max_sequences} is reached",
-            )
-        if self.live_of(caller) >= quota:
-            raise self._refuse(
-                key,
-                f"caller {caller} has {self.live_of(caller)} live sequences: its quota "
-                f"GNET_CALLER_MAX_SEQUENCES = {quota} is reached",
-            )
-        self._check_memory(key, size, 0)
+        if self.holdings.start_refusal(caller, size) is not None:
+            self.sweep()  # make room by expiring the idle (a live one is never evicted)
+        refusal = self.holdings.start_refusal(caller, size)
+        if refusal is not None:
+            raise self._refuse(key, refusal)
         entry = LiveSequence(model, state, self.clock(), bytes=size)
         self._live[key] = entry
-        self._held(caller, size)
-        self._per_caller[caller] = self.live_of(caller) + 1
+        self.holdings.add(caller, size)
         self._gone.pop(key, None)
         how = "new" if state.steps == 0 else "resumed"
         self.metrics.sequences_started.labels(key[1], how).inc()
         self.metrics.sequences_live.labels(key[1]).inc()
         return entry
-
-    def _full(self, caller: str, quota: int, size: int) -> bool:
-        """Would a start be refused as things are? (Then expired ones are swept first.)"""
-        memory = self.callers.quotas(caller).sequence_memory_mb * 2**20
-        return (
-            len(self._live) >= self.max_sequences
-            or self.live_of(caller) >= quota
-            or self.held_bytes + size > self.memory_bytes
-            or self._caller_bytes.get(caller, 0) + size > memory
-        )
 
     def _refuse(self, key: Key, message: str) -> TooManySequences:
         self.metrics.sequences_refused.labels(key[1]).inc()
@@ -245,30 +211,14 @@ class SequenceEngine:
             retry_after_s=min(self.idle_s, 60.0),
         )
 
-    def _check_memory(self, key: Key, size: int, held: int) -> None:
-        """A state of ``size`` bytes in place of one of ``held``: within both byte limits?"""
-        if size > self.max_sequence_bytes:
-            raise LimitExceeded(
-                f"the sequence would hold ~{size} bytes, over the limit "
-                f"GNET_MAX_SEQUENCE_BYTES = {self.max_sequence_bytes}: send smaller keyframes; "
-                "the sequence is unchanged",
-                field="keyframes",
-            )
-        caller = key[0]
-        mine = self._caller_bytes.get(caller, 0)
-        quota = self.callers.quotas(caller).sequence_memory_mb
-        if mine - held + size > quota * 2**20:
-            raise self._refuse(
-                key,
-                f"caller {caller}'s live sequences hold ~{mine} bytes: its quota "
-                f"GNET_CALLER_SEQUENCE_MEMORY_MB = {quota:g} is reached",
-            )
-        if self.held_bytes - held + size > self.memory_bytes:
-            raise self._refuse(
-                key,
-                f"live sequences hold ~{self.held_bytes} bytes: the limit "
-                f"GNET_SEQUENCE_MEMORY_MB = {self.memory_bytes / 2**20:g} is reached",
-            )
+    def _grow(self, key: Key, entry: LiveSequence, state: SequenceState) -> None:
+        """``entry`` now holds ``state``, if that fits the byte caps (else the refusal)."""
+        size = state_bytes(state)
+        refusal = self.holdings.growth_refusal(key[0], size, entry.bytes)
+        if refusal is not None:
+            raise self._refuse(key, refusal)
+        self.holdings.grow(key[0], size - entry.bytes)
+        entry.bytes = size
 
     # -- steps -------------------------------------------------------------------
 
@@ -330,14 +280,11 @@ class SequenceEngine:
                 model, state = entry.model, entry.state
             try:
                 answer = await self._apply(model, state, key, keyframes, window)
-                size = state_bytes(answer.state)
-                self._check_memory(key, size, entry.bytes)
+                self._grow(key, entry, answer.state)
             except BaseException:
                 if created:
                     self._drop_unstarted(key, entry)
                 raise
-            self._held(key[0], size - entry.bytes)
-            entry.bytes = size
             entry.model, entry.state, entry.last_used = model, answer.state, self.clock()
             self._live.move_to_end(key)
             if end:
@@ -401,10 +348,7 @@ class SequenceEngine:
             self._admit(key, model, state)
         else:
             async with entry.lock:
-                size = state_bytes(state)
-                self._check_memory(key, size, entry.bytes)
-                self._held(key[0], size - entry.bytes)
-                entry.bytes = size
+                self._grow(key, entry, state)
                 entry.model, entry.state, entry.last_used = model, state, self.clock()
         return StepAnswer(model, sequence_id, state.steps, {}, state, token, False)
 
