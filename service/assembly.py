@@ -16,7 +16,7 @@ import logging
 
 import anyio.to_thread
 
-from model_store import Store, StoreError, open_store
+from model_store import AliasChange, Store, StoreError, open_store
 from service.batching import MicroBatcher
 from service.cache import CachingStore
 from service.dataplane.admission import Admission
@@ -90,6 +90,7 @@ class Service:
             max_sequence_bytes=settings.max_sequence_bytes,
             memory_bytes=int(settings.sequence_memory_mb * 2**20),
         )
+        self.history_cache: dict[str, tuple[float, list[AliasChange]]] = {}  # routes/models.py
         self._tasks: list[asyncio.Task[None]] = []
 
     async def start(self) -> None:

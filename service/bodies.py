@@ -23,7 +23,7 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Sequence
-from service.schemas import BatchRequest, StepRequest
+from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -31,6 +31,7 @@ _ADAPTERS: dict[type[BaseModel], TypeAdapter[Any]] = {
     Sequence: TypeAdapter(Sequence),
     BatchRequest: TypeAdapter(BatchRequest),
     StepRequest: TypeAdapter(StepRequest),
+    AliasUpdate: TypeAdapter(AliasUpdate),
 }
 
 
@@ -75,7 +76,12 @@ async def step_body(request: Request) -> StepRequest:
     return parse_body(await request.body(), request.headers.get("content-type"), StepRequest)
 
 
+async def alias_body(request: Request) -> AliasUpdate:
+    return parse_body(await request.body(), request.headers.get("content-type"), AliasUpdate)
+
+
 SequenceBody = Annotated[Sequence, Depends(sequence_body)]
+AliasBody = Annotated[AliasUpdate, Depends(alias_body)]
 BatchBody = Annotated[BatchRequest, Depends(batch_body)]
 StepBody = Annotated[StepRequest, Depends(step_body)]
 

@@ -97,3 +97,18 @@ async def require_admin(
 
 
 AdminDep = Depends(require_admin)
+
+
+async def is_admin(
+    state: StateDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> bool:
+    """Whether the caller sent the admin token (what only an admin may see is shown)."""
+    token = state.settings.admin_token
+    if token is None or credentials is None:
+        return False
+    given = credentials.credentials.encode("utf-8", "surrogateescape")
+    return hmac.compare_digest(given, token.get_secret_value().encode())
+
+
+IsAdminDep = Annotated[bool, Depends(is_admin)]

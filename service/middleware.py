@@ -19,7 +19,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service.dataplane.admission import Admission
 from service.dataplane.callers import KEY_HEADER
 from service.errors import ApiError, BodyTooLarge, as_api_error, error_response
-from service.failures import Overloaded, ServiceError
+from service.failures import Overloaded, QuotaExceeded, ServiceError
 from service.logs import request_id_from, reset_request_id, set_request_id
 from service.metrics import Metrics
 
@@ -267,8 +267,11 @@ class AdmissionMiddleware:
         except ServiceError:
             caller = "unauthenticated"  # the route answers 401, before reading the body
         admission: Admission = service.admission
+        declared = _header(scope, b"content-length")
         try:
+            if declared is not None and declared.isdigit():  # charged before it is read
+                service.callers.charge_bytes(caller, int(declared))
             with admission.admit(caller):
                 await self.app(scope, receive, send)
-        except Overloaded as error:
+        except (Overloaded, QuotaExceeded) as error:
             await error_response(as_api_error(error))(scope, receive, send)

@@ -83,6 +83,7 @@ class ModelRegistry:
         self._refresh_lock = asyncio.Lock()
         self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
         self._store_errors: dict[str, str] = {}
+        self._listed_at: dict[str, float] = {}  # model → when an unknown version listed it
 
     # -- readiness --------------------------------------------------------------
 
@@ -289,9 +290,13 @@ class ModelRegistry:
         if version in served.others:
             served.others.move_to_end(version)
             return served.others[version]
-        # Published since the last poll? A cheap listing first, a refresh only if so.
-        if version not in served.versions and version in await anyio.to_thread.run_sync(
-            self._versions_now, name
+        # Published since the last poll? A cheap listing first, a refresh only if so; at
+        # most one listing per model per poll interval, so that unknown ?version= values
+        # (a LIST on S3 each) cost the store nothing more than the watcher does.
+        if (
+            version not in served.versions
+            and self._may_list(name)
+            and version in await anyio.to_thread.run_sync(self._versions_now, name)
         ):
             await self.refresh(name)
         if version not in served.versions:
@@ -306,6 +311,13 @@ class ModelRegistry:
     def store_problems(self) -> dict[str, str]:
         """Model → why the store could not be read for it on the last poll."""
         return dict(self._store_errors)
+
+    def _may_list(self, name: str) -> bool:
+        now = time.monotonic()
+        if now - self._listed_at.get(name, -float("inf")) < self.settings.reload_interval_s:
+            return False
+        self._listed_at[name] = now
+        return True
 
     def _versions_now(self, name: str) -> list[int]:
         try:

@@ -113,14 +113,18 @@ class AliasHistoryEntry(BaseModel):
     alias: str
     from_: int | None = Field(alias="from", description="The version before (null: unset).")
     to: int | None = Field(description="The version after (null: removed).")
-    who: str
+    who: str | None = Field(
+        description="Who made the change (a host name): shown to the admin token only."
+    )
 
     model_config = ConfigDict(populate_by_name=True)
 
 
 class AliasHistory(BaseModel):
     model: str
-    changes: list[AliasHistoryEntry] = Field(description="Every alias change, oldest first.")
+    total: int = Field(description="Alias changes ever made.")
+    offset: int = Field(description="Index of the first change on this page (0: the oldest).")
+    changes: list[AliasHistoryEntry] = Field(description="This page of changes, oldest first.")
 
 
 class AliasUpdate(BaseModel):

@@ -17,7 +17,15 @@ from model_store import ModelStore
 from service.app import create_app
 from service.demo_files import ASSETS, PAGE_DIR
 from service.settings import Settings
-from tests.service_fixtures import REPO, client, error_of, gnet, server, trained_store  # noqa: F401  # noqa: F401
+from tests.service_fixtures import (  # noqa: F401
+    REPO,
+    TOKEN,
+    client,
+    error_of,
+    gnet,
+    server,
+    trained_store,
+)
 
 PAGE_BUDGET = 300_000  # bytes of HTML, CSS and JavaScript together (issue 13)
 
@@ -163,11 +171,23 @@ def test_alias_history_is_the_stores(
     client: httpx.Client,  # noqa: F811
     trained_store: Path,  # noqa: F811
 ) -> None:
-    body = client.get("/v1/models/maniac/history").json()
+    admin = {"Authorization": f"Bearer {TOKEN}"}
+    body = client.get("/v1/models/maniac/history", headers=admin).json()
     expected = [c.to_dict() for c in ModelStore(trained_store).history("maniac")]
     assert body["model"] == "maniac" and len(expected) >= 1
+    assert (body["total"], body["offset"]) == (len(expected), 0)
     assert [{**c, "time": c["time"][:19]} for c in body["changes"]] == [
         {**c, "time": str(c["time"])[:19]} for c in expected
     ]
     assert body["changes"][0]["alias"] == "production" and body["changes"][0]["from"] is None
+    public = client.get("/v1/models/maniac/history").json()  # who wrote it: admins only
+    assert [c["who"] for c in public["changes"]] == [None] * len(expected)
+    assert expected[0]["who"] and body["changes"][0]["who"] == expected[0]["who"]
+    page = client.get("/v1/models/maniac/history", params={"limit": 1, "offset": 0}).json()
+    assert len(page["changes"]) == 1 and page["total"] == len(expected)
+    assert client.get("/v1/models/maniac/history", params={"limit": 0}).status_code == 422
     assert error_of(client.get("/v1/models/nothing/history"))["status"] == 404
+    # the alias PUT checks the token before the body: 401, even for a body that is not JSON
+    for bad in (b"{not json", b'{"version": "x"}'):
+        refused = client.put("/v1/models/maniac/aliases/production", content=bad)
+        assert refused.status_code == 401, refused.text

@@ -11,8 +11,10 @@ caller can neither see, step nor end another's sequence on any transport.
 Quotas are per caller, so one caller at its quota leaves the others served:
 live sequences (``GNET_CALLER_MAX_SEQUENCES``) and the bytes they hold
 (``GNET_CALLER_SEQUENCE_MEMORY_MB``), both counted by the engine, starts per
-second (``GNET_CALLER_STARTS_PER_S``, a token bucket here) and open WebSocket
-streams (``GNET_CALLER_MAX_WEBSOCKETS``). A key's entry in the file may
+second (``GNET_CALLER_STARTS_PER_S``, a token bucket here), the bytes of model
+requests per second (``GNET_CALLER_BYTES_PER_S``: what parsing and featurizing
+cost grows with, and they share one event loop) and open WebSocket streams
+(``GNET_CALLER_MAX_WEBSOCKETS``). A key's entry in the file may
 override each one. The file::
 
     {"clients": [{"client": "robot-7", "key": "<at least 24 characters>",
@@ -46,6 +48,7 @@ class Quotas:
     starts_per_s: float
     max_websockets: int
     sequence_memory_mb: float
+    bytes_per_s: float
 
 
 class _Client(BaseModel):
@@ -57,6 +60,7 @@ class _Client(BaseModel):
     starts_per_s: float | None = Field(default=None, gt=0)
     max_websockets: int | None = Field(default=None, ge=1)
     sequence_memory_mb: float | None = Field(default=None, gt=0)
+    bytes_per_s: float | None = Field(default=None, gt=0)
 
 
 class _KeysFile(BaseModel):
@@ -91,6 +95,7 @@ def load_keys(path: Path, defaults: Quotas) -> dict[bytes, tuple[str, Quotas]]:
             entry.starts_per_s or defaults.starts_per_s,
             entry.max_websockets or defaults.max_websockets,
             entry.sequence_memory_mb or defaults.sequence_memory_mb,
+            entry.bytes_per_s or defaults.bytes_per_s,
         )
         keys[_digest(entry.key)] = (f"key:{entry.client}", quotas)
     return keys
@@ -105,12 +110,16 @@ class Callers:
             settings.caller_starts_per_s,
             settings.caller_max_websockets,
             settings.caller_sequence_memory_mb,
+            settings.caller_bytes_per_s,
         )
+        # One request of the largest body is always possible, however low the rate.
+        self.max_body_bytes = settings.max_body_bytes
         path = settings.api_keys_file
         self.keys = load_keys(path, self.defaults) if path is not None else None
         self._quotas: dict[str, Quotas] = {name: q for name, q in (self.keys or {}).values()}
         self.clock = clock
         self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
+        self._byte_buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
         self._websockets: dict[str, int] = {}
 
     def identify(self, key: str | None, peer: str | None) -> str:
@@ -134,21 +143,30 @@ class Callers:
         """One sequence start, within the caller's starts per second (a token bucket whose
         burst is one second's worth)."""
         rate = self.quotas(caller).starts_per_s
-        now = self.clock()
-        tokens, last = self._buckets.pop(caller, (rate, now))
-        tokens = min(rate, tokens + (now - last) * rate)
-        if tokens < 1:
-            self._buckets[caller] = (tokens, now)
+        wait = _take(self._buckets, caller, 1, rate, rate, self.clock())
+        if wait is not None:
             raise QuotaExceeded(
                 f"caller {caller} starts sequences faster than its quota "
                 f"GNET_CALLER_STARTS_PER_S = {rate:g} per second",
                 code="start_rate_exceeded",
                 field="start",
-                retry_after_s=(1 - tokens) / rate,
+                retry_after_s=wait,
             )
-        self._buckets[caller] = (tokens - 1, now)
-        while len(self._buckets) > MAX_BUCKETS:
-            self._buckets.popitem(last=False)  # the longest idle: its bucket was full again
+
+    def charge_bytes(self, caller: str, size: int) -> None:
+        """``size`` bytes of a model request, within the caller's bytes per second (a token
+        bucket whose burst is a second's worth, and at least one largest body)."""
+        rate = self.quotas(caller).bytes_per_s
+        burst = max(rate, self.max_body_bytes)
+        wait = _take(self._byte_buckets, caller, min(size, burst), rate, burst, self.clock())
+        if wait is not None:
+            raise QuotaExceeded(
+                f"caller {caller} sends model requests faster than its quota "
+                f"GNET_CALLER_BYTES_PER_S = {rate:g} bytes per second",
+                code="byte_rate_exceeded",
+                field="body",
+                retry_after_s=wait,
+            )
 
     @contextmanager
     def websocket(self, caller: str) -> Iterator[None]:
@@ -170,6 +188,26 @@ class Callers:
                 self._websockets[caller] = left
             else:
                 del self._websockets[caller]
+
+
+def _take(
+    buckets: OrderedDict[str, tuple[float, float]],
+    caller: str,
+    cost: float,
+    rate: float,
+    burst: float,
+    now: float,
+) -> float | None:
+    """Take ``cost`` from the caller's bucket; None, or the seconds until it could."""
+    tokens, last = buckets.pop(caller, (burst, now))
+    tokens = min(burst, tokens + (now - last) * rate)
+    if tokens < cost:
+        buckets[caller] = (tokens, now)
+        return (cost - tokens) / rate
+    buckets[caller] = (tokens - cost, now)
+    while len(buckets) > MAX_BUCKETS:
+        buckets.popitem(last=False)  # the longest idle: its bucket was full again
+    return None
 
 
 def keys_file_text(clients: list[dict[str, object]]) -> str:

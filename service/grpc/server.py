@@ -106,6 +106,7 @@ class InferenceServicer:
         self, request: pb.ModelInferRequest, note: Callable[[LoadedModel], None], caller: str
     ) -> pb.ModelInferResponse:
         service = self.service
+        service.callers.charge_bytes(caller, request.ByteSize())
         version = _version(request.model_version)
         model = await service.registry.get(request.model_name, version)
         parsed, tail = infer_request(request)

@@ -10,12 +10,14 @@ already loaded and warm — or was refused, and ``serving`` says which.
 from __future__ import annotations
 
 import socket
+import time
 from typing import Annotated
 
 import anyio.to_thread
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Query
 
 from model_store import (
+    AliasChange,
     AliasError,
     IntegrityError,
     InvalidNameError,
@@ -23,7 +25,9 @@ from model_store import (
     StoreError,
     Tag,
 )
-from service.deps import NAME_PATTERN, AdminDep, ModelName, StateDep
+from service.assembly import Service
+from service.bodies import AliasBody, body_doc
+from service.deps import NAME_PATTERN, AdminDep, IsAdminDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
 from service.registry import ModelRegistry, Served
@@ -93,21 +97,42 @@ async def get_model(name: ModelName, state: StateDep) -> ModelInfo:
     return model_info(state.registry, state.registry.served(name))
 
 
+async def _history(state: Service, name: str) -> list[AliasChange]:
+    """The store's alias history, read at most once per poll interval: on S3 it is a GET
+    per change ever made, so a client asking often must not make the store pay each time."""
+    cached = state.history_cache.get(name)
+    now = time.monotonic()
+    if cached is not None and now - cached[0] < state.settings.reload_interval_s:
+        return cached[1]
+    changes = await anyio.to_thread.run_sync(state.store.history, name)
+    state.history_cache[name] = (now, changes)
+    return changes
+
+
 @router.get(
     "/{name}/history",
-    summary="Every alias change of a model, oldest first (the store's alias history)",
+    summary="Alias changes of a model, a page at a time, oldest first (the store's history)",
+    description="By default the newest `limit` changes; `offset` counts from the oldest. "
+    "`who` (the writer's host) is shown to the admin token only.",
     responses=responses(404, 503),
 )
-async def alias_history(name: ModelName, state: StateDep) -> AliasHistory:
+async def alias_history(
+    name: ModelName,
+    state: StateDep,
+    admin: IsAdminDep,
+    limit: Annotated[int, Query(ge=1, le=1000, description="Changes per page.")] = 100,
+    offset: Annotated[int | None, Query(ge=0, description="First change (0: oldest).")] = None,
+) -> AliasHistory:
     state.registry.served(name)  # 404 for a model this service does not serve
     try:
-        changes = await anyio.to_thread.run_sync(state.store.history, name)
+        changes = await _history(state, name)
     except (StoreError, OSError) as error:  # a model gone from the store, a store down
         raise ApiError(503, "unavailable", f"alias history unreadable: {error}") from error
-    return AliasHistory(
-        model=name,
-        changes=[AliasHistoryEntry.model_validate(c.to_dict()) for c in changes],
-    )
+    start = max(0, len(changes) - limit) if offset is None else offset
+    page = [AliasHistoryEntry.model_validate(c.to_dict()) for c in changes[start : start + limit]]
+    if not admin:
+        page = [entry.model_copy(update={"who": None}) for entry in page]
+    return AliasHistory(model=name, total=len(changes), offset=start, changes=page)
 
 
 @router.put(
@@ -119,10 +144,16 @@ async def alias_history(name: ModelName, state: StateDep) -> AliasHistory:
     "answer; `serving` then names the version answering by default.",
     dependencies=[AdminDep],
     responses=responses(401, 403, 404, 409, 413, 422, 503),
+    openapi_extra=body_doc(AliasUpdate),
 )
 async def set_alias(
-    name: ModelName, alias: AliasName, body: AliasUpdate, state: StateDep
+    name: ModelName,
+    alias: AliasName,
+    state: StateDep,
+    _: Annotated[None, AdminDep],
+    body: AliasBody,
 ) -> AliasChanged:
+    """The token is checked before the body is read (``AdminDep`` before ``AliasBody``)."""
     registry, store = state.registry, state.store
     served = registry.served(name)
     try:
@@ -154,6 +185,7 @@ async def set_alias(
             f"the store {state.settings.store} cannot be written ({error.strerror or error}): "
             "move aliases with `gnet store promote` where the store is writable",
         ) from error
+    state.history_cache.pop(name, None)
     await registry.refresh(name)
     default = registry.served(name).default
     return AliasChanged(

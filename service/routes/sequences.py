@@ -264,8 +264,10 @@ async def _serve(ws: WebSocket, stream: _Stream) -> None:
             started = time.perf_counter()
             method, outcome = "message", "ok"
             try:
+                text = _text_of(message)
+                service.callers.charge_bytes(stream.caller, len(text))
                 with service.admission.admit(stream.caller):
-                    method, reply = await stream.answer(_text_of(message))
+                    method, reply = await stream.answer(text)
             except (ServiceError, ApiError, FeaturizationError, ValidationError) as error:
                 api = api_error_of(error)
                 assert api is not None

@@ -1,0 +1,163 @@
+"""Callers, quotas and admission alone (service/dataplane/): who a request is from, the
+keys file's checks, the per-caller rates and slots on an injected clock, the in-flight
+bounds, the JSON nesting limit and the request cost limits."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from scene_graph import Keyframe
+from service.dataplane.admission import Admission
+from service.dataplane.callers import Callers
+from service.dataplane.limits import RequestLimits
+from service.dataplane.parsing import depth_of, parse_json
+from service.failures import (
+    InvalidInput,
+    LimitExceeded,
+    Overloaded,
+    QuotaExceeded,
+    Unauthenticated,
+)
+from service.settings import Settings
+
+KEY = "robot-key-0123456789abcdefgh"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _keys(tmp_path: Path, *clients: dict[str, object]) -> Path:
+    path = tmp_path / "keys.json"
+    path.write_text(json.dumps({"clients": list(clients)}))
+    return path
+
+
+def test_without_keys_the_caller_is_the_peer_address(tmp_path: Path) -> None:
+    callers = Callers(Settings(store=tmp_path))
+    assert callers.identify(None, "10.0.0.7") == "peer:10.0.0.7"
+    assert callers.identify("anything", "10.0.0.7") == "peer:10.0.0.7"  # keys are off
+    assert callers.quotas("peer:10.0.0.7").max_sequences == 1000
+
+
+def test_with_keys_every_caller_needs_a_valid_one(tmp_path: Path) -> None:
+    path = _keys(tmp_path, {"client": "robot-7", "key": KEY, "max_sequences": 3})
+    callers = Callers(Settings(store=tmp_path, api_keys_file=path))
+    assert callers.identify(KEY, "10.0.0.7") == "key:robot-7"
+    assert callers.quotas("key:robot-7").max_sequences == 3
+    assert callers.quotas("key:robot-7").starts_per_s == 50  # the default, not overridden
+    for key, message in ((None, "required"), ("", "required"), (KEY + "x", "invalid")):
+        with pytest.raises(Unauthenticated, match=message) as caught:
+            callers.identify(key, "10.0.0.7")
+        assert caught.value.field == "x-api-key"
+
+
+@pytest.mark.parametrize(
+    ("clients", "message"),
+    [
+        ([{"client": "a", "key": "short"}], "at least 24"),
+        ([{"client": "a b", "key": KEY}], "client"),
+        ([{"client": "a", "key": KEY}, {"client": "b", "key": KEY}], "repeats"),
+        ([{"client": "a", "key": KEY, "max_sequences": 0}], "max_sequences"),
+        ([{"client": "a", "key": KEY, "colour": 1}], "colour"),
+    ],
+)
+def test_a_bad_keys_file_is_refused_naming_the_problem(
+    tmp_path: Path, clients: list[dict[str, object]], message: str
+) -> None:
+    path = _keys(tmp_path, *clients)
+    with pytest.raises(ValueError, match=message):
+        Callers(Settings(store=tmp_path, api_keys_file=path))
+    with pytest.raises(ValueError, match="cannot read"):
+        Callers(Settings(store=tmp_path, api_keys_file=tmp_path / "missing.json"))
+
+
+def test_starts_per_second_per_caller(tmp_path: Path) -> None:
+    clock = Clock()
+    callers = Callers(Settings(store=tmp_path, caller_starts_per_s=5), clock=clock)
+    for _ in range(5):  # a second's worth at once
+        callers.note_start("peer:a")
+    with pytest.raises(QuotaExceeded, match="GNET_CALLER_STARTS_PER_S = 5") as caught:
+        callers.note_start("peer:a")
+    assert caught.value.retry_after_s == pytest.approx(0.2)
+    callers.note_start("peer:b")  # another caller is not slowed
+    clock.now += 0.2
+    callers.note_start("peer:a")
+
+
+def test_bytes_per_second_per_caller_allow_one_largest_body(tmp_path: Path) -> None:
+    clock = Clock()
+    settings = Settings(store=tmp_path, caller_bytes_per_s=1000, max_body_bytes=4000)
+    callers = Callers(settings, clock=clock)
+    callers.charge_bytes("peer:a", 4000)  # the burst is one largest body
+    with pytest.raises(QuotaExceeded, match="GNET_CALLER_BYTES_PER_S") as caught:
+        callers.charge_bytes("peer:a", 500)
+    assert caught.value.retry_after_s == pytest.approx(0.5)
+    callers.charge_bytes("peer:b", 4000)
+    clock.now += 0.5
+    callers.charge_bytes("peer:a", 500)
+
+
+def test_websocket_slots_per_caller(tmp_path: Path) -> None:
+    callers = Callers(Settings(store=tmp_path, caller_max_websockets=2))
+    with callers.websocket("peer:a"), callers.websocket("peer:a"):
+        refused = pytest.raises(QuotaExceeded, match="GNET_CALLER_MAX_WEBSOCKETS = 2")
+        with refused, callers.websocket("peer:a"):
+            pass
+        with callers.websocket("peer:b"):
+            pass
+    with callers.websocket("peer:a"):  # given back on close
+        pass
+
+
+def test_admission_bounds_all_callers_and_each() -> None:
+    admission = Admission(limit=3, per_caller=2)
+    with admission.admit("a"), admission.admit("a"):
+        mine = pytest.raises(Overloaded, match="GNET_CALLER_MAX_INFLIGHT = 2")
+        with mine as caught, admission.admit("a"):
+            pass
+        assert caught.value.retry_after_s == 1.0
+        everyone = pytest.raises(Overloaded, match="GNET_MAX_INFLIGHT = 3")
+        with admission.admit("b"), everyone, admission.admit("c"):
+            pass
+    assert admission.inflight == 0
+    with admission.admit("c"):
+        pass
+
+
+def test_json_nesting_is_bounded_without_recursion() -> None:
+    for text in ("[" * 200_000, "[" * 33 + "]" * 33, '{"a":' * 40 + "1" + "}" * 40):
+        with pytest.raises(LimitExceeded, match="GNET_MAX_JSON_DEPTH = 32") as caught:
+            parse_json(text, 32, "body")
+        assert caught.value.field == "body"
+    assert parse_json("[" * 32 + "]" * 32, 32, "body") is not None
+    assert depth_of({"a": [[1], 2]}, 32) == 3
+    with pytest.raises(InvalidInput, match="message is not valid JSON"):
+        parse_json("{not", 32, "message")
+
+
+def test_request_limits_name_the_setting_and_the_field(tmp_path: Path) -> None:
+    limits = RequestLimits.of(
+        Settings(store=tmp_path, max_edges=3, max_request_edges=5, max_request_work=11)
+    )
+    nodes = [{"id": i, "label": "Hand"} for i in range(3)]
+    edge = {"source": 0, "target": 1, "relation": "touching"}
+    small = Keyframe.model_validate({"nodes": nodes, "edges": [edge] * 2})
+    limits.keyframes([small, small])  # 6 nodes + 4 edges: within all three
+    raise_ = pytest.raises
+    with raise_(LimitExceeded, match="GNET_MAX_EDGES = 3") as caught:
+        limits.keyframes([small, Keyframe.model_validate({"nodes": nodes, "edges": [edge] * 4})])
+    assert caught.value.field == "keyframes[1].edges"
+    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_EDGES = 5") as caught:
+        limits.keyframes([small] * 3)
+    assert caught.value.field == "keyframes"
+    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 11") as caught:
+        limits.batch([[small, small], [Keyframe.model_validate({"nodes": nodes})]])
+    assert caught.value.field == "instances"
