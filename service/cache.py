@@ -42,6 +42,7 @@ from model_store._fs import atomic_write, fsync_dir, mkdir_durable
 from model_store._manifest import MANIFEST, MANIFEST_DIGEST, digest_line
 from model_store._publish import Sources
 from model_store._staging import make_staging
+from service.failures import public
 
 log = logging.getLogger("gnet.cache")
 LAST_KNOWN = "last-known.json"
@@ -73,7 +74,7 @@ class CachingStore:
         except StoreUnavailableError as error:
             if self.unavailable is None:
                 log.warning("object store unavailable, serving from the cache: %s", error)
-            self.unavailable = str(error)
+            self.unavailable = public(error)  # /readyz shows the kind, the log the text
             raise
         if self.unavailable is not None:
             log.info("object store %s is back", self.remote.url)

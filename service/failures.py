@@ -115,3 +115,12 @@ def version_not_found(name: str, version: int, versions: Sequence[int]) -> NotFo
         field="version",
         allowed=[str(v) for v in versions],
     )
+
+
+IN_THE_LOG = "details in the server log"
+
+
+def public(error: BaseException) -> str:
+    """What a client is told of a backend failure: its kind, never its text (paths, bucket
+    keys, endpoints), which the server logs instead, under the request id."""
+    return f"{type(error).__name__}; {IN_THE_LOG}"

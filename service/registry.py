@@ -27,7 +27,14 @@ from dataclasses import dataclass, field
 import anyio.to_thread
 
 from model_store import LATEST, PRODUCTION, Manifest, Store, StoreError
-from service.failures import InvalidInput, NotFound, Unavailable, version_not_found
+from service.failures import (
+    IN_THE_LOG,
+    InvalidInput,
+    NotFound,
+    Unavailable,
+    public,
+    version_not_found,
+)
 from service.metrics import Metrics
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
@@ -57,7 +64,7 @@ class Served:
         target = self.target
         if target is None or target not in self.failed:
             return None
-        return f"refused {self.name}:{target}: {self.failed[target][1]}"
+        return f"refused {self.name}:{target} ({self.failed[target][1]})"
 
     def loaded(self) -> list[int]:
         held = list(self.others)
@@ -117,8 +124,9 @@ class ModelRegistry:
         self.metrics.ready.set(1 if self.ready else 0)
 
     def _note_store_error(self, name: str, error: StoreError) -> None:
-        if self._store_errors.get(name) != str(error):
-            self._store_errors[name] = str(error)
+        """Logged once with its text; /readyz says only its kind (``failures.public``)."""
+        if self._store_errors.get(name) != public(error):
+            self._store_errors[name] = public(error)
             log.warning("cannot read %s from the store: %s", name, error)
 
     async def refresh(self, name: str) -> None:
@@ -223,7 +231,8 @@ class ModelRegistry:
                 )
             except Exception as error:  # any failure means "do not serve it"
                 reason = type(error).__name__
-                served.failed[version] = (time.monotonic(), f"{reason}: {error}")
+                # What clients hear is the kind only; the text (paths, keys) is logged here.
+                served.failed[version] = (time.monotonic(), public(error))
                 self.metrics.model_loads.labels(outcome="failed", **labels).inc()
                 self.metrics.model_load_failures.labels(reason=reason, **labels).inc()
                 log.error(
@@ -303,8 +312,8 @@ class ModelRegistry:
             raise version_not_found(name, version, served.versions)
         model = await self._try_load(served, version)
         if model is None:
-            reason = served.failed.get(version, (0.0, "load failed"))[1]
-            raise Unavailable(f"{name}:{version} cannot be served: {reason}")
+            reason = served.failed.get(version, (0.0, f"load failed; {IN_THE_LOG}"))[1]
+            raise Unavailable(f"{name}:{version} cannot be served ({reason})")
         self._keep(served, model)
         return model
 

@@ -266,3 +266,40 @@ def test_each_transport_has_exactly_one_error_table() -> None:
         assert "HTTP_TO_STATUS" not in text, path
         tables += [_module(path)] * text.count("dict[type[ServiceError],")
     assert sorted(tables) == ["service.errors", "service.grpc.convert"]
+
+
+def test_unknown_versions_list_the_store_at_most_once_per_poll_interval(
+    trained_store: Path,
+) -> None:
+    """``?version=999`` asked 20 times within one poll interval: one listing of the store
+    (on S3 a LIST each), not 20; every answer still a 404 naming the versions."""
+    listings: list[str] = []
+
+    async def main() -> None:
+        app = create_app(Settings(store=trained_store, reload_interval_s=600))
+        async with app.router.lifespan_context(app):
+            store = app.state.gnet.store
+            real = store.versions
+
+            def counted(name: str) -> list[int]:
+                listings.append(name)
+                return list(real(name))
+
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://gnet") as client:
+                await _until(client, "/readyz", lambda r: r.status_code == 200)
+                store.versions = counted  # after the watcher's first tick
+                for version in range(990, 1010):
+                    response = await client.get(
+                        "/v1/models/maniac", params={"version": version}
+                    )  # a route that ignores ?version=: the registry is asked below
+                    body = {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}]}]}
+                    answer = await client.post(
+                        "/v1/models/maniac/predict", params={"version": version}, json=body
+                    )
+                    assert response.status_code == 200
+                    assert answer.status_code == 404, answer.text
+                    assert error_of(answer)["code"] == "version_not_found"
+
+    asyncio.run(main())
+    assert listings == ["maniac"], listings

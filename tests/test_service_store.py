@@ -61,8 +61,9 @@ def test_cache_holds_exactly_the_verified_version(bucket_store: S3Store, tmp_pat
 
 
 def test_a_refused_version_is_named_in_readyz_and_every_503(
-    bucket_store: S3Store, tmp_path: Path, demo: dict[str, Any]
+    bucket_store: S3Store, tmp_path: Path, demo: dict[str, Any], caplog: pytest.LogCaptureFixture
 ) -> None:
+    """Named with the kind of failure; its text (paths, bucket keys) only in the log."""
     key = version_key("maniac", 2, "model.onnx")
     data = bucket_store.objects.get(key)
     assert data is not None
@@ -73,8 +74,10 @@ def test_a_refused_version_is_named_in_readyz_and_every_503(
     )
     assert (status, predict_status) == (503, 503)
     for message in (error_of_body(ready), error_of_body(answer)):
-        assert "refused maniac:2: ChecksumMismatchError" in message, message
-        assert "model.onnx" in message, message
+        assert "refused maniac:2 (ChecksumMismatchError; details in the server log)" in message
+        assert "model.onnx" not in message, message
+    logged = [r.getMessage() for r in caplog.records if r.name == "gnet.registry"]
+    assert any("refusing maniac:2" in m and "model.onnx" in m for m in logged), logged
     assert not (tmp_path / "cache" / "maniac" / "versions" / "2").exists()  # never cached
 
 

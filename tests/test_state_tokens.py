@@ -8,6 +8,7 @@ import os
 import random
 import subprocess
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -165,3 +166,15 @@ def test_short_keys_are_refused_at_start_up(monkeypatch: pytest.MonkeyPatch) -> 
         gnet("serve"), cwd=REPO, capture_output=True, text=True, timeout=60, env=env
     )
     assert refused.returncode == 2 and "at least 32" in refused.stderr, refused.stderr
+
+
+def test_a_service_without_a_key_warns(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    from service.assembly import Service
+
+    with caplog.at_level("WARNING", logger="gnet.service"):
+        Service(Settings(store=tmp_path))
+    assert any("GNET_SEQUENCE_KEY is not set" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="gnet.service"):
+        Service(Settings(store=tmp_path, sequence_key="k" * 32))
+    assert not any("GNET_SEQUENCE_KEY" in r.getMessage() for r in caplog.records)

@@ -13,6 +13,7 @@ caller's sequence of that id.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as package_version
@@ -26,7 +27,7 @@ from scene_graph import GraphArrays
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
 from service.assembly import Service
-from service.failures import InvalidInput, Unavailable
+from service.failures import InvalidInput, Unavailable, public
 from service.runtime import LoadedModel, ModelLoadError, model_contracts
 from service.sequences.parameters import (
     STATE_PARAMETER,
@@ -36,6 +37,7 @@ from service.sequences.parameters import (
 from service.tensors import decode_inputs
 
 EXTENSIONS = ["binary_tensor_data", "sequence"]
+log = logging.getLogger("gnet.service")
 
 
 class ServerMetadata(BaseModel):
@@ -77,8 +79,11 @@ def model_metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelM
     try:
         _, contract, _, _ = model_contracts(manifest)
     except ModelLoadError as error:
+        log.warning("%s:%s has no usable contract: %s", name, manifest.version, error)
         raise Unavailable(
-            f"{name}:{manifest.version}: {error}", code="model_unavailable", field="version"
+            f"{name}:{manifest.version} cannot be described ({public(error)})",
+            code="model_unavailable",
+            field="version",
         ) from error
 
     def listed(tensors: list[TensorSpec]) -> list[TensorMetadata]:

@@ -74,7 +74,7 @@ def _why(registry: ModelRegistry, name: str) -> str:
     served = registry.models.get(name)
     refused = served.refusal() if served else None
     problem = registry.store_problems().get(name)
-    reasons = [r for r in (refused, f"store: {problem}" if problem else None) if r]
+    reasons = [r for r in (refused, f"store: {problem}" if problem else None) if r]  # kinds only
     return f"{name} ({'; '.join(reasons)})" if reasons else name
 
 

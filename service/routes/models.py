@@ -9,6 +9,7 @@ already loaded and warm — or was refused, and ``serving`` says which.
 
 from __future__ import annotations
 
+import logging
 import socket
 import time
 from typing import Annotated
@@ -29,7 +30,7 @@ from service.assembly import Service
 from service.bodies import AliasBody, body_doc
 from service.deps import NAME_PATTERN, AdminDep, IsAdminDep, ModelName, StateDep
 from service.errors import ApiError, responses
-from service.failures import version_not_found
+from service.failures import public, version_not_found
 from service.registry import ModelRegistry, Served
 from service.schemas import (
     AliasChanged,
@@ -45,6 +46,7 @@ from service.schemas import (
 )
 
 router = APIRouter(prefix="/v1/models", tags=["models"])
+log = logging.getLogger("gnet.service")
 
 AliasName = Annotated[
     str, Path(pattern=NAME_PATTERN, max_length=128, description="Alias to set, e.g. production.")
@@ -127,7 +129,8 @@ async def alias_history(
     try:
         changes = await _history(state, name)
     except (StoreError, OSError) as error:  # a model gone from the store, a store down
-        raise ApiError(503, "unavailable", f"alias history unreadable: {error}") from error
+        log.warning("alias history of %s unreadable: %s", name, error)
+        raise ApiError(503, "unavailable", f"alias history unreadable ({public(error)})") from error
     start = max(0, len(changes) - limit) if offset is None else offset
     page = [AliasHistoryEntry.model_validate(c.to_dict()) for c in changes[start : start + limit]]
     if not admin:
@@ -179,10 +182,11 @@ async def set_alias(
     except NotFoundError as error:
         raise ApiError(404, "not_found", str(error), field="version") from error
     except OSError as error:  # e.g. the store is a read-only volume, as in the container
+        log.warning("alias %s of %s not set: %s", alias, name, error)
         raise ApiError(
             503,
             "store_unwritable",
-            f"the store {state.settings.store} cannot be written ({error.strerror or error}): "
+            f"the store {state.settings.store} cannot be written ({public(error)}): "
             "move aliases with `gnet store promote` where the store is writable",
         ) from error
     state.history_cache.pop(name, None)
