@@ -6,7 +6,10 @@ The abusive client has a key too and sends the heaviest ``/predict`` the default
 limits allow (keyframes of GNET_MAX_EDGES edges, as many as the body limit holds),
 ``--abuser-concurrency`` at a time, as fast as it can. The server runs with the
 shipped limits and quotas (not the benchmarks' lifted ones: they are what is
-measured). The two phases alternate for ``--rounds`` rounds against one server.
+measured), plus ``GNET_CALLER_BYTES_PER_S`` = ``--bytes-per-s`` (default 2 MiB/s,
+each good client sends ~0.1 MiB/s): the byte rate is off by default, because
+behind a proxy without keys all clients are one caller, and a deployment with
+keys sets it. The two phases alternate for ``--rounds`` rounds against one server.
 
 Reported: the well-behaved clients' requests per second and p99 latency without
 and with the abuser (medians over the rounds), their ratios, and what the
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import multiprocessing
 import os
 import statistics
 import tempfile
@@ -86,10 +90,29 @@ async def _abuse(url: str, key: str, body: bytes, until: float, outcomes: Counte
     headers = {"X-API-Key": key, "content-type": "application/json"}
     async with httpx.AsyncClient(base_url=url, timeout=60, headers=headers) as http:
         while time.perf_counter() < until:
-            response = await http.post(PREDICT, content=body)
+            try:
+                response = await http.post(PREDICT, content=body)
+            except httpx.TransportError:  # refused unread: the server closed the connection
+                outcomes[0] += 1
+                continue
             outcomes[response.status_code] += 1
             if response.status_code >= 500 and response.status_code != 503:
                 raise RuntimeError(f"the abuser got {response.status_code}: {response.text}")
+
+
+def _abuser_process(
+    url: str, key: str, body: bytes, seconds: float, concurrency: int, out: Any
+) -> None:
+    """The abuser in a process of its own, so that its uploads never slow the event loop
+    that times the well-behaved clients (one loop for both measured the load generator)."""
+
+    async def main() -> Counter[int]:
+        outcomes: Counter[int] = Counter()
+        until = time.perf_counter() + seconds
+        await asyncio.gather(*(_abuse(url, key, body, until, outcomes) for _ in range(concurrency)))
+        return outcomes
+
+    out.put(dict(asyncio.run(main())))
 
 
 async def phase(
@@ -103,19 +126,27 @@ async def phase(
     outcomes: Counter[int] = Counter()
     until = time.perf_counter() + seconds
     tasks = [_good(url, key, bodies[i::GOOD], until, times) for i, key in enumerate(good)]
+    process: multiprocessing.Process | None = None
+    results: Any = multiprocessing.Queue()
     if abuser is not None:
         key, body, concurrency = abuser
-        tasks += [_abuse(url, key, body, until, outcomes) for _ in range(concurrency)]
+        process = multiprocessing.Process(
+            target=_abuser_process, args=(url, key, body, seconds, concurrency, results)
+        )
+        process.start()
     started = time.perf_counter()
     await asyncio.gather(*tasks)
     elapsed = time.perf_counter() - started
+    if process is not None:
+        outcomes.update(results.get(timeout=120))
+        process.join(timeout=30)
     ordered = sorted(times) or [float("nan")]
     return {
         "requests": len(times),
         "requests_per_s": len(times) / elapsed,
         "p50_ms": 1000 * ordered[len(ordered) // 2],
         "p99_ms": 1000 * ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
-        "abuser": {str(status): n for status, n in sorted(outcomes.items())},
+        "abuser": {str(status or "closed"): n for status, n in sorted(outcomes.items())},
     }
 
 
@@ -124,6 +155,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per phase")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--abuser-concurrency", type=int, default=16)
+    parser.add_argument(
+        "--bytes-per-s", type=float, default=2 * 2**20, help="GNET_CALLER_BYTES_PER_S (0: off)"
+    )
     parser.add_argument("--store", type=Path, help="serve this store (default: the benchmarks')")
     parser.add_argument(
         "--force", action="store_true", help="save the figures even on a loaded machine"
@@ -139,6 +173,7 @@ def main() -> None:
         keys, good, abuser_key = keys_file(Path(scratch))
         # The shipped limits and quotas, not the benchmarks' lifted ones (UNBOUNDED).
         limits: dict[str, Any] = {name: str(getattr(shipped, name)) for name in UNBOUNDED}
+        limits["caller_bytes_per_s"] = str(args.bytes_per_s)
         heavy = heaviest_body(inputs.maniac_bodies[0], shipped.max_edges, shipped.max_body_bytes)
         body = json.dumps(heavy).encode()
         abuser = (abuser_key, body, args.abuser_concurrency)
@@ -160,6 +195,7 @@ def main() -> None:
     summary: dict[str, Any] = {
         "good_clients": GOOD,
         "abuser_concurrency": args.abuser_concurrency,
+        "caller_bytes_per_s": args.bytes_per_s,
         "abuser_body_bytes": len(body),
         "abuser_keyframes": len(heavy["keyframes"]),
         "duration_s": args.duration,

@@ -8,6 +8,7 @@ limit. Routes tell the middleware which model and version answered through
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 import time
@@ -250,7 +251,7 @@ class AdmissionMiddleware:
                 f"GNET_MAX_HEADER_BYTES = {self.max_header_bytes}",
                 field="headers",
             )
-            await error_response(refused)(scope, receive, send)
+            await self._refuse_unread(scope, receive, send, refused)
             return
         if scope["type"] != "http" or scope.get("method") != "POST":
             await self.app(scope, receive, send)
@@ -268,10 +269,21 @@ class AdmissionMiddleware:
             caller = "unauthenticated"  # the route answers 401, before reading the body
         admission: Admission = service.admission
         declared = _header(scope, b"content-length")
-        try:
-            if declared is not None and declared.isdigit():  # charged before it is read
-                service.callers.charge_bytes(caller, int(declared))
-            with admission.admit(caller):
-                await self.app(scope, receive, send)
-        except (Overloaded, QuotaExceeded) as error:
-            await error_response(as_api_error(error))(scope, receive, send)
+        with contextlib.ExitStack() as held:
+            try:
+                if declared is not None and declared.isdigit():  # charged before it is read
+                    service.callers.charge_bytes(caller, int(declared))
+                held.enter_context(admission.admit(caller))
+            except (Overloaded, QuotaExceeded) as error:
+                await self._refuse_unread(scope, receive, send, as_api_error(error))
+                return
+            await self.app(scope, receive, send)
+
+    @staticmethod
+    async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:
+        """Refused before its body was read: the connection is closed after the answer, so
+        that the server does not read (and parse the framing of) a body it will not use —
+        a client sending 1 MiB bodies as fast as it can would otherwise cost the event loop
+        their bytes even when every one is refused."""
+        error.headers["Connection"] = "close"
+        await error_response(error)(scope, receive, send)

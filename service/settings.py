@@ -155,10 +155,12 @@ class Settings(BaseSettings):
         description="What one caller's live sequences may hold together (estimated; 429).",
     )
     caller_bytes_per_s: float = Field(
-        default=8 * 2**20,
-        gt=0,
+        default=0,
+        ge=0,
         description="Bytes of model requests (bodies, WebSocket and gRPC messages) one "
-        "caller may send per second (429 and Retry-After); a burst of one largest body.",
+        "caller may send per second (429 and Retry-After; a burst of one largest body). "
+        "0: no limit — the default, since behind a proxy without API keys every client is "
+        "one caller; set it (or per key) where callers are told apart.",
     )
     caller_max_websockets: int = Field(
         default=16, ge=1, description="Open WebSocket streams per caller (close 1008)."

@@ -103,6 +103,9 @@ def test_bytes_per_second_per_caller_allow_one_largest_body(tmp_path: Path) -> N
     callers.charge_bytes("peer:b", 4000)
     clock.now += 0.5
     callers.charge_bytes("peer:a", 500)
+    unlimited = Callers(Settings(store=tmp_path), clock=clock)  # the default: off
+    for _ in range(100):
+        unlimited.charge_bytes("peer:a", 4000)
 
 
 def test_websocket_slots_per_caller(tmp_path: Path) -> None:

@@ -60,7 +60,7 @@ class _Client(BaseModel):
     starts_per_s: float | None = Field(default=None, gt=0)
     max_websockets: int | None = Field(default=None, ge=1)
     sequence_memory_mb: float | None = Field(default=None, gt=0)
-    bytes_per_s: float | None = Field(default=None, gt=0)
+    bytes_per_s: float | None = Field(default=None, ge=0)
 
 
 class _KeysFile(BaseModel):
@@ -95,7 +95,7 @@ def load_keys(path: Path, defaults: Quotas) -> dict[bytes, tuple[str, Quotas]]:
             entry.starts_per_s or defaults.starts_per_s,
             entry.max_websockets or defaults.max_websockets,
             entry.sequence_memory_mb or defaults.sequence_memory_mb,
-            entry.bytes_per_s or defaults.bytes_per_s,
+            defaults.bytes_per_s if entry.bytes_per_s is None else entry.bytes_per_s,
         )
         keys[_digest(entry.key)] = (f"key:{entry.client}", quotas)
     return keys
@@ -157,6 +157,8 @@ class Callers:
         """``size`` bytes of a model request, within the caller's bytes per second (a token
         bucket whose burst is a second's worth, and at least one largest body)."""
         rate = self.quotas(caller).bytes_per_s
+        if rate == 0:  # no byte rate (the default)
+            return
         burst = max(rate, self.max_body_bytes)
         wait = _take(self._byte_buckets, caller, min(size, burst), rate, burst, self.clock())
         if wait is not None:
