@@ -292,11 +292,12 @@ def test_deep_nesting_is_a_422_on_every_transport(
 
 
 def test_a_huge_header_is_refused(server: Server) -> None:
-    response = httpx.get(url(server, "/v1/models"), headers={"X-Padding": "p" * 200_000})
-    assert response.status_code in (400, 431), response.status_code
-    if response.status_code == 431:
-        assert "GNET_MAX_HEADER_BYTES" in error_of(response)["message"]
-    assert httpx.get(url(server, "/healthz")).status_code == 200
+    """uvicorn's httptools parser has no header cap of its own: the app's is 431."""
+    for size in (20_000, 200_000):
+        response = httpx.get(url(server, "/v1/models"), headers={"X-Padding": "p" * size})
+        assert response.status_code == 431, response.status_code
+        assert "GNET_MAX_HEADER_BYTES = 16384" in error_of(response)["message"]
+    assert httpx.get(url(server, "/v1/models"), headers={"X-Padding": "p" * 8000}).is_success
 
 
 def test_a_websocket_that_never_reads_is_slowed_not_queued(
@@ -477,3 +478,30 @@ def test_a_dense_200_step_sequence_resumes_on_a_second_process(
             np.testing.assert_allclose(list(got.values()), list(want.values()), atol=1e-6)
     finally:
         second.stop()
+
+
+def test_connections_past_the_cap_are_refused_and_health_returns(trained_store: Path) -> None:
+    """GNET_MAX_CONNECTIONS (uvicorn's limit_concurrency, which counts the asking connection
+    too): with 3 idle keep-alive connections held open, a request on a 4th is a 503; once
+    they close, /healthz answers again. (A server of its own: the cap is process-wide.)"""
+    import socket
+
+    capped = Server(trained_store, models="maniac", max_connections="4")
+    try:
+        host, port = capped.url.removeprefix("http://").split(":")
+        held = []
+        for _ in range(3):
+            sock = socket.create_connection((host, int(port)), timeout=10)
+            sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            assert sock.recv(4096).startswith(b"HTTP/1.1 200")  # open, kept alive
+            held.append(sock)
+        refused = httpx.get(f"{capped.url}/healthz", timeout=10)
+        assert refused.status_code == 503, refused.text
+        for sock in held:
+            sock.close()
+        deadline = time.monotonic() + 30
+        while httpx.get(f"{capped.url}/healthz", timeout=10).status_code != 200:
+            assert time.monotonic() < deadline, "the cap never let go"
+            time.sleep(0.1)
+    finally:
+        capped.stop()
