@@ -38,50 +38,24 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from scene_graph import GraphArrays, Keyframe
 from service.batching import MicroBatcher, run_steps
 from service.dataplane.callers import Callers
-from service.failures import (
-    InvalidInput,
-    InvalidStateToken,
-    LimitExceeded,
-    SequenceUnknown,
-    TooManySequences,
-)
+from service.failures import InvalidInput, InvalidStateToken, LimitExceeded, SequenceUnknown
 from service.metrics import Metrics
 from service.predictors import PreparedStep, SequenceState
 from service.registry import ModelRegistry
 from service.runtime import LoadedModel
 from service.sequences.holdings import Holdings
-from service.sequences.steps import (
-    StepAnswer,
-    check_sequence_id,
-    compact,
-    ended,
-    keyframe_error,
-    state_bytes,
-)
+from service.sequences.steps import StepAnswer, check_sequence_id, compact, ended, keyframe_error
+from service.sequences.table import Key, SequenceTable
 from service.sequences.tokens import StateTokens
 
-FORGET_AFTER = 100_000  # ended / expired ids remembered for their reason
 LOCAL = "local"  # the caller of in-process use (tests, benchmarks)
-Key = tuple[str, str, str]  # caller, model, sequence id
-
-
-@dataclass(eq=False)
-class LiveSequence:
-    model: LoadedModel
-    state: SequenceState
-    last_used: float
-    bytes: int = 0
-    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
-    gone: str | None = None  # why it stopped being live, once it has
 
 
 class SequenceEngine:
@@ -107,64 +81,29 @@ class SequenceEngine:
         self.metrics = metrics
         self.tokens = tokens
         self.callers = callers
-        self.idle_s = idle_s
         self.max_keyframes = max_keyframes
-        self.clock = clock
-        self.holdings = Holdings(
+        holdings = Holdings(
             callers,
             max_sequences=max_sequences,
             max_sequence_bytes=max_sequence_bytes,
             memory_bytes=memory_bytes,
         )
-        self._live: OrderedDict[Key, LiveSequence] = OrderedDict()  # oldest use first
-        self._gone: OrderedDict[Key, str] = OrderedDict()
+        self.table = SequenceTable(metrics, holdings, idle_s, clock)
 
     def __len__(self) -> int:
-        return len(self._live)
+        return len(self.table)
 
-    # -- the table ---------------------------------------------------------------
+    @property
+    def clock(self) -> Callable[[], float]:
+        return self.table.clock
 
-    def _forget(self, key: Key, entry: LiveSequence, reason: str) -> None:
-        if self._live.get(key) is entry:
-            self._remove(key, entry)
-        entry.gone = reason
-        self._gone[key] = reason
-        self._gone.move_to_end(key)
-        while len(self._gone) > FORGET_AFTER:
-            self._gone.popitem(last=False)
-        counter = (
-            self.metrics.sequences_ended if reason == "ended" else self.metrics.sequences_expired
-        )
-        counter.labels(key[1]).inc()
-
-    def _remove(self, key: Key, entry: LiveSequence) -> None:
-        del self._live[key]
-        self.holdings.remove(key[0], entry.bytes)
-        self.metrics.sequences_live.labels(key[1]).dec()
-
-    def _idle(self, entry: LiveSequence, now: float) -> bool:
-        return now - entry.last_used >= self.idle_s and not entry.lock.locked()
+    @clock.setter
+    def clock(self, clock: Callable[[], float]) -> None:  # tests move time
+        self.table.clock = clock
 
     def sweep(self) -> int:
-        """Expire every sequence idle for ``idle_s``; how many were."""
-        now, expired = self.clock(), 0
-        for key, entry in list(self._live.items()):
-            if now - entry.last_used < self.idle_s:
-                break  # ordered by last use: the rest are younger
-            if not entry.lock.locked():
-                self._forget(key, entry, "expired")
-                expired += 1
-        return expired
-
-    def _lookup(self, key: Key) -> LiveSequence | None:
-        entry = self._live.get(key)
-        if entry is not None and self._idle(entry, self.clock()):
-            self._forget(key, entry, "expired")
-            return None
-        return entry
-
-    def _unknown(self, key: Key) -> SequenceUnknown:
-        return SequenceUnknown(key[1], key[2], self._gone.get(key, "never started"))
+        """Expire every sequence idle for ``GNET_SEQUENCE_IDLE_S``; how many were."""
+        return self.table.sweep()
 
     # -- starting ----------------------------------------------------------------
 
@@ -185,40 +124,6 @@ class SequenceEngine:
                 field="state",
             )
         return model, content.state
-
-    def _admit(self, key: Key, model: LoadedModel, state: SequenceState) -> LiveSequence:
-        caller = key[0]
-        size = state_bytes(state)
-        if self.holdings.start_refusal(caller, size) is not None:
-            self.sweep()  # make room by expiring the idle (a live one is never evicted)
-        refusal = self.holdings.start_refusal(caller, size)
-        if refusal is not None:
-            raise self._refuse(key, refusal)
-        entry = LiveSequence(model, state, self.clock(), bytes=size)
-        self._live[key] = entry
-        self.holdings.add(caller, size)
-        self._gone.pop(key, None)
-        how = "new" if state.steps == 0 else "resumed"
-        self.metrics.sequences_started.labels(key[1], how).inc()
-        self.metrics.sequences_live.labels(key[1]).inc()
-        return entry
-
-    def _refuse(self, key: Key, message: str) -> TooManySequences:
-        self.metrics.sequences_refused.labels(key[1]).inc()
-        return TooManySequences(
-            f"{message}; retry after idle ones expire",
-            field="sequence_id",
-            retry_after_s=min(self.idle_s, 60.0),
-        )
-
-    def _grow(self, key: Key, entry: LiveSequence, state: SequenceState) -> None:
-        """``entry`` now holds ``state``, if that fits the byte caps (else the refusal)."""
-        size = state_bytes(state)
-        refusal = self.holdings.growth_refusal(key[0], size, entry.bytes)
-        if refusal is not None:
-            raise self._refuse(key, refusal)
-        self.holdings.grow(key[0], size - entry.bytes)
-        entry.bytes = size
 
     # -- steps -------------------------------------------------------------------
 
@@ -264,15 +169,15 @@ class SequenceEngine:
             )
         if token is not None and not start:
             raise InvalidInput("a state token resumes a sequence only with start", field="state")
-        entry = self._lookup(key)
+        entry = self.table.lookup(key)
         created = False
         if start:
             model, state = await self._starting(key, version, alias, token)
-            entry = self._lookup(key)  # the await may have let another request in
+            entry = self.table.lookup(key)  # the await may have let another request in
             if entry is None:
-                entry, created = self._admit(key, model, state), True
+                entry, created = self.table.admit(key, model, state), True
         elif entry is None:
-            raise self._unknown(key)
+            raise self.table.unknown(key)
         async with entry.lock:
             if entry.gone is not None:  # ended or expired while this step waited
                 raise SequenceUnknown(name, sequence_id, entry.gone)
@@ -280,22 +185,16 @@ class SequenceEngine:
                 model, state = entry.model, entry.state
             try:
                 answer = await self._apply(model, state, key, keyframes, window)
-                self._grow(key, entry, answer.state)
+                self.table.grow(key, entry, answer.state)
             except BaseException:
                 if created:
-                    self._drop_unstarted(key, entry)
+                    self.table.drop_unstarted(key, entry)
                 raise
-            entry.model, entry.state, entry.last_used = model, answer.state, self.clock()
-            self._live.move_to_end(key)
+            entry.model, entry.state = model, answer.state
+            self.table.touched(key, entry)
             if end:
-                self._forget(key, entry, "ended")
+                self.table.forget(key, entry, "ended")
         return answer if not end else ended(answer)
-
-    def _drop_unstarted(self, key: Key, entry: LiveSequence) -> None:
-        """A start whose first keyframes failed never existed: no trace, no tombstone."""
-        if self._live.get(key) is entry:
-            self._remove(key, entry)
-            entry.gone = "never started"
 
     async def _apply(
         self,
@@ -343,13 +242,14 @@ class SequenceEngine:
         """Start (or restart) a sequence from ``token``'s state, without a keyframe."""
         key = (caller, name, check_sequence_id(sequence_id))
         model, state = await self._starting(key, None, None, token)
-        entry = self._lookup(key)
+        entry = self.table.lookup(key)
         if entry is None:
-            self._admit(key, model, state)
+            self.table.admit(key, model, state)
         else:
             async with entry.lock:
-                self._grow(key, entry, state)
-                entry.model, entry.state, entry.last_used = model, state, self.clock()
+                self.table.grow(key, entry, state)
+                entry.model, entry.state = model, state
+                self.table.touched(key, entry)
         return StepAnswer(model, sequence_id, state.steps, {}, state, token, False)
 
     async def end(
@@ -357,13 +257,13 @@ class SequenceEngine:
     ) -> tuple[LoadedModel, int]:
         """End a live sequence; its version and the keyframes it read."""
         key = (caller, name, check_sequence_id(sequence_id))
-        entry = self._lookup(key)
+        entry = self.table.lookup(key)
         if entry is None:
-            raise self._unknown(key)
+            raise self.table.unknown(key)
         async with entry.lock:
             if entry.gone is not None:
                 raise SequenceUnknown(name, sequence_id, entry.gone)
-            self._forget(key, entry, "ended")
+            self.table.forget(key, entry, "ended")
             return entry.model, entry.state.steps
 
     async def sweep_forever(self, interval_s: float) -> None:
