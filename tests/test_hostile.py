@@ -153,6 +153,13 @@ def test_dense_graphs_are_refused_by_their_limits(
         assert detail["field"] == "instances"
         crowd = {"keyframes": [dense_keyframe(bare, 256, 0)] * 50}  # 12,800 nodes
         refusal(client.post(predict, json=crowd), (422,), "GNET_MAX_REQUEST_WORK = 12000")
+        with connect(ws_url(server), additional_headers=A) as ws:  # the WebSocket alike
+            ws.send(json.dumps(dense_keyframe(real, 40, 1025)))
+            reply = json.loads(ws.recv(timeout=30))
+            assert reply["detail"]["code"] == "limit_exceeded", reply
+            assert reply["detail"]["field"] == "keyframes[0].edges"
+            ws.send(json.dumps(real))  # and the stream carries on
+            assert json.loads(ws.recv(timeout=30))["step"] == 1
         # v2 tensors: one graph of 9,000 edges, as raw bytes (0.2 MB)
         graph = windows(Sequence.model_validate({"keyframes": frames[:1]}), spec)[0]
         nodes = graph.x.shape[0]
