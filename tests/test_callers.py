@@ -164,3 +164,21 @@ def test_request_limits_name_the_setting_and_the_field(tmp_path: Path) -> None:
     with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 11") as caught:
         limits.batch([[small, small], [Keyframe.model_validate({"nodes": nodes})]])
     assert caught.value.field == "instances"
+
+
+def test_websocket_origins(tmp_path: Path) -> None:
+    from service.routes.sequences import origin_allowed
+
+    plain = Settings(store=tmp_path)
+    assert origin_allowed(None, "127.0.0.1:8000", plain)  # not a browser
+    assert origin_allowed("http://127.0.0.1:8000", "127.0.0.1:8000", plain)  # the demo page
+    assert origin_allowed("http://gnet.example:8080", "gnet.example", plain)  # nginx's $host
+    assert origin_allowed("http://[::1]:8000", "[::1]:8000", plain)
+    assert not origin_allowed("http://evil.example", "127.0.0.1:8000", plain)
+    assert not origin_allowed("null", "127.0.0.1:8000", plain)
+    listed = Settings(store=tmp_path, ws_allowed_origins="https://app.example/, http://x.y")
+    assert origin_allowed("https://app.example", "gnet.internal", listed)
+    assert not origin_allowed("https://other.example", "gnet.internal", listed)
+    assert origin_allowed(
+        "https://other.example", "h", Settings(store=tmp_path, ws_allowed_origins="*")
+    )

@@ -153,7 +153,8 @@ def origin_allowed(origin: str | None, host: str | None, settings: Settings) -> 
     allowed = settings.ws_allowed_origins
     if "*" in allowed or origin.rstrip("/") in (o.rstrip("/") for o in allowed):
         return True
-    return host is not None and urlsplit(origin).netloc.lower() == host.lower()
+    # The host name, not the port: a proxy may forward Host without it (nginx's $host).
+    return host is not None and urlsplit(origin).hostname == urlsplit(f"//{host}").hostname
 
 
 class _Stream:
