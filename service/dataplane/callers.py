@@ -25,7 +25,6 @@ override each one. The file::
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
@@ -210,8 +209,3 @@ def _take(
     while len(buckets) > MAX_BUCKETS:
         buckets.popitem(last=False)  # the longest idle: its bucket was full again
     return None
-
-
-def keys_file_text(clients: list[dict[str, object]]) -> str:
-    """A keys file's text (tests and docs write one this way)."""
-    return json.dumps({"clients": clients}, indent=2)
