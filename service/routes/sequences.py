@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import secrets
 import time
 from collections.abc import MutableMapping
@@ -50,6 +51,8 @@ from service.sequences.steps import StepAnswer
 from service.settings import Settings
 
 router = APIRouter(prefix="/v1/models", tags=["sequences"])
+log = logging.getLogger("gnet.service")
+INTERNAL = "internal error; see the server log"
 
 SequenceId = Annotated[
     str,
@@ -273,6 +276,10 @@ async def _serve(ws: WebSocket, stream: _Stream) -> None:
                 api = api_error_of(error)
                 assert api is not None
                 reply, outcome = error_body(api), api.code
+            except Exception as error:  # a bug: said, logged, and the connection kept
+                log.error("unhandled error on a WebSocket message", exc_info=error)
+                reply = error_body(ApiError(500, "internal_error", INTERNAL))
+                outcome = "internal_error"
             await ws.send_text(json.dumps(reply))
             model = stream.model
             if model is not None:
