@@ -176,12 +176,15 @@ def test_corrupted_version_is_refused_and_the_old_one_keeps_serving(
     assert httpx.get(f"{server.url}/readyz").status_code == 200
     assert metric(server, "gnet_model_serving_version", model="maniac") == good
     assert metric(server, "gnet_model_loads_total", version=str(bad), outcome="failed") == 1
-    server.wait_for_log(
+    logged = server.wait_for_log(
         lambda line: line.get("level") == "error" and line.get("version") == str(bad), 5
     )
+    assert "model.onnx" in logged["message"]  # the details: in the log
 
     explicit = httpx.post(f"{url}?version={bad}", json=demo)
-    assert explicit.status_code == 503 and "model.onnx" in error_of(explicit)["message"]
+    message = error_of(explicit)["message"]  # the kind only: no paths, no bucket keys
+    assert explicit.status_code == 503 and "ChecksumMismatchError" in message
+    assert "model.onnx" not in message
     refused = httpx.put(
         f"{server.url}/v1/models/maniac/aliases/staging",
         json={"version": bad},
