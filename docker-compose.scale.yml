@@ -27,6 +27,10 @@ x-replica: &replica
   image: gnet-service:${GNET_IMAGE_TAG:-latest}
   environment:
     <<: *aws
+    # Serving only reads: the read-only identity of deploy/seaweedfs/s3.json (publish and
+    # promote with the admin one, from a shell: gnet train --publish, gnet store promote).
+    AWS_ACCESS_KEY_ID: ${GNET_SERVE_ACCESS_KEY_ID:-gnet-serve}
+    AWS_SECRET_ACCESS_KEY: ${GNET_SERVE_SECRET_ACCESS_KEY:-gnet-serve-secret}
     GNET_STORE: s3://gnet/store
     GNET_CACHE_DIR: /cache
     GNET_MODELS: maniac

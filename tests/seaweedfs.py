@@ -21,7 +21,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ACCESS_KEY, SECRET_KEY = "gnet-test-key", "gnet-test-secret"
+# The serving identity of deploy/seaweedfs/s3.json (its actions, test credentials).
+READ_ONLY_KEY, READ_ONLY_SECRET = "gnet-test-serve", "gnet-test-serve-secret"
 BUCKET = "gnet-test"
+DEPLOY_IDENTITIES = Path(__file__).resolve().parents[1] / "deploy" / "seaweedfs" / "s3.json"
+
+
+def serving_actions() -> list[str]:
+    """What deploy/seaweedfs/s3.json lets the serving identity (gnet-serve) do."""
+    identities = json.loads(DEPLOY_IDENTITIES.read_text())["identities"]
+    (serve,) = [i for i in identities if i["name"] == "gnet-serve"]
+    return list(serve["actions"])
 
 
 def free_ports(count: int) -> list[int]:
@@ -54,11 +64,12 @@ class SeaweedFS:
     def endpoint(self) -> str:
         return f"http://127.0.0.1:{self.ports[6]}"
 
-    def env(self) -> dict[str, str]:
+    def env(self, read_only: bool = False) -> dict[str, str]:
+        """The admin identity's environment, or the serving (read-only) one's."""
         return {
             "AWS_ENDPOINT_URL": self.endpoint,
-            "AWS_ACCESS_KEY_ID": ACCESS_KEY,
-            "AWS_SECRET_ACCESS_KEY": SECRET_KEY,
+            "AWS_ACCESS_KEY_ID": READ_ONLY_KEY if read_only else ACCESS_KEY,
+            "AWS_SECRET_ACCESS_KEY": READ_ONLY_SECRET if read_only else SECRET_KEY,
             "AWS_REGION": "us-east-1",
         }
 
@@ -70,7 +81,12 @@ class SeaweedFS:
                     "name": "gnet",
                     "credentials": [{"accessKey": ACCESS_KEY, "secretKey": SECRET_KEY}],
                     "actions": ["Admin", "Read", "Write", "List", "Tagging"],
-                }
+                },
+                {
+                    "name": "gnet-serve",
+                    "credentials": [{"accessKey": READ_ONLY_KEY, "secretKey": READ_ONLY_SECRET}],
+                    "actions": serving_actions(),
+                },
             ]
         }
         config = self.folder / "s3.json"

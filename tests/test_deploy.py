@@ -9,6 +9,7 @@ core ``Pod`` fields they are, and its own fields are checked by name.
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -175,6 +176,11 @@ def test_compose_replicas_read_the_sequence_key_from_an_env_file() -> None:
         replica = services[name]
         assert "GNET_SEQUENCE_KEY" not in replica["environment"]
         assert replica["env_file"] == [{"path": "deploy/sequence.env", "required": True}]
+    identities = json.loads((REPO / "deploy" / "seaweedfs" / "s3.json").read_text())
+    by_key = {c["accessKey"]: i for i in identities["identities"] for c in i["credentials"]}
+    for name in ("gnet-1", "gnet-2", "gnet-3"):  # serving reads with a read-only identity
+        key = services[name]["environment"]["AWS_ACCESS_KEY_ID"].split(":-")[1].rstrip("}")
+        assert set(by_key[key]["actions"]) == {"Read", "List"}
     example = (REPO / "deploy" / "sequence.env.example").read_text()
     (line,) = [ln for ln in example.splitlines() if ln.startswith("GNET_SEQUENCE_KEY=")]
     assert len(line.split("=", 1)[1].encode()) >= 32  # the service refuses a shorter key

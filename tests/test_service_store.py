@@ -97,3 +97,35 @@ def test_a_missing_store_is_said_in_readyz(
     assert any(
         "does not exist" in r.getMessage() and r.levelname == "WARNING" for r in caplog.records
     )
+
+
+def test_a_read_only_identity_serves_and_an_alias_put_is_a_503(
+    bucket_store: S3Store,
+    seaweedfs: SeaweedFS,
+    demo: dict[str, Any],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """deploy/seaweedfs/s3.json's serving identity (Read, List; what deploy/k8s uses): the
+    service loads and serves; an alias PUT cannot write and says so (503), never a 500."""
+    from tests.service_fixtures import TOKEN
+
+    for key, value in seaweedfs.env(read_only=True).items():
+        monkeypatch.setenv(key, value)
+    settings = Settings(store=bucket_store.url, models=["maniac"], admin_token=TOKEN)
+
+    async def main() -> list[Any]:
+        async with in_process_client(settings) as client:
+            ready = await client.get("/readyz")
+            answer = await client.post("/v1/models/maniac/predict", json=demo)
+            put = await client.put(
+                "/v1/models/maniac/aliases/staging",
+                json={"version": 1},
+                headers={"Authorization": f"Bearer {TOKEN}"},
+            )
+            return [ready, answer, put]
+
+    ready, answer, put = asyncio.run(main())
+    assert ready.status_code == 200 and answer.status_code == 200, (ready.text, answer.text)
+    assert put.status_code == 503, put.text
+    assert put.json()["detail"]["code"] == "store_unwritable"
+    assert "staging" not in bucket_store.aliases("maniac")

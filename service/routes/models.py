@@ -24,6 +24,7 @@ from model_store import (
     InvalidNameError,
     NotFoundError,
     StoreError,
+    StoreUnavailableError,
     Tag,
 )
 from service.assembly import Service
@@ -156,18 +157,23 @@ async def set_alias(
     _: Annotated[None, AdminDep],
     body: AliasBody,
 ) -> AliasChanged:
-    """The token is checked before the body is read (``AdminDep`` before ``AliasBody``)."""
+    """The token is checked before the body is read: ``AdminDep`` (the route's and this
+    parameter's, one call) comes before ``AliasBody``, the body parsed by hand."""
     registry, store = state.registry, state.store
     served = registry.served(name)
     try:
         Tag(name, alias=alias)
     except InvalidNameError as error:
         raise ApiError(422, "invalid_alias", str(error), field="alias") from error
-    if body.version not in served.versions:
-        served.versions = await anyio.to_thread.run_sync(store.versions, name)
-    if body.version not in served.versions:
-        raise version_not_found(name, body.version, served.versions)
-    report = await anyio.to_thread.run_sync(store.verify, name, body.version)
+    try:
+        if body.version not in served.versions:
+            served.versions = await anyio.to_thread.run_sync(store.versions, name)
+        if body.version not in served.versions:
+            raise version_not_found(name, body.version, served.versions)
+        report = await anyio.to_thread.run_sync(store.verify, name, body.version)
+    except StoreUnavailableError as error:  # the object store down, or denied
+        log.warning("alias %s of %s not set: %s", alias, name, error)
+        raise ApiError(503, "unavailable", f"the store cannot be read ({public(error)})") from error
     try:
         report.raise_for_problems()
     except IntegrityError as error:
@@ -181,7 +187,9 @@ async def set_alias(
         raise ApiError(422, "invalid_alias", str(error), field="alias") from error
     except NotFoundError as error:
         raise ApiError(404, "not_found", str(error), field="version") from error
-    except OSError as error:  # e.g. the store is a read-only volume, as in the container
+    except (OSError, StoreUnavailableError) as error:
+        # A read-only volume (the container), or an object-store identity that may only
+        # read (deploy/k8s serves with one): the write is refused, the service says so.
         log.warning("alias %s of %s not set: %s", alias, name, error)
         raise ApiError(
             503,
