@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from model_store import Manifest
-from scene_graph import GraphArrays
+from scene_graph import GraphArrays, Keyframe
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
 from service import oip
 from service.assembly import Service
@@ -34,7 +34,7 @@ from service.sequences.parameters import (
     SequenceParameters,
     sequence_parameters,
 )
-from service.tensors import decode_inputs
+from service.tensors import decode_inputs, decode_keyframe
 
 EXTENSIONS = ["binary_tensor_data", "sequence"]
 log = logging.getLogger("gnet.service")
@@ -133,8 +133,9 @@ def _decoded(
     feeds = decode_inputs(
         parsed, tail, contract, model.spec, settings.max_batch, settings.max_body_bytes
     )
-    nodes, edges = feeds["x"].shape[0], feeds["edge_index"].shape[1]
-    service.limits.totals(nodes, edges, "inputs")
+    if "edge_index" in feeds:  # graph tensors (a chain model's are event features, B rows)
+        nodes, edges = feeds["x"].shape[0], feeds["edge_index"].shape[1]
+        service.limits.totals(nodes, edges, "inputs")
     return feeds
 
 
@@ -156,8 +157,16 @@ async def infer(
         feeds = _decoded(service, parsed, tail, model, state=True)
         arrays = await service.batcher.infer(model, feeds, names)
         return InferAnswer(model, {n: arrays[n] for n in names}, chosen, None)
-    feeds = _decoded(service, parsed, tail, model, state=False)
-    model, arrays, token = await _sequence_step(service, name, version, sequence, feeds, caller)
+    keyframes: list[Keyframe] = []
+    window = None
+    if model.family == "chain":  # the server featurizes: the step's input is the keyframe
+        keyframes = [decode_keyframe(parsed, tail)]
+        service.limits.keyframes(keyframes)
+    else:
+        window = GraphArrays(**_decoded(service, parsed, tail, model, state=False))
+    model, arrays, token = await _sequence_step(
+        service, name, version, sequence, keyframes, window, caller
+    )
     return InferAnswer(model, {n: arrays[n] for n in names}, chosen, {STATE_PARAMETER: token})
 
 
@@ -166,21 +175,22 @@ async def _sequence_step(
     name: str,
     version: int | None,
     sequence: SequenceParameters,
-    feeds: dict[str, np.ndarray],
+    keyframes: list[Keyframe],
+    window: GraphArrays | None,
     caller: str,
 ) -> tuple[LoadedModel, dict[str, np.ndarray], str]:
-    """One step from the newest window's tensors (Triton's implicit state: the server keeps
-    the rest). Output name → [1, C], and the state token after it."""
+    """One step: the newest window's tensors (Triton's implicit state: the server keeps
+    the rest), or a chain model's keyframe. Output name → [1, C], and the state token."""
     try:
         answer = await service.sequences.step(
             name,
             sequence.sequence_id,
-            [],
+            keyframes,
             start=sequence.start,
             end=sequence.end,
             token=sequence.state,
             version=version,
-            window=GraphArrays(**feeds),
+            window=window,
             caller=caller,
         )
     except InvalidInput as error:
