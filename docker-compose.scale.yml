@@ -13,8 +13,12 @@
 # with the host network only, tests/test_docker_scale.py) can leave them out.
 # haproxy (deploy/haproxy/haproxy.cfg) expects three replicas named gnet-1..3 here;
 # render another count with deploy/haproxy/render.py. Each replica keeps its own
-# verified cache (a tmpfs, bounded by GNET_CACHE_MAX_MB), so it serves on while the
-# object store is down, and all share GNET_SEQUENCE_KEY, so a sequence resumes on any.
+# verified cache (a tmpfs), so it serves on while the object store is down.
+# The replicas share GNET_SEQUENCE_KEY from deploy/sequence.env, so that each resumes the
+# others' sequences; make one first (it is not committed):
+#   cp deploy/sequence.env.example deploy/sequence.env
+#   echo "GNET_SEQUENCE_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(32))')" \
+#     > deploy/sequence.env
 x-aws: &aws
   AWS_ENDPOINT_URL: http://seaweedfs:8333
   AWS_ACCESS_KEY_ID: ${AWS_ACCESS_KEY_ID:-gnet}
@@ -30,15 +34,19 @@ x-replica: &replica
   image: gnet-service:${GNET_IMAGE_TAG:-latest}
   environment:
     <<: *aws
+    # Serving only reads: the read-only identity of deploy/seaweedfs/s3.json (publish and
+    # promote with the admin one, from a shell: gnet train --publish, gnet store promote).
+    AWS_ACCESS_KEY_ID: ${GNET_SERVE_ACCESS_KEY_ID:-gnet-serve}
+    AWS_SECRET_ACCESS_KEY: ${GNET_SERVE_SECRET_ACCESS_KEY:-gnet-serve-secret}
     GNET_STORE: s3://gnet/store
     GNET_CACHE_DIR: /cache
     GNET_CACHE_MAX_MB: ${GNET_CACHE_MAX_MB:-200}
     GNET_MODELS: maniac
     GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
     GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-0.5}
-    # One HMAC key for every replica: a state token signed by one resumes on any.
-    # Set your own secret (any long random string) outside a trial.
-    GNET_SEQUENCE_KEY: ${GNET_SEQUENCE_KEY:-gnet-scale-replicas-share-this-key}
+  env_file:
+    - path: deploy/sequence.env
+      required: true
   read_only: true
   tmpfs: [/tmp, /cache]
   depends_on: [seaweedfs]

@@ -9,14 +9,16 @@ under 16 clients each time: version 2 is promoted and reaches every replica,
 one replica container is killed, the object store is stopped — and no request
 fails. Last, a sequence begun on one replica resumes, from its state token,
 on another after the first is killed: the replicas share the
-``GNET_SEQUENCE_KEY`` the compose file sets (the test sets none). Everything
-is brought down afterwards, also on failure.
+``GNET_SEQUENCE_KEY`` of ``deploy/sequence.env``, the env file the compose file
+reads (the test writes a fresh key there when there is none, and removes it
+again). Everything is brought down afterwards, also on failure.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import subprocess
 import time
 from collections.abc import Iterator
@@ -109,6 +111,10 @@ def stack(docker_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) 
     }
     built = docker.build_service_image(docker_env, "gnet-service:ci")  # cached layers, if any
     print(f"service image {built['Id'][:19]}")
+    key_file = REPO / "deploy" / "sequence.env"  # git-ignored; compose requires it
+    made_key = not key_file.exists()
+    if made_key:
+        key_file.write_text(f"GNET_SEQUENCE_KEY={secrets.token_urlsafe(32)}\n")
     try:
         print(docker.run(env, *compose, "build", "seaweedfs", "haproxy", timeout=1800)[-1500:])
         print(docker.run(env, *compose, "up", "--detach", "--no-build", timeout=600)[-2000:])
@@ -118,6 +124,8 @@ def stack(docker_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) 
     finally:
         print(docker.run(env, *compose, "logs", "--tail", "20", check=False)[-8000:])
         print(docker.run(env, *compose, "down", "--volumes", timeout=300, check=False))
+        if made_key:
+            key_file.unlink()
 
 
 def serving(url: str) -> int | None:

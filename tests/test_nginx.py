@@ -41,7 +41,7 @@ def test_the_shipped_configuration_passes_nginx_t(tmp_path: Path) -> None:
     )
     assert checked.returncode == 0, checked.stderr
     assert "test is successful" in checked.stderr
-    for text in ("hash $gnet_sequence consistent", "least_conn", "non_idempotent"):
+    for text in ("hash $gnet_v2_sequence consistent", "least_conn", "non_idempotent"):
         assert text in compose
     broken = write_config(tmp_path / "broken", "127.0.0.1:18080", ["127.0.0.1:1"])
     (broken.parent / "gnet.conf").write_text(compose.replace("least_conn;", "least_busy;"))

@@ -63,8 +63,9 @@ def test_cache_holds_exactly_the_verified_version(bucket_store: S3Store, tmp_pat
 
 
 def test_a_refused_version_is_named_in_readyz_and_every_503(
-    bucket_store: S3Store, tmp_path: Path, demo: dict[str, Any]
+    bucket_store: S3Store, tmp_path: Path, demo: dict[str, Any], caplog: pytest.LogCaptureFixture
 ) -> None:
+    """Named with the kind of failure; its text (paths, bucket keys) only in the log."""
     key = version_key("maniac", 2, "model.onnx")
     data = bucket_store.objects.get(key)
     assert data is not None
@@ -75,8 +76,10 @@ def test_a_refused_version_is_named_in_readyz_and_every_503(
     )
     assert (status, predict_status) == (503, 503)
     for message in (error_of_body(ready), error_of_body(answer)):
-        assert "refused maniac:2: ChecksumMismatchError" in message, message
-        assert "model.onnx" in message, message
+        assert "refused maniac:2 (ChecksumMismatchError; details in the server log)" in message
+        assert "model.onnx" not in message, message
+    logged = [r.getMessage() for r in caplog.records if r.name == "gnet.registry"]
+    assert any("refusing maniac:2" in m and "model.onnx" in m for m in logged), logged
     assert not (tmp_path / "cache" / "maniac" / "versions" / "2").exists()  # never cached
 
 
@@ -130,3 +133,33 @@ def test_the_cache_bound_spares_a_live_sequence_s_version(
     while_live, after_end = asyncio.run(scenario())
     assert while_live == [1, 2, 3]  # 1: production and served; 2: the live sequence's
     assert after_end == [1, 4]  # 2 and 3 pinned by nothing any more; 4 just loaded (latest)
+def test_a_read_only_identity_serves_and_an_alias_put_is_a_503(
+    bucket_store: S3Store,
+    seaweedfs: SeaweedFS,
+    demo: dict[str, Any],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """deploy/seaweedfs/s3.json's serving identity (Read, List; what deploy/k8s uses): the
+    service loads and serves; an alias PUT cannot write and says so (503), never a 500."""
+    from tests.service_fixtures import TOKEN
+
+    for key, value in seaweedfs.env(read_only=True).items():
+        monkeypatch.setenv(key, value)
+    settings = Settings(store=bucket_store.url, models=["maniac"], admin_token=TOKEN)
+
+    async def main() -> list[Any]:
+        async with in_process_client(settings) as client:
+            ready = await client.get("/readyz")
+            answer = await client.post("/v1/models/maniac/predict", json=demo)
+            put = await client.put(
+                "/v1/models/maniac/aliases/staging",
+                json={"version": 1},
+                headers={"Authorization": f"Bearer {TOKEN}"},
+            )
+            return [ready, answer, put]
+
+    ready, answer, put = asyncio.run(main())
+    assert ready.status_code == 200 and answer.status_code == 200, (ready.text, answer.text)
+    assert put.status_code == 503, put.text
+    assert put.json()["detail"]["code"] == "store_unwritable"
+    assert "staging" not in bucket_store.aliases("maniac")
