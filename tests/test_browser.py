@@ -57,8 +57,9 @@ def demo_server(
     examples: Path,
     data_root: Path,
 ) -> Iterator[Server]:
+    # GNET_BROWSER_STORE serves another store (a fully trained model: the README's screenshot)
     server = Server(
-        trained_store,
+        os.environ.get("GNET_BROWSER_STORE") or trained_store,
         demo_examples=str(examples),
         demo_images=str(data_root / "maniac_keyframes"),
     )
