@@ -144,7 +144,9 @@ def test_with_the_source_down_the_cache_answers_and_says_why(source: Store, tmp_
     flaky.down = True
     assert store.versions("maniac") == [1]  # what is cached of what was last known
     assert store.aliases("maniac") == {PRODUCTION: 1}
-    assert store.offline is not None and "connection refused" in store.offline
+    # the kind only: the text (an endpoint, a bucket) goes to the log, never to /readyz
+    assert store.offline is not None and "connection refused" not in store.offline
+    assert store.offline.endswith("details in the server log")
     assert store.load("maniac").version == 1  # from the cache alone
     with pytest.raises(StoreUnavailableError):
         store.load("maniac", 2)  # never cached: cannot be had now
