@@ -133,6 +133,8 @@ def test_the_cache_bound_spares_a_live_sequence_s_version(
     while_live, after_end = asyncio.run(scenario())
     assert while_live == [1, 2, 3]  # 1: production and served; 2: the live sequence's
     assert after_end == [1, 4]  # 2 and 3 pinned by nothing any more; 4 just loaded (latest)
+
+
 def test_a_read_only_identity_serves_and_an_alias_put_is_a_503(
     bucket_store: S3Store,
     seaweedfs: SeaweedFS,
