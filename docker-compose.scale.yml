@@ -45,8 +45,7 @@ x-replica: &replica
     GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
     GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-0.5}
   env_file:
-    - path: deploy/sequence.env
-      required: true
+    - deploy/sequence.env  # required: compose refuses to start without it (v1 and v2 alike)
   read_only: true
   tmpfs: [/tmp, /cache]
   depends_on: [seaweedfs]

@@ -7,6 +7,10 @@ ARG BASE_IMAGE=python:3.11-slim
 FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
+# Debian's strip for the pruning below; this stage is thrown away, the image has none of it.
+# hadolint ignore=DL3008
+RUN apt-get update && apt-get install -y --no-install-recommends binutils \
+    && rm -rf /var/lib/apt/lists/*
 RUN python -m venv /opt/venv
 # Dependencies first, from pyproject.toml alone, so a source change does not
 # reinstall them.
@@ -20,10 +24,12 @@ COPY service service
 COPY gnet_cli gnet_cli
 # The wheel is built without dependencies (they are in already) and without
 # the training package, which is not copied in. What serving never imports is
-# pruned (about 60 MB): botocore's API models of every AWS service but S3 and
+# pruned (about 75 MB): botocore's API models of every AWS service but S3 and
 # the credential services, onnxruntime's offline tools (quantization,
-# transformer fusion) and numpy's own test suite; the container tests create
-# an S3 client and serve every test window without them.
+# transformer fusion), numpy's own test suite, and the debugging symbols of
+# uvloop's, cryptography's and grpc's extensions (15 MB; numpy's bundled
+# OpenBLAS is left alone: stripped, it no longer loads); the container tests
+# create an S3 client and serve every test window without them.
 RUN /opt/venv/bin/pip install --no-deps . \
     && site=$(/opt/venv/bin/python -c "import sysconfig; print(sysconfig.get_path('purelib'))") \
     && find "$site/botocore/data" -mindepth 1 -maxdepth 1 -type d \
@@ -31,6 +37,8 @@ RUN /opt/venv/bin/pip install --no-deps . \
     && rm -rf "$site/onnxruntime/transformers" "$site/onnxruntime/quantization" \
         "$site/onnxruntime/tools" \
     && find "$site/numpy" -depth -type d -name tests -exec rm -rf {} + \
+    && strip --strip-unneeded "$site"/uvloop/*.so "$site"/cryptography/hazmat/bindings/*.so \
+    && find "$site/grpc" -name "*.so" -exec strip --strip-unneeded {} + \
     && find /opt/venv -depth -name __pycache__ -type d -exec rm -rf {} + \
     && /opt/venv/bin/pip uninstall --yes --quiet setuptools pip \
     && /opt/venv/bin/python -m compileall -q /opt/venv/lib

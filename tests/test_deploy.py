@@ -134,7 +134,7 @@ def test_compose_scale_topology() -> None:
     assert "-master.telemetry=false" in services["seaweedfs"]["command"]
     # one key file for all: a token resumes on any replica
     assert {str(services[n]["env_file"]) for n in ("gnet-1", "gnet-2", "gnet-3")} == {
-        str([{"path": "deploy/sequence.env", "required": True}])
+        str(["deploy/sequence.env"])
     }
     # built here, from the service image's base: no registry image is needed
     for name, dockerfile in (("seaweedfs", "seaweedfs"), ("haproxy", "haproxy")):
@@ -191,7 +191,9 @@ def test_compose_replicas_read_the_sequence_key_from_an_env_file() -> None:
     for name in ("gnet-1", "gnet-2", "gnet-3"):
         replica = services[name]
         assert "GNET_SEQUENCE_KEY" not in replica["environment"]
-        assert replica["env_file"] == [{"path": "deploy/sequence.env", "required": True}]
+        # the short form: docker-compose 1.29 (the CI daemon's) reads no other; a missing
+        # file stops compose, as required: true would
+        assert replica["env_file"] == ["deploy/sequence.env"]
     identities = json.loads((REPO / "deploy" / "seaweedfs" / "s3.json").read_text())
     by_key = {c["accessKey"]: i for i in identities["identities"] for c in i["credentials"]}
     for name in ("gnet-1", "gnet-2", "gnet-3"):  # serving reads with a read-only identity
