@@ -141,7 +141,9 @@ class DemoFiles:
         try:
             for path in self._examples_dir.iterdir():
                 name = path.name.removesuffix(".json")
-                if path.suffix == ".json" and NAME.match(name) and path.is_file():
+                # dataset.json declares a folder dataset's vocabulary: not an example
+                example = path.suffix == ".json" and name != "dataset"
+                if example and NAME.match(name) and path.is_file():
                     stat = path.stat()
                     files.append((name, stat.st_mtime_ns, stat.st_size))
         except OSError as error:

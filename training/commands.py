@@ -211,6 +211,7 @@ def _cv(args: argparse.Namespace) -> int:
 
 def _export_demo(args: argparse.Namespace) -> int:
     from scene_graph import Sequence, Source
+    from training.data.dataset import maniac_vocabulary
     from training.data.maniac import load_maniac
 
     demos = [d for split in load_maniac(args.data_dir or data_dir()).values() for d in split]
@@ -231,6 +232,11 @@ def _export_demo(args: argparse.Namespace) -> int:
     several = len(chosen) > 1 or args.all
     if several:
         args.out.mkdir(parents=True, exist_ok=True)
+    if args.all:
+        # The declaration makes the folder a dataset that trains as --dataset maniac does:
+        # MANIAC's whole vocabulary (not only the labels its demos happen to use).
+        declaration = {"name": "maniac", **maniac_vocabulary().to_dict()}
+        (args.out / "dataset.json").write_text(json.dumps(declaration, indent=2) + "\n")
     for demo in chosen:
         # The source rides along (the models ignore it): the demo page names the true
         # action from it and finds each keyframe's image by its recorded id.

@@ -1,0 +1,246 @@
+"""A dataset in the API's own format: a folder of sequence JSON files, or one JSON Lines file.
+
+Every sequence is what ``POST /v1/models/{name}/predict`` takes (a
+:class:`scene_graph.Sequence`) with its true action in ``source.action``;
+``source.demo`` names it (else the file's path) and ``source.split`` may place
+it. An optional ``dataset.json`` beside the data (:mod:`training.data.declared`)
+declares the vocabulary and the split; what it leaves out is inferred from the
+data and announced. Everything is checked here, before any training starts:
+each refusal is a :class:`DatasetError` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from scene_graph import Sequence
+from training.data.dataset import SPLITS, Dataset, Vocabulary
+from training.data.declared import DECLARATION, Declaration, read_declaration
+from training.data.errors import DatasetError
+from training.data.labelled import LabelledSequence
+
+
+def _records(path: Path) -> Iterator[tuple[Path, str, object]]:
+    """(file, where in it, parsed JSON) of every sequence under ``path``."""
+    if path.is_file():
+        lines = path.read_text().splitlines()
+        for number, line in enumerate(lines, start=1):
+            if line.strip():
+                yield path, f"line {number}", _parse(path, line, f"line {number}")
+        return
+    for file in sorted(p for p in path.rglob("*.json") if p.is_file()):
+        if file.parent == path and file.name == DECLARATION:
+            continue
+        yield file, "", _parse(file, file.read_text(), "")
+
+
+def _parse(path: Path, text: str, where: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        raise DatasetError(path, f"{where + ': ' if where else ''}not JSON: {error}") from None
+
+
+def _sequence(path: Path, where: str, body: object) -> Sequence:
+    prefix = f"{where}: " if where else ""
+    try:
+        return Sequence.model_validate(body)
+    except ValidationError as error:
+        first = error.errors()[0]
+        field = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        raise DatasetError(path, f"{prefix}{field}: not a sequence: {first['msg']}") from None
+
+
+def _check_vocabulary(path: Path, where: str, sequence: Sequence, declared: Declaration) -> None:
+    prefix = f"{where}: " if where else ""
+    labels, relations = declared.object_labels, declared.all_relations
+    for k, keyframe in enumerate(sequence.keyframes):
+        for i, node in enumerate(keyframe.nodes):
+            if labels is not None and node.label not in labels:
+                raise DatasetError(
+                    path,
+                    f"{prefix}keyframes[{k}].nodes[{i}].label: {node.label!r} is not in "
+                    f"{DECLARATION} object_labels",
+                )
+        for i, edge in enumerate(keyframe.edges):
+            if relations is not None and edge.relation not in relations:
+                raise DatasetError(
+                    path,
+                    f"{prefix}keyframes[{k}].edges[{i}].relation: {edge.relation!r} is not in "
+                    f"{DECLARATION} relations or null_relations",
+                )
+
+
+def read_sequences(
+    path: Path, declared: Declaration | None = None
+) -> list[tuple[Path, LabelledSequence]]:
+    """Every labelled sequence under ``path`` with its file, checked (names unique)."""
+    declared = declared or Declaration()
+    out: list[tuple[Path, LabelledSequence]] = []
+    seen: dict[str, Path] = {}
+    for file, where, body in _records(path):
+        sequence = _sequence(file, where, body)
+        prefix = f"{where}: " if where else ""
+        source = sequence.source
+        if source is None or source.action is None:
+            raise DatasetError(file, f"{prefix}source.action: missing (the sequence's true action)")
+        if declared.actions is not None and source.action not in declared.actions:
+            raise DatasetError(
+                file, f"{prefix}source.action: {source.action!r} is not in {DECLARATION} actions"
+            )
+        _check_vocabulary(file, where, sequence, declared)
+        name = source.demo if path.is_file() else (source.demo or file.stem)
+        if name in seen:
+            raise DatasetError(
+                file, f"{prefix}source.demo: duplicate sequence name {name!r} (also {seen[name]})"
+            )
+        seen[name] = file
+        labels = (source.action,) * len(sequence.keyframes)
+        keyframe_ids = tuple(source.keyframe_ids or ())
+        out.append(
+            (file, LabelledSequence(name, source.split or "", sequence, labels, keyframe_ids))
+        )
+    if not out:
+        raise DatasetError(path, "no sequences (*.json files, or lines of a .jsonl file) found")
+    return out
+
+
+def _inferred(demos: list[LabelledSequence], declared: Declaration) -> tuple[Vocabulary, list[str]]:
+    """What ``dataset.json`` declares, the rest from the data (and a note of what that was)."""
+    nodes = sorted({n.label for d in demos for k in d.sequence.keyframes for n in k.nodes})
+    edges = sorted({e.relation for d in demos for k in d.sequence.keyframes for e in k.edges})
+    actions = sorted({d.label for d in demos})
+    said: list[str] = []
+
+    def pick(
+        field: str, declared_value: tuple[str, ...] | None, data: list[str]
+    ) -> tuple[str, ...]:
+        if declared_value is not None:
+            return declared_value
+        said.append(f"{field} {data}")
+        return tuple(data)
+
+    null = declared.null_relations or ()
+    relations = pick("relations", declared.relations, [r for r in edges if r not in null])
+    vocabulary = Vocabulary(
+        object_labels=pick("object_labels", declared.object_labels, nodes),
+        relations=relations or ("touching",),
+        null_relations=null,
+        actions=pick("actions", declared.actions, actions),
+        hand_labels=declared.hand_labels or (),
+        tool_labels=declared.tool_labels or (),
+    )
+    return vocabulary, said
+
+
+def _assign_splits(
+    demos: list[LabelledSequence], declared: Declaration, where: Path
+) -> dict[str, list[LabelledSequence]]:
+    """Each sequence's split: ``dataset.json``'s, else ``source.split``'s, else one drawn here.
+
+    The drawn split is deterministic: per action, in name order, the last
+    2/15 (at least one) test and the 3/15 before them (at least one)
+    validation, as MANIAC's 10/3/2.
+    """
+    named = {d.name: d for d in demos}
+    split_of: dict[str, str] = {}
+    if declared.split is not None:
+        for split, names in declared.split.items():
+            for name in names:
+                if name not in named:
+                    raise DatasetError(where, f"split.{split}: no sequence named {name!r}")
+                split_of[name] = split
+    elif demos and all(d.split in SPLITS for d in demos):
+        split_of = {d.name: d.split for d in demos}
+    else:
+        by_action: dict[str, list[str]] = {}
+        for d in sorted(demos, key=lambda d: d.name):
+            by_action.setdefault(d.label, []).append(d.name)
+        for action, names in by_action.items():
+            if len(names) < 3:
+                raise DatasetError(
+                    where,
+                    f"source.action: {action!r} has {len(names)} sequence(s); a split needs 3 "
+                    "(training, validation, test), or declare one in dataset.json",
+                )
+            test = max(1, round(2 * len(names) / 15))
+            validation = max(1, round(3 * len(names) / 15))
+            for i, name in enumerate(names):
+                rest = len(names) - i
+                split_of[name] = (
+                    "test"
+                    if rest <= test
+                    else "validation"
+                    if rest <= test + validation
+                    else "training"
+                )
+    if missing := [d.name for d in demos if d.name not in split_of]:
+        raise DatasetError(where, f"split: sequences {missing[:3]} are in no split")
+    return {s: [_placed(d, s) for d in demos if split_of[d.name] == s] for s in SPLITS}
+
+
+def _placed(demo: LabelledSequence, split: str) -> LabelledSequence:
+    return LabelledSequence(demo.name, split, demo.sequence, demo.labels, demo.keyframe_ids)
+
+
+def check_splits(dataset: Dataset, where: Path) -> None:
+    """Training holds every action, and the other two splits something."""
+    actions = dataset.vocabulary.actions
+    if len(actions) < 2 or len({d.label for d in dataset.demos()}) < 2:
+        raise DatasetError(where, f"source.action: a single action {list(actions)}; need two")
+    trained = {d.label for d in dataset.splits["training"]}
+    if missing := [a for a in actions if a not in trained]:
+        raise DatasetError(where, f"split.training: no training sequence of {missing}")
+    for split in ("validation", "test"):
+        if not dataset.splits[split]:
+            raise DatasetError(where, f"split.{split}: no sequences")
+
+
+def check_folds(dataset: Dataset, folds: int, where: Path | None = None) -> None:
+    """Every action has at least ``folds`` sequences (``gnet cv`` deals them into folds)."""
+    counts = Counter(d.label for d in dataset.demos())
+    for action in dataset.vocabulary.actions:
+        if counts[action] < folds:
+            raise DatasetError(
+                where or dataset.root,
+                f"source.action: {action!r} has {counts[action]} sequence(s), fewer than "
+                f"{folds} folds",
+            )
+
+
+def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> Dataset:
+    """Read, check and split a folder (or ``.jsonl`` file) of labelled sequences."""
+    if not path.exists():
+        raise DatasetError(path, "no such folder or file")
+    folder = path if path.is_dir() else path.parent
+    declared = read_declaration(folder / DECLARATION)
+    read = read_sequences(path, declared)
+    demos = [d for _, d in read]
+    vocabulary, inferred = _inferred(demos, declared)
+    actions = vocabulary.actions
+    # One order whatever the file system lists: by action, then by name (MANIAC's order).
+    ordered = sorted(demos, key=lambda d: (actions.index(d.label), d.name))
+    files = [f for f, _ in read] + ([folder / DECLARATION] if declared.present else [])
+    dataset = Dataset(
+        name=declared.name or path.stem,
+        vocabulary=vocabulary,
+        splits=_assign_splits(ordered, declared, folder / DECLARATION),
+        files=tuple(sorted(set(files))),
+        root=folder,
+        folds=declared.folds,
+    )
+    check_splits(dataset, path)
+    if declared.folds is not None:
+        check_folds(dataset, declared.folds, folder / DECLARATION)
+    if announce is not None and inferred:
+        announce(f"{path}: no {DECLARATION} entry for them, inferred " + "; ".join(inferred))
+    if announce is not None:
+        counts = ", ".join(f"{a} {n}" for a, n in dataset.counts().items())
+        sizes = ", ".join(f"{s} {len(v)}" for s, v in dataset.splits.items())
+        announce(f"{path}: {len(demos)} sequences ({counts}); split {sizes}")
+    return dataset
