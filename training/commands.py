@@ -12,8 +12,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from training.cli_args import FOLDS, POSITIVE, RATE, SEED, WEIGHT, dataset, integer
 from training.paths import data_dir
-from training.recipe import DATASETS, PRESETS
+from training.recipe import PRESETS
 
 
 def _add_data_dir(parser: argparse.ArgumentParser) -> None:
@@ -25,10 +26,25 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _sequences(args: argparse.Namespace) -> Any:
+    """The sequence dataset ``--dataset`` names, read and checked (None for MSRC-9's graphs).
+
+    A folder's refusal is a ``DatasetError`` naming the file and field: ``gnet`` prints it on
+    one line and exits 2, before anything is trained.
+    """
+    from training.data.dataset import open_dataset
+
+    if args.dataset == "msrc9":
+        return None
+    return open_dataset(args.dataset, args.data_dir or data_dir())
+
+
 def _recipe(args: argparse.Namespace) -> Any:
     from training.recipe import recipe_for
 
-    return recipe_for(args.dataset, args.preset).with_overrides(
+    # A folder of sequences trains with MANIAC's recipe: it is the same kind of data.
+    kind = "msrc9" if args.dataset == "msrc9" else "maniac"
+    return recipe_for(kind, args.preset).with_overrides(
         epochs=args.epochs,
         lr=args.lr,
         batch_size=args.batch_size,
@@ -42,16 +58,24 @@ def _train(args: argparse.Namespace) -> int:
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
         return 2
+    if args.model in ("temporal", "chain") and args.dataset == "msrc9":
+        print(
+            f"--model {args.model} trains on sequences (--dataset maniac or a folder), "
+            "not on MSRC-9's single graphs",
+            file=sys.stderr,
+        )
+        return 2
+    source = _sequences(args)
     if args.model == "temporal":
-        return _train_temporal(args)
+        return _train_temporal(args, source)
     if args.model == "chain":
-        return _train_chain(args)
+        return _train_chain(args, source)
     from training.experiment import prepare, run
 
     recipe = _recipe(args)
     root = args.data_dir or data_dir()
-    data = prepare(args.dataset, root, recipe, args.seed)
-    out = args.out or Path("runs") / f"{args.dataset}-{args.preset}-seed{args.seed}"
+    data = prepare(source or args.dataset, root, recipe, args.seed)
+    out = args.out or Path("runs") / f"{data.dataset}-{args.preset}-seed{args.seed}"
     result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
     print((out / "report.md").read_text())
     print(f"report and checkpoint: {out}")
@@ -81,21 +105,20 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_temporal(args: argparse.Namespace) -> int:
+def _train_temporal(args: argparse.Namespace, source: Any) -> int:
     from training.data.errors import DatasetError
     from training.temporal_experiment import publish_temporal, run_temporal_training
     from training.train_temporal import TEMPORAL_DEFAULT
 
-    if args.dataset != "maniac":
-        print("--model temporal trains on MANIAC demos only (--dataset maniac)", file=sys.stderr)
-        return 2
     recipe = TEMPORAL_DEFAULT.with_overrides(
         epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
     )
     root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"maniac-temporal-seed{args.seed}"
+    out = args.out or Path("runs") / f"{source.name}-temporal-seed{args.seed}"
     try:
-        run = run_temporal_training(root, recipe, args.seed, out, progress=not args.no_progress)
+        run = run_temporal_training(
+            root, recipe, args.seed, out, progress=not args.no_progress, dataset=source
+        )
     except DatasetError as error:
         print(f"gnet train: {error}", file=sys.stderr)
         return 2
@@ -112,18 +135,15 @@ def _train_temporal(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_chain(args: argparse.Namespace) -> int:
+def _train_chain(args: argparse.Namespace, source: Any) -> int:
     from training.data.errors import DatasetError
     from training.families.chain import CHAIN_DEFAULT, publish_chain, train_chain
 
-    if args.dataset != "maniac":
-        print("--model chain trains on MANIAC demos only (--dataset maniac)", file=sys.stderr)
-        return 2
     root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"maniac-chain-seed{args.seed}"
+    out = args.out or Path("runs") / f"{source.name}-chain-seed{args.seed}"
     recipe = CHAIN_DEFAULT.with_overrides(trees=args.trees)
     try:
-        trained, sequences, metrics = train_chain(root, recipe, args.seed, out)
+        trained, sequences, metrics = train_chain(root, recipe, args.seed, out, source)
     except DatasetError as error:
         print(f"gnet train: {error}", file=sys.stderr)
         return 2
@@ -134,7 +154,15 @@ def _train_chain(args: argparse.Namespace) -> int:
 
         store = open_store(args.store)
         manifest, parity = publish_chain(
-            store, args.publish, trained, sequences, metrics, root, out, alias=args.alias
+            store,
+            args.publish,
+            trained,
+            sequences,
+            metrics,
+            root,
+            out,
+            alias=args.alias,
+            dataset=source,
         )
         _print_published(manifest, store, args.alias, parity)
     return 0
@@ -151,8 +179,10 @@ def _print_published(manifest: Any, store: Any, alias: str | None, parity: dict[
 def _reproduce(args: argparse.Namespace) -> int:
     from training.reproduce import reproduce
 
+    source = _sequences(args) if args.dataset not in ("maniac", "msrc9") else None
     reproduce(
-        dataset=args.dataset,
+        dataset=source.name if source is not None else args.dataset,
+        source=source,
         seeds=list(range(args.seeds)),
         out=args.out,
         preset=args.preset,
@@ -167,6 +197,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _cv(args: argparse.Namespace) -> int:
     from training.cv import cross_validate
     from training.data.errors import DatasetError
+    from training.data.folder import check_folds
     from training.families import MODELS
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
@@ -191,16 +222,21 @@ def _cv(args: argparse.Namespace) -> int:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
     if args.trees is not None:
         options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles")})
+    source = _sequences(args)
+    folds = args.folds or source.folds or 5
+    check_folds(source, folds)  # refused before any unit is trained
     try:
         cross_validate(
             models,
-            args.folds,
+            folds,
             args.seeds,
             args.out,
             args.data_dir or data_dir(),
             options=options,
             progress=not args.no_progress,
             model_seeds=model_seeds,
+            # MANIAC by name runs exactly as before; a folder (MANIAC exported too) its own way.
+            dataset=None if args.dataset == "maniac" else source,
         )
     except (DatasetError, ValueError) as error:
         print(f"gnet cv: {error}", file=sys.stderr)
@@ -260,7 +296,12 @@ def _export_demo(args: argparse.Namespace) -> int:
 
 
 def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", choices=DATASETS, default="maniac")
+    parser.add_argument(
+        "--dataset",
+        type=dataset(),
+        default="maniac",
+        help="maniac, msrc9, or a folder (or .jsonl file) of sequence JSON with source.action",
+    )
     parser.add_argument(
         "--preset",
         choices=PRESETS,
@@ -281,18 +322,18 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
         "chain: the event-chain model (trees over role events)",
     )
-    train.add_argument("--trees", type=int, help="trees per head of a chain model")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--trees", type=POSITIVE, help="trees per head of a chain model")
+    train.add_argument("--seed", type=SEED, default=0)
     train.add_argument(
         "--out",
         type=Path,
         default=None,
         help="report folder (default runs/<dataset>-<preset>-seed<seed>)",
     )
-    train.add_argument("--epochs", type=int)
-    train.add_argument("--lr", type=float)
-    train.add_argument("--batch-size", type=int)
-    train.add_argument("--kl-weight", type=float, help="weight of the VGAE KL term (0 = off)")
+    train.add_argument("--epochs", type=POSITIVE)
+    train.add_argument("--lr", type=RATE)
+    train.add_argument("--batch-size", type=POSITIVE)
+    train.add_argument("--kl-weight", type=WEIGHT, help="weight of the VGAE KL term (0 = off)")
     train.add_argument(
         "--untyped-edges", action="store_true", help="one weight for all edge types, as the paper"
     )
@@ -310,23 +351,30 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         "reproduce", help="train over several seeds and tabulate against the paper"
     )
     _add_recipe_options(reproduce)
-    reproduce.add_argument("--seeds", type=int, default=5, help="seeds 0 … N-1")
+    reproduce.add_argument("--seeds", type=POSITIVE, default=5, help="seeds 0 … N-1")
     reproduce.add_argument("--out", type=Path, required=True)
     reproduce.add_argument(
-        "--folds", type=int, default=10, help="MSRC-9 cross-validation folds (0 = skip)"
+        "--folds", type=integer(2, "0"), default=10, help="MSRC-9 cross-validation folds (0 = skip)"
     )
     reproduce.set_defaults(handler=_reproduce)
 
     cv = commands.add_parser(
         "cv", help="leave-demos-out cross-validation of several models on every MANIAC demo"
     )
-    cv.add_argument("--dataset", choices=("maniac",), default="maniac")
+    cv.add_argument(
+        "--dataset",
+        type=dataset(("maniac",)),
+        default="maniac",
+        help="maniac, or a folder (or .jsonl file) of sequence JSON with source.action",
+    )
     cv.add_argument("--models", default="chain,temporal,gnet,wl,sec", help="comma-separated")
-    cv.add_argument("--trees", type=int, help="override the trees of chain models")
-    cv.add_argument("--folds", type=int, default=5)
-    cv.add_argument("--seeds", type=int, default=3, help="seeds 0 … N-1 per fold")
+    cv.add_argument("--trees", type=POSITIVE, help="override the trees of chain models")
+    cv.add_argument(
+        "--folds", type=FOLDS, default=None, help="default: dataset.json's folds, else 5"
+    )
+    cv.add_argument("--seeds", type=POSITIVE, default=3, help="seeds 0 … N-1 per fold")
     cv.add_argument("--out", type=Path, required=True, help="results folder (resumable)")
-    cv.add_argument("--epochs", type=int, help="override the epochs of temporal and gnet")
+    cv.add_argument("--epochs", type=POSITIVE, help="override the epochs of temporal and gnet")
     cv.add_argument(
         "--model-seeds",
         nargs="*",

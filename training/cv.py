@@ -22,8 +22,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from training.cv_models import CLASSES
-from training.data.maniac import load_maniac
+from training.data.dataset import Dataset, maniac_dataset
 from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
 from training.families import FAMILIES, MODELS
 from training.folds import demo_folds
@@ -50,11 +49,12 @@ def unit_path(out: Path, model: str, fold: int, seed: int) -> Path:
     return out / "units" / model / f"fold{fold}-seed{seed}.json"
 
 
-def summarise(units: Sequence[list[DemoAnswers]]) -> dict[str, Any]:
-    """``{head: {window, window_balanced, demo, demo_balanced: {mean, std}, early: {f: …}}}``."""
+def summarise(units: Sequence[list[DemoAnswers]], classes: int = 8) -> dict[str, Any]:
+    """``{head: {window, window_balanced, demo, demo_balanced: {mean, std}, early: {f: …}}}``
+    over ``classes`` actions (MANIAC's 8 by default)."""
     out: dict[str, Any] = {}
     for head in HEADS:
-        per_unit = [head_figures(u, head, len(CLASSES)) for u in units]
+        per_unit = [head_figures(u, head, classes) for u in units]
         figures: dict[str, Any] = {
             k: _stat([f[k] for f in per_unit])
             for k in ("window", "window_balanced", "demo", "demo_balanced")
@@ -73,11 +73,14 @@ def cross_validate(
     options: dict[str, dict[str, Any]] | None = None,
     progress: bool = True,
     model_seeds: dict[str, int] | None = None,
+    dataset: Dataset | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) every unit, then write ``results.json``, ``results.md`` and plots.
 
     ``model_seeds`` runs a model on fewer seeds than ``seeds`` (a slow baseline on a
     busy machine); ``results.json`` then says how many units each model's figures hold.
+    ``dataset`` is what is folded (default MANIAC under ``data_root``); a folder dataset's
+    units are trained in its own vocabulary.
     """
     from training.cv_report import write_cv_report
 
@@ -87,8 +90,11 @@ def cross_validate(
     if seeds < 1:
         raise ValueError(f"need at least one seed, got {seeds}")
     options = options or {}
-    demos = [d for split in load_maniac(data_root).values() for d in split]
-    splits = demo_folds(demos, folds)
+    source = dataset or maniac_dataset(data_root)
+    # MANIAC's units run as they always have (no vocabulary passed: the running figures hold).
+    vocabulary = None if dataset is None else dataset.vocabulary
+    classes = source.classes
+    splits = demo_folds(source.demos(), folds)
     seeds_of = {m: (model_seeds or {}).get(m, seeds) for m in models}
     # Seed-major: an interrupted run has whole seeds (every fold) done first.
     todo = [(m, f.index, s) for m in models for s in range(seeds_of[m]) for f in splits]
@@ -99,7 +105,9 @@ def cross_validate(
         if path.is_file():
             continue
         started = time.perf_counter()
-        answers = FAMILIES[model].run_unit(splits[fold].as_splits(), seed, options.get(model, {}))
+        answers = FAMILIES[model].run_unit(
+            splits[fold].as_splits(), seed, options.get(model, {}), vocabulary
+        )
         record: dict[str, Any] = {
             "model": model,
             "fold": fold,
@@ -111,7 +119,7 @@ def cross_validate(
         }
         _write_atomically(path, json.dumps(record) + "\n")
 
-    results: dict[str, Any] = {"dataset": "maniac", "folds": folds, "seeds": seeds, "models": {}}
+    results: dict[str, Any] = {"dataset": source.name, "folds": folds, "seeds": seeds, "models": {}}
     seconds: dict[str, float] = {}
     confusion: dict[str, dict[str, list[list[int]]]] = {}
     robust: dict[str, dict[str, Any]] = {}
@@ -122,13 +130,14 @@ def cross_validate(
             for s in range(seeds_of[model])
         ]
         units = [[DemoAnswers.from_dict(d) for d in r["demos"]] for r in records]
-        results["models"][model] = summarise(units)
+        results["models"][model] = summarise(units, len(classes))
         seconds[model] = float(sum(r["seconds"] for r in records))
         pooled = [a for u in units for a in u]
-        confusion[model] = {h: demo_confusion(pooled, h, len(CLASSES)).tolist() for h in HEADS}
+        confusion[model] = {h: demo_confusion(pooled, h, len(classes)).tolist() for h in HEADS}
         robust[model] = {
             condition: summarise(
-                [[DemoAnswers.from_dict(d) for d in r["robustness"][condition]] for r in records]
+                [[DemoAnswers.from_dict(d) for d in r["robustness"][condition]] for r in records],
+                len(classes),
             )
             for condition in PERTURBATIONS
             if all(condition in r.get("robustness", {}) for r in records)
@@ -137,7 +146,7 @@ def cross_validate(
     results["units"] = {m: folds * seeds_of[m] for m in models}
     _write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
     # Demo-level confusion, summed over folds × seeds, beside (not in) results.json.
-    matrices = {"classes": CLASSES, "models": confusion}
+    matrices = {"classes": classes, "models": confusion}
     _write_atomically(out / "confusion.json", json.dumps(matrices, indent=2) + "\n")
     # Section 3 of issue 10 (reported, not asserted): the same figures on perturbed demos.
     _write_atomically(out / "robustness.json", json.dumps(robust, indent=2) + "\n")

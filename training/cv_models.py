@@ -23,8 +23,9 @@ import numpy as np
 from scene_graph import InputSpec
 from training.baselines.sec import SECClassifier
 from training.baselines.wl import wl_svm
+from training.data.dataset import Vocabulary, maniac_vocabulary
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, maniac_spec
+from training.data.maniac import ACTIONS
 from training.data.step_windows import make_step_sequences, step_windows
 from training.data.windows import make_windows
 from training.demo_answers import (
@@ -44,10 +45,12 @@ from training.train_temporal import TEMPORAL_DEFAULT, predict_steps, train_tempo
 Splits = dict[str, list[LabelledSequence]]
 Answers = dict[str, list[DemoAnswers]]  # "clean" (the test demos), and perturbed ones
 CLASSES = list(ACTIONS)
+# Every runner takes the dataset's vocabulary (MANIAC's when none is given): its object
+# labels and relations build the spec, its actions are the classes.
 
 
-def _label(demo: LabelledSequence) -> int:
-    return CLASSES.index(demo.label)
+def _label(demo: LabelledSequence, classes: list[str] = CLASSES) -> int:
+    return classes.index(demo.label)
 
 
 def _with_robustness(
@@ -67,50 +70,63 @@ def _with_robustness(
     }
 
 
-def run_temporal(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
+def run_temporal(
+    splits: Splits, seed: int, options: dict[str, Any], vocabulary: Vocabulary | None = None
+) -> Answers:
+    vocabulary = vocabulary or maniac_vocabulary()
+    classes = list(vocabulary.actions)
     recipe = TEMPORAL_DEFAULT.with_overrides(**options)
-    spec = maniac_spec(
+    spec = vocabulary.input_spec(
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
         node_positions=recipe.node_positions,
     )
-    data = {k: make_step_sequences(v, spec, CLASSES, recipe.horizon) for k, v in splits.items()}
+    data = {k: make_step_sequences(v, spec, classes, recipe.horizon) for k, v in splits.items()}
     trained = train_temporal(
-        recipe, spec, CLASSES, data["training"], data["validation"], seed, progress=False
+        recipe, spec, classes, data["training"], data["validation"], seed, progress=False
     )
 
     def answer(demos: list[LabelledSequence]) -> list[DemoAnswers]:
-        steps = make_step_sequences(demos, spec, CLASSES, recipe.horizon)
+        steps = make_step_sequences(demos, spec, classes, recipe.horizon)
         return [
-            sequence_answers(d.name, _label(d), {h: p[h].argmax(axis=1) for h in HEADS})
+            sequence_answers(d.name, _label(d, classes), {h: p[h].argmax(axis=1) for h in HEADS})
             for d, p in zip(demos, predict_steps(trained.model, steps), strict=True)
         ]
 
     return _with_robustness(answer, splits["test"], spec, seed)
 
 
-def run_gnet(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
+def run_gnet(
+    splits: Splits, seed: int, options: dict[str, Any], vocabulary: Vocabulary | None = None
+) -> Answers:
+    vocabulary = vocabulary or maniac_vocabulary()
+    classes = list(vocabulary.actions)
     recipe = recipe_for("maniac").with_overrides(**options)
-    spec = maniac_spec(
+    spec = vocabulary.input_spec(
         temporal_edges=recipe.temporal_edges,
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
     )
-    windows = {k: make_windows(splits[k], spec, CLASSES, recipe.horizon) for k in splits}
+    windows = {k: make_windows(splits[k], spec, classes, recipe.horizon) for k in splits}
     trained = train(
-        recipe, spec, CLASSES, windows["training"], windows["validation"], seed, progress=False
+        recipe, spec, classes, windows["training"], windows["validation"], seed, progress=False
     )
     return _with_robustness(
-        lambda demos: gnet_demo_answers(trained.model, demos, spec, CLASSES),
+        lambda demos: gnet_demo_answers(trained.model, demos, spec, classes),
         splits["test"],
         spec,
         seed,
     )
 
 
-def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
-    spec = maniac_spec()
-    train_windows = make_windows(splits["training"] + splits["validation"], spec, CLASSES)
+def run_wl(
+    splits: Splits, seed: int, options: dict[str, Any], vocabulary: Vocabulary | None = None
+) -> Answers:
+    vocabulary = vocabulary or maniac_vocabulary()
+    classes = list(vocabulary.actions)
+    spec = vocabulary.input_spec()
+    names = classes
+    train_windows = make_windows(splits["training"] + splits["validation"], spec, classes)
     newest = [step_windows(d.sequence.keyframes, spec) for d in splits["test"]]
     result = wl_svm(
         [w.graph for w in train_windows],
@@ -120,24 +136,27 @@ def run_wl(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
     )
     out, offset = [], 0
     for demo, graphs in zip(splits["test"], newest, strict=True):
-        classes = result.predicted[offset : offset + len(graphs)]
+        predicted = result.predicted[offset : offset + len(graphs)]
         offset += len(graphs)
         out.append(
             windowed_answers(
                 demo.name,
-                _label(demo),
-                {h: classes for h in HEADS},
+                _label(demo, names),
+                {h: predicted for h in HEADS},
                 spec.window,
-                len(CLASSES),
+                len(names),
             )
         )
     return {"clean": out}
 
 
-def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
+def run_sec(
+    splits: Splits, seed: int, options: dict[str, Any], vocabulary: Vocabulary | None = None
+) -> Answers:
+    classes = list((vocabulary or maniac_vocabulary()).actions)
     references = splits["training"] + splits["validation"]
     classifier = SECClassifier(
-        [d.sequence.keyframes for d in references], [_label(d) for d in references]
+        [d.sequence.keyframes for d in references], [_label(d, classes) for d in references]
     )
     out = []
     for demo in splits["test"]:
@@ -147,5 +166,5 @@ def run_sec(splits: Splits, seed: int, options: dict[str, Any]) -> Answers:
         lengths = set(range(1, total + 1)) | {seen_after(float(f), total) for f in FRACTIONS}
         by_length = {n: classifier.predict(keyframes[:n], n / total) for n in sorted(lengths)}
         steps = np.array([by_length[n] for n in range(1, total + 1)])
-        out.append(sequence_answers(demo.name, _label(demo), {h: steps for h in HEADS}))
+        out.append(sequence_answers(demo.name, _label(demo, classes), {h: steps for h in HEADS}))
     return {"clean": out}

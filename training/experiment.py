@@ -17,8 +17,8 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
+from training.data.dataset import Dataset, maniac_dataset
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, load_maniac, maniac_spec
 from training.data.msrc9 import CLASSES, load_msrc9, msrc9_spec
 from training.data.windows import Window, make_windows
 from training.demo_answers import extra_figures
@@ -40,6 +40,8 @@ class Prepared:
     heads: int
     sequences: dict[str, list[LabelledSequence]]
     windows: dict[str, list[Window]]
+    source: Dataset | None = None
+    """The sequence dataset it was made from (None for MSRC-9's graphs)."""
 
 
 def _prepare(
@@ -49,18 +51,24 @@ def _prepare(
     heads: int,
     sequences: dict[str, list[LabelledSequence]],
     horizon: int,
+    source: Dataset | None = None,
 ) -> Prepared:
     windows = {s: make_windows(sequences[s], spec, classes, horizon) for s in SPLITS}
-    return Prepared(dataset, spec, classes, heads, sequences, windows)
+    return Prepared(dataset, spec, classes, heads, sequences, windows, source)
 
 
-def prepare_maniac(data_root: Path, recipe: Recipe) -> Prepared:
-    spec = maniac_spec(
+def prepare_dataset(dataset: Dataset, recipe: Recipe) -> Prepared:
+    """Windows of a sequence dataset (MANIAC's or a folder's), in its own vocabulary."""
+    spec = dataset.vocabulary.input_spec(
         temporal_edges=recipe.temporal_edges,
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
     )
-    return _prepare("maniac", spec, list(ACTIONS), 2, load_maniac(data_root), recipe.horizon)
+    return _prepare(dataset.name, spec, dataset.classes, 2, dataset.splits, recipe.horizon, dataset)
+
+
+def prepare_maniac(data_root: Path, recipe: Recipe) -> Prepared:
+    return prepare_dataset(maniac_dataset(data_root), recipe)
 
 
 def msrc9_split(graphs: list[LabelledSequence], seed: int) -> dict[str, list[LabelledSequence]]:
@@ -109,7 +117,9 @@ def prepare_msrc9(
     return _prepare("msrc9", msrc9_spec(), list(CLASSES), 1, split, recipe.horizon)
 
 
-def prepare(dataset: str, data_root: Path, recipe: Recipe, seed: int) -> Prepared:
+def prepare(dataset: str | Dataset, data_root: Path, recipe: Recipe, seed: int) -> Prepared:
+    if isinstance(dataset, Dataset):
+        return prepare_dataset(dataset, recipe)
     if dataset == "maniac":
         return prepare_maniac(data_root, recipe)
     if dataset == "msrc9":
@@ -145,7 +155,7 @@ def run(
     predictions = {split: predict(trained.model, data.windows[split]) for split in SPLITS}
     early = None
     extra: dict[str, dict[str, dict[str, Any]]] = {}
-    if data.dataset == "maniac":
+    if data.source is not None:  # sequences: figures per demo and early ones
         extra = {
             split: extra_figures(
                 gnet_demo_answers(trained.model, data.sequences[split], data.spec, data.classes),

@@ -28,6 +28,7 @@ from model_store import Manifest, Store
 from scene_graph import GraphArrays, InputSpec, Sequence, batch_graphs
 from scene_graph.contract import STATE_INPUT, GraphContract, encoder_contract, model_contract
 from training.checkpoint import save_checkpoint
+from training.data.dataset import Dataset
 from training.data.step_windows import step_windows
 from training.experiment import Prepared, RunResult
 from training.export import (
@@ -82,14 +83,24 @@ def publish_exported(
     write_checkpoint: Callable[[Path], None],
     training: Mapping[str, Any],
     metrics: Mapping[str, Any],
-    dataset: str,
+    dataset: str | Dataset,
     data_root: Path,
     report_dir: Path | None = None,
     alias: str | None = None,
     exporter: Exporter = export_onnx,
 ) -> tuple[Manifest, dict[str, ParityReport]]:
     """Export every graph, gate each, then publish; ``ParityError`` and nothing published if any
-    graph disagrees with torch."""
+    graph disagrees with torch.
+
+    A sequence ``dataset`` is recorded in ``training.data`` (name, content hash, sequences per
+    action and per split), its hash as the manifest's ``data_fingerprint``.
+    """
+    if isinstance(dataset, Dataset):
+        provenance = dataset.provenance()
+        training = {**training, "data": provenance}
+        fingerprint = provenance["hash"]
+    else:
+        fingerprint = data_fingerprint(dataset, data_root)
     with tempfile.TemporaryDirectory(prefix="gnet-export-") as scratch:
         folder = Path(scratch)
         write_checkpoint(folder)
@@ -118,7 +129,7 @@ def publish_exported(
             files,
             family=family,
             training=dict(training),
-            data_fingerprint=data_fingerprint(dataset, data_root),
+            data_fingerprint=fingerprint,
             input_spec=spec.model_dump(),
             classes=classes,
             metrics={**dict(metrics), "onnx_parity": gate},
@@ -183,7 +194,7 @@ def publish_run(
             "seconds": result.trained.seconds,
         },
         metrics=headline_metrics(result.metrics),
-        dataset=data.dataset,
+        dataset=data.source or data.dataset,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,

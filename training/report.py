@@ -72,7 +72,7 @@ def _plot_early(curves: dict[str, list[dict[str, float]]], path: Path) -> None:
 
 
 def _markdown(dataset: str, metrics: dict[str, Any]) -> str:
-    paper = PAPER[dataset]
+    paper = PAPER.get(dataset, {})  # a folder dataset has no published figures
     lines = [
         f"# GNet on {dataset}: seed {metrics['seed']}, best epoch {metrics['best_epoch']}",
         "",
@@ -136,7 +136,7 @@ def write_report(
         "seconds_to_best": trained.seconds_to_best,
         "splits": splits,
         "early_prediction": early or {},
-        "paper": PAPER[dataset],
+        "paper": PAPER.get(dataset, {}),
         "history": trained.history,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -18,12 +18,13 @@ from typing import Any
 import numpy as np
 
 from training.baselines.wl import wl_svm
+from training.data.dataset import Dataset, maniac_dataset
 from training.data.msrc9 import load_msrc9
 from training.experiment import (
     Prepared,
     msrc9_folds,
     msrc9_split,
-    prepare_maniac,
+    prepare_dataset,
     prepare_msrc9,
     run,
 )
@@ -106,6 +107,7 @@ def reproduce(
     recipe: Recipe | None = None,
     temporal_recipe: TemporalRecipe | None = None,
     chain_recipe: ChainRecipe | None = None,
+    source: Dataset | None = None,
 ) -> dict[str, Any]:
     """Run the reproduction and write ``out/results.json`` and ``out/results.md``.
 
@@ -113,14 +115,15 @@ def reproduce(
     MANIAC the temporal model (``temporal_recipe``, default
     :data:`~training.train_temporal.TEMPORAL_DEFAULT`) is trained on the same
     split and seeds, its row under ``temporal`` (``balanced`` = per-step
-    class-balanced, ``demo`` = the answer after the last keyframe).
+    class-balanced, ``demo`` = the answer after the last keyframe). ``source`` is a folder
+    dataset to reproduce on instead (named ``dataset``), as MANIAC is: its split, every family.
     """
     if not seeds:
         raise ValueError("at least one seed is required")
     from training.paths import data_dir
 
     root = data_root or data_dir()
-    recipe = recipe or recipe_for(dataset, preset)
+    recipe = recipe or recipe_for("msrc9" if dataset == "msrc9" else "maniac", preset)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     gnet_runs: list[dict[str, dict[str, dict[str, float]]]] = []
@@ -131,7 +134,8 @@ def reproduce(
     temporal_runs: list[dict[str, dict[str, dict[str, float]]]] = []
     chain_runs: list[dict[str, dict[str, dict[str, float]]]] = []
     graphs = load_msrc9(root) if dataset == "msrc9" else None
-    maniac = prepare_maniac(root, recipe) if dataset == "maniac" else None
+    sequences = source or (maniac_dataset(root) if dataset == "maniac" else None)
+    maniac = prepare_dataset(sequences, recipe) if sequences is not None else None
     for seed in seeds:
         if graphs is not None:
             data = prepare_msrc9(root, recipe, seed, msrc9_split(graphs, seed))
@@ -147,17 +151,18 @@ def reproduce(
         # MANIAC's split is fixed and the baseline deterministic: one run is all runs.
         if graphs is not None or not wl_runs:
             wl_runs.append(_wl_figures(data, seed))
-        if dataset == "maniac":
+        if sequences is not None:
             temporal = run_temporal_training(
                 root,
                 temporal_recipe or TEMPORAL_DEFAULT,
                 seed,
                 out / f"temporal-seed{seed}",
                 progress=progress,
+                dataset=sequences,
             )
             temporal_runs.append(_gnet_figures(temporal.metrics))
             _, _, chain_metrics = train_chain(
-                root, chain_recipe or CHAIN_DEFAULT, seed, out / f"chain-seed{seed}"
+                root, chain_recipe or CHAIN_DEFAULT, seed, out / f"chain-seed{seed}", sequences
             )
             chain_runs.append(_gnet_figures(chain_metrics))
 
@@ -176,7 +181,7 @@ def reproduce(
             "runs": seconds,
         },
         "seconds_to_best": {"mean": float(np.mean(to_best)), "runs": to_best},
-        "paper": PAPER[dataset],
+        "paper": PAPER.get(dataset, {}),
     }
     if early:
         results["early_prediction"] = {

@@ -17,8 +17,9 @@ import numpy as np
 
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
+from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vocabulary
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, load_maniac, maniac_spec
+from training.data.maniac import ACTIONS
 from training.data.step_windows import StepSequence, make_step_sequences
 from training.demo_answers import HEADS, DemoAnswers, demo_confusion, head_figures, sequence_answers
 from training.experiment import SPLITS
@@ -34,10 +35,11 @@ class TemporalRun:
     sequences: dict[str, list[LabelledSequence]]
     answers: dict[str, list[DemoAnswers]]
     metrics: dict[str, Any]
+    dataset: Dataset | None = None
 
 
-def temporal_spec(recipe: TemporalRecipe) -> InputSpec:
-    return maniac_spec(
+def temporal_spec(recipe: TemporalRecipe, vocabulary: Vocabulary | None = None) -> InputSpec:
+    return (vocabulary or maniac_vocabulary()).input_spec(
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
         node_positions=recipe.node_positions,
@@ -48,30 +50,33 @@ def answers_of(
     trained: TrainedTemporal, demos: list[LabelledSequence], steps: list[StepSequence]
 ) -> list[DemoAnswers]:
     probabilities = predict_steps(trained.model, steps)
+    classes = trained.classes
     return [
-        sequence_answers(d.name, CLASSES.index(d.label), {h: p[h].argmax(axis=1) for h in HEADS})
+        sequence_answers(d.name, classes.index(d.label), {h: p[h].argmax(axis=1) for h in HEADS})
         for d, p in zip(demos, probabilities, strict=True)
     ]
 
 
-def split_metrics(answers: list[DemoAnswers]) -> dict[str, Any]:
+def split_metrics(answers: list[DemoAnswers], classes: int = len(CLASSES)) -> dict[str, Any]:
     """``{head: {window, window_balanced, balanced, demo, demo_balanced, early, confusion,
-    demo_confusion}}``; ``confusion`` counts steps (as GNet's counts windows)."""
+    demo_confusion}}`` over ``classes`` actions; ``confusion`` counts steps (as GNet's counts
+    windows)."""
     out = {}
     for head in HEADS:
-        figures = head_figures(answers, head, len(CLASSES))
+        figures = head_figures(answers, head, classes)
         figures["balanced"] = figures["window_balanced"]  # the name metrics.json had
         truth = np.concatenate([np.full(len(a.steps[head]), a.label) for a in answers])
         steps = np.concatenate([np.asarray(a.steps[head]) for a in answers])
-        figures["confusion"] = confusion_matrix(truth, steps, len(CLASSES)).tolist()
-        figures["demo_confusion"] = demo_confusion(answers, head, len(CLASSES)).tolist()
+        figures["confusion"] = confusion_matrix(truth, steps, classes).tolist()
+        figures["demo_confusion"] = demo_confusion(answers, head, classes).tolist()
         out[head] = figures
     return out
 
 
 def _markdown(metrics: dict[str, Any]) -> str:
     lines = [
-        f"# Temporal GNet on maniac: seed {metrics['seed']}, best epoch {metrics['best_epoch']}",
+        f"# Temporal GNet on {metrics['dataset']}: seed {metrics['seed']}, "
+        f"best epoch {metrics['best_epoch']}",
         "",
         f"Trained in {metrics['seconds']:.1f} s. `window`: every keyframe's answer; `demo`: the "
         "answer after the last keyframe; `early f`: demos right after a fraction f.",
@@ -90,22 +95,30 @@ def _markdown(metrics: dict[str, Any]) -> str:
 
 
 def run_temporal_training(
-    data_root: Path, recipe: TemporalRecipe, seed: int, out: Path, progress: bool = True
+    data_root: Path,
+    recipe: TemporalRecipe,
+    seed: int,
+    out: Path,
+    progress: bool = True,
+    dataset: Dataset | None = None,
 ) -> TemporalRun:
-    from training.report import _plot_learning_curves
+    """Train on ``dataset`` (default MANIAC under ``data_root``) and write ``out``."""
+    from training.report import _plot_confusion, _plot_learning_curves
 
-    spec = temporal_spec(recipe)
-    sequences = load_maniac(data_root)
-    steps = {s: make_step_sequences(sequences[s], spec, CLASSES, recipe.horizon) for s in SPLITS}
+    dataset = dataset or maniac_dataset(data_root)
+    classes = dataset.classes
+    spec = temporal_spec(recipe, dataset.vocabulary)
+    sequences = dataset.splits
+    steps = {s: make_step_sequences(sequences[s], spec, classes, recipe.horizon) for s in SPLITS}
     trained = train_temporal(
-        recipe, spec, CLASSES, steps["training"], steps["validation"], seed, progress=progress
+        recipe, spec, classes, steps["training"], steps["validation"], seed, progress=progress
     )
     answers = {s: answers_of(trained, sequences[s], steps[s]) for s in SPLITS}
     metrics = {
-        "dataset": "maniac",
+        "dataset": dataset.name,
         "family": "temporal",
         "seed": seed,
-        "classes": CLASSES,
+        "classes": classes,
         "recipe": recipe.to_dict(),
         "model": trained.config.to_dict(),
         "spec": spec.model_dump(),
@@ -114,7 +127,7 @@ def run_temporal_training(
         "seconds_to_best": float(
             next(h["seconds"] for h in trained.history if h["epoch"] == trained.best_epoch)
         ),
-        "splits": {s: split_metrics(a) for s, a in answers.items()},
+        "splits": {s: split_metrics(a, len(classes)) for s, a in answers.items()},
         "history": trained.history,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -125,14 +138,24 @@ def run_temporal_training(
         for h in trained.history
     ]
     _plot_learning_curves(history, out / "learning_curves.png")
+    plot_confusions(metrics, out, _plot_confusion)
     save_checkpoint(
         out / "checkpoint",
         trained.model,
         spec,
-        CLASSES,
-        {"dataset": "maniac", "seed": seed, "recipe": recipe.to_dict()},
+        classes,
+        {"dataset": dataset.name, "seed": seed, "recipe": recipe.to_dict()},
     )
-    return TemporalRun(trained, sequences, answers, metrics)
+    return TemporalRun(trained, sequences, answers, metrics, dataset)
+
+
+def plot_confusions(metrics: dict[str, Any], out: Path, plot: Any) -> None:
+    """One PNG per split and head of the demo-level confusion, as GNet's report has."""
+    for split, heads in metrics["splits"].items():
+        for head, m in heads.items():
+            matrix = np.array(m["demo_confusion"])
+            path = out / f"confusion_{split}_{head}.png"
+            plot(matrix, metrics["classes"], f"{head}, {split} (demos)", path)
 
 
 def publish_temporal(
@@ -147,19 +170,21 @@ def publish_temporal(
     from training.publish import headline_metrics, publish_exported, temporal_exports
 
     trained = run.trained
+    classes = trained.classes
+    source = run.dataset or maniac_dataset(data_root)
     demos = [d.sequence for d in run.sequences["test"]]
     return publish_exported(
         store,
         name,
         family="temporal",
         spec=trained.spec,
-        classes={"recognition": CLASSES, "prediction": CLASSES},
-        exports=temporal_exports(trained.model, trained.spec, CLASSES, demos),
+        classes={"recognition": classes, "prediction": classes},
+        exports=temporal_exports(trained.model, trained.spec, classes, demos),
         write_checkpoint=lambda folder: save_checkpoint(
-            folder, trained.model, trained.spec, CLASSES, {"dataset": "maniac"}
+            folder, trained.model, trained.spec, classes, {"dataset": source.name}
         ),
         training={
-            "dataset": "maniac",
+            "dataset": source.name,
             "seed": trained.seed,
             "recipe": trained.recipe.to_dict(),
             "model": trained.config.to_dict(),
@@ -167,7 +192,7 @@ def publish_temporal(
             "seconds": trained.seconds,
         },
         metrics=headline_metrics(run.metrics),
-        dataset="maniac",
+        dataset=source,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,

@@ -15,12 +15,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from training.cv_models import run_gnet, run_sec, run_temporal, run_wl
+from training.data.dataset import Vocabulary
 from training.data.labelled import LabelledSequence
 from training.demo_answers import DemoAnswers
 from training.families.chain import run_chain_cv
 
 Splits = dict[str, list[LabelledSequence]]
-Runner = Callable[[Splits, int, dict[str, Any]], dict[str, list[DemoAnswers]]]
+Runner = Callable[[Splits, int, dict[str, Any], Vocabulary | None], dict[str, list[DemoAnswers]]]
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,15 @@ class Family:
     options: dict[str, Any] = field(default_factory=dict)
     """Fixed options of a variant (``chain-roles``: no object classes)."""
 
-    def run_unit(self, splits: Splits, seed: int, options: dict[str, Any]) -> Any:
-        return self.run(splits, seed, {**self.options, **options})
+    def run_unit(
+        self,
+        splits: Splits,
+        seed: int,
+        options: dict[str, Any],
+        vocabulary: Vocabulary | None = None,
+    ) -> Any:
+        """``vocabulary``: the dataset's (None: MANIAC's, as every unit before folder datasets)."""
+        return self.run(splits, seed, {**self.options, **options}, vocabulary)
 
 
 FAMILIES: dict[str, Family] = {

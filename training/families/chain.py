@@ -24,8 +24,9 @@ from scene_graph import Keyframe
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
+from training.data.dataset import Dataset, Vocabulary, maniac_dataset
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, OBJECT_LABELS, load_maniac
+from training.data.maniac import ACTIONS, OBJECT_LABELS
 from training.demo_answers import HEADS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
 from training.perturb import _rebuild, add_spurious_object
@@ -43,6 +44,20 @@ def chain_spec(recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
         null_relations=["no_connection"],
         hand_labels=list(MANIAC_HANDS),
         tool_labels=list(MANIAC_TOOLS),
+        object_classes=recipe.object_classes,
+        positions=recipe.positions,
+    )
+
+
+def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
+    """The spec of a chain model over a dataset's vocabulary, hand and tool labels included
+    (MANIAC's vocabulary gives :func:`chain_spec`'s spec)."""
+    return ChainSpec(
+        object_labels=list(vocabulary.object_labels),
+        relations=list(vocabulary.relations),
+        null_relations=list(vocabulary.null_relations),
+        hand_labels=list(vocabulary.hand_labels),
+        tool_labels=list(vocabulary.tool_labels),
         object_classes=recipe.object_classes,
         positions=recipe.positions,
     )
@@ -166,31 +181,38 @@ def robustness(
 
 
 def run_chain_cv(
-    splits: dict[str, list[LabelledSequence]], seed: int, options: dict[str, Any]
+    splits: dict[str, list[LabelledSequence]],
+    seed: int,
+    options: dict[str, Any],
+    vocabulary: Vocabulary | None = None,
 ) -> dict[str, list[DemoAnswers]]:
-    """One ``gnet cv`` unit: fit on the fold's training and validation demos, answer its test."""
+    """One ``gnet cv`` unit: fit on the fold's training and validation demos, answer its test.
+
+    Without a ``vocabulary`` it is MANIAC's model, exactly as before datasets were folders.
+    """
     recipe = CHAIN_DEFAULT.with_overrides(**options)
-    trained = fit(
-        recipe,
-        chain_spec(recipe),
-        list(ACTIONS),
-        splits["training"] + splits["validation"],
-        seed,
-    )
+    spec = chain_spec(recipe) if vocabulary is None else chain_spec_for(vocabulary, recipe)
+    classes = list(ACTIONS) if vocabulary is None else list(vocabulary.actions)
+    trained = fit(recipe, spec, classes, splits["training"] + splits["validation"], seed)
     return robustness(trained, splits["test"], seed)
 
 
 def train_chain(
-    data_root: Path, recipe: ChainRecipe, seed: int, out: Path
+    data_root: Path, recipe: ChainRecipe, seed: int, out: Path, dataset: Dataset | None = None
 ) -> tuple[TrainedChain, dict[str, list[LabelledSequence]], dict[str, Any]]:
-    """``gnet train --model chain``: fit on ``training/``, report every split, write ``out``."""
-    from training.temporal_experiment import _markdown, split_metrics
+    """``gnet train --model chain``: fit on the training split of ``dataset`` (default MANIAC
+    under ``data_root``), report every split, write ``out``."""
+    from training.report import _plot_confusion
+    from training.temporal_experiment import _markdown, plot_confusions, split_metrics
 
-    sequences = load_maniac(data_root)
-    classes = list(ACTIONS)
-    trained = fit(recipe, chain_spec(recipe), classes, sequences["training"], seed)
+    dataset = dataset or maniac_dataset(data_root)
+    sequences = dataset.splits
+    classes = dataset.classes
+    trained = fit(
+        recipe, chain_spec_for(dataset.vocabulary, recipe), classes, sequences["training"], seed
+    )
     metrics = {
-        "dataset": "maniac",
+        "dataset": dataset.name,
         "family": "chain",
         "seed": seed,
         "classes": classes,
@@ -198,12 +220,15 @@ def train_chain(
         "spec": trained.spec.model_dump(),
         "best_epoch": 0,
         "seconds": trained.seconds,
-        "splits": {s: split_metrics(answers(trained, d)) for s, d in sequences.items()},
+        "splits": {
+            s: split_metrics(answers(trained, d), len(classes)) for s, d in sequences.items()
+        },
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     report = _markdown(metrics).replace("Temporal GNet", "Event-chain model (ExtraTrees)")
     (out / "report.md").write_text(report.replace(", best epoch 0", ""))
+    plot_confusions(metrics, out, _plot_confusion)
     return trained, sequences, metrics
 
 
@@ -216,8 +241,10 @@ def publish_chain(
     data_root: Path,
     report_dir: Path,
     alias: str | None = None,
+    dataset: Dataset | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Export the forests, gate them on every prefix of every test demo, publish."""
+    source = dataset or maniac_dataset(data_root)
     from training.families.chain_export import check_prefixes, export_forests
     from training.publish import Export, headline_metrics, publish_exported
 
@@ -232,7 +259,7 @@ def publish_chain(
             "spec": trained.spec.model_dump(),
             "classes": classes,
             "recipe": trained.recipe.to_dict(),
-            "dataset": "maniac",
+            "dataset": source.name,
         }
         (folder / "model.json").write_text(json.dumps(description, indent=2) + "\n")
 
@@ -252,7 +279,7 @@ def publish_chain(
         exports=[export],
         write_checkpoint=describe,
         training={
-            "dataset": "maniac",
+            "dataset": source.name,
             "seed": trained.seed,
             "recipe": trained.recipe.to_dict(),
             "seconds": trained.seconds,
@@ -260,7 +287,7 @@ def publish_chain(
             "state_size": featurizer.state_size,
         },
         metrics=headline_metrics(metrics),
-        dataset="maniac",
+        dataset=source,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,
