@@ -4,9 +4,10 @@ Every subcommand takes ``--store DIR|s3://bucket/prefix`` (default
 ``$GNET_STORE``, else ``store/``) and ``--json`` (one JSON document on
 stdout, for scripts). A store error prints one line to stderr and exits 1;
 a malformed argument (an invalid name or tag included) is a usage error and
-exits 2, as argparse does, and so is a ``promote`` or ``rollback`` to a
-version that does not verify (nothing is changed). ``verify`` exits 1 when
-any version has a problem, naming the file.
+exits 2, as argparse does, and so is a lookup of something that is not there
+(a model, a version, an alias: the README's rule for bad input) and a
+``promote`` or ``rollback`` to a version that does not verify (nothing is
+changed). ``verify`` exits 1 when any version has a problem, naming the file.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from model_store._exceptions import IntegrityError, StoreError
+from model_store._exceptions import IntegrityError, NotFoundError, StoreError
 from model_store._factory import open_store
 from model_store._names import PRODUCTION, Tag, validate_alias, validate_name, validate_version
 from model_store._protocol import Store
@@ -63,6 +64,8 @@ def _run(action: Action) -> Callable[[argparse.Namespace], int]:
     def handler(args: argparse.Namespace) -> int:
         try:
             return action(open_store(args.store), args)
+        except NotFoundError as error:
+            return _fail(args, error, 2)
         except IntegrityError as error:
             if args.store_command not in ("promote", "rollback"):
                 return _fail(args, error, 1)
@@ -124,12 +127,24 @@ def _show(store: Store, args: argparse.Namespace) -> int:
         f"{found.name}:{found.version}  ({', '.join(aliases) or 'no alias'})  {found.location}",
         f"created {manifest['created_at']}, commit {manifest['git_commit']}, "
         f"data {manifest['data_fingerprint']}",
+        *_trained_on(manifest.get("training") or {}),
         f"classes: { {head: len(names) for head, names in found.manifest.classes.items()} }",
         f"metrics: {json.dumps(manifest['metrics'])}",
         *(f"  {rel}  {e.size} bytes  {e.sha256[:12]}…" for rel, e in found.manifest.files.items()),
     ]
     _emit(args, data, lines)
     return 0
+
+
+def _trained_on(training: dict[str, Any]) -> list[str]:
+    """The dataset a version was trained on, where its publisher recorded one (issue 20)."""
+    data = training.get("data")
+    if not isinstance(data, dict):
+        return []
+    counts = data.get("sequences_per_action") or {}
+    per_action = ", ".join(f"{action} {n}" for action, n in counts.items())
+    total = sum(n for n in counts.values() if isinstance(n, int))
+    return [f"trained on {data.get('name')} ({data.get('hash')}): {total} sequences ({per_action})"]
 
 
 def _promote(store: Store, args: argparse.Namespace) -> int:
