@@ -51,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
         from training.commands import register as register_training
 
         register_training(commands)
+        from gnet_cli.evaluate import register as register_evaluate
+
+        register_evaluate(commands)
     register_store(commands)
     register_service(commands)
     return parser
