@@ -69,7 +69,8 @@ def test_every_family_trains_publishes_and_evaluates_on_the_kitchen_example(
     family: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     store = tmp_path / "store"
-    metrics = _train(str(KITCHEN), family, tmp_path / "run", "--publish", "k", "--store", str(store))
+    publish = ["--publish", "k", "--store", str(store)]
+    metrics = _train(str(KITCHEN), family, tmp_path / "run", *publish)
     assert metrics["dataset"] == "kitchen" and metrics["classes"] == ["pick", "place", "push"]
     assert set(metrics["splits"]) == {"training", "validation", "test"}
     assert list((tmp_path / "run").glob("confusion_test_*.png"))
