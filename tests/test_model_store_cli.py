@@ -92,6 +92,26 @@ def test_show(cli: Cli) -> None:
     assert code == 0 and "m.onnx" in text
 
 
+LOOKUPS = [
+    ("show", "nosuch"),
+    ("show", "maniac:abc"),  # an alias that was never set (issue 20: it exited 1)
+    ("show", "maniac:9"),
+    ("verify", "maniac:9"),
+    ("list", "nosuch"),
+    ("promote", "maniac", "9"),
+    ("rollback", "maniac", "--alias", "staging"),
+    ("history", "nosuch"),
+    ("delete", "maniac", "9"),
+]
+
+
+@pytest.mark.parametrize("args", LOOKUPS, ids=[" ".join(a) for a in LOOKUPS])
+def test_a_lookup_of_something_not_there_exits_2(cli: Cli, args: tuple[str, ...]) -> None:
+    code, _, err = cli(*args)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and err.startswith(f"gnet store {args[0]}: error:")
+
+
 def test_promote_and_rollback(cli: Cli) -> None:
     code, out, _ = cli("promote", "maniac", "1", "--alias", "production", "--who", "ci")
     assert code == 0
@@ -122,21 +142,24 @@ def test_promote_and_rollback_refuse_a_corrupt_version(backend: Backend, cli: Cl
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("args", "message", "exit_code"),
     [
-        (["promote", "maniac", "9"], "model maniac has no version 9; versions: [1, 2, 3]"),
-        (["promote", "maniac", "1", "--alias", "latest"], "'latest' is computed"),
-        (["promote", "bert", "1"], "no model 'bert'"),
-        (["rollback", "maniac"], "alias 'production' was never set"),
-        (["show", "maniac:canary"], "no alias 'canary'"),
-        (["show", "maniac:7"], "no version 7"),
-        (["delete", "maniac", "8"], "no version 8"),
-        (["history", "maniac", "--alias", "latest", "--at", "2026-01-01T00:00:00Z"], "latest"),
+        # A lookup of something not there is bad input: exit 2, as the README's rule says.
+        (["promote", "maniac", "9"], "model maniac has no version 9; versions: [1, 2, 3]", 2),
+        (["promote", "maniac", "1", "--alias", "latest"], "'latest' is computed", 1),
+        (["promote", "bert", "1"], "no model 'bert'", 2),
+        (["rollback", "maniac"], "alias 'production' was never set", 2),
+        (["show", "maniac:canary"], "no alias 'canary'", 2),
+        (["show", "maniac:7"], "no version 7", 2),
+        (["delete", "maniac", "8"], "no version 8", 2),
+        (["history", "maniac", "--alias", "latest", "--at", "2026-01-01T00:00:00Z"], "latest", 1),
     ],
 )
-def test_errors_are_one_line_and_exit_1(cli: Cli, args: list[str], message: str) -> None:
+def test_errors_are_one_line_and_exit_1_or_2(
+    cli: Cli, args: list[str], message: str, exit_code: int
+) -> None:
     code, out, err = cli(*args)
-    assert (code, out) == (1, "")
+    assert (code, out) == (exit_code, "")
     assert err.count("\n") == 1 and message in err and err.startswith("gnet store ")
 
 
@@ -204,8 +227,8 @@ def test_verify(backend: Backend, cli: Cli) -> None:
     assert "maniac:2/r/x.json" in err
     assert cli("verify", "maniac:1")[0] == 0
     assert cli("verify", "maniac:2")[0] == 1
-    cli("promote", "maniac", "2")
-    assert cli("verify", "maniac:production")[0] == 1
+    cli("promote", "maniac", "2")  # refused: maniac:2 is corrupt, production stays unset
+    assert cli("verify", "maniac:production")[0] == 2  # so this looks up an alias not there
     code, text, err = cli("verify", as_json=False)
     assert code == 1 and "maniac:2: r/x.json:" in text and "r/x.json" in err
     code, _, err = cli("show", "maniac:2", "--verify")
