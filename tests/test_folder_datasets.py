@@ -4,6 +4,7 @@ trained and evaluated by every family, cv and reproduce on a folder, and the ref
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -91,16 +92,22 @@ def test_every_family_trains_publishes_and_evaluates_on_the_kitchen_example(
 
 
 def test_cv_and_reproduce_run_on_a_folder(tmp_path: Path) -> None:
+    from training.families import MODELS
     from training.families.chain_model import ChainRecipe
     from training.recipe import recipe_for
     from training.reproduce import reproduce
     from training.train_temporal import TEMPORAL_DEFAULT
 
-    argv = ["cv", "--dataset", str(KITCHEN), "--models", "chain,sec", "--seeds", "1"]
-    assert main([*argv, "--trees", "10", "--out", str(tmp_path / "cv"), "--no-progress"]) == 0
+    # Every family gnet cv knows, in the kitchen's vocabulary.
+    argv = ["cv", "--dataset", str(KITCHEN), "--models", ",".join(MODELS), "--seeds", "1"]
+    argv += ["--trees", "10", "--epochs", "1", "--out", str(tmp_path / "cv"), "--no-progress"]
+    assert main(argv) == 0
     results = json.loads((tmp_path / "cv" / "results.json").read_text())
     assert results["dataset"] == "kitchen" and results["folds"] == 3  # dataset.json's folds
-    assert set(results["models"]) == {"chain", "sec"}
+    assert set(results["models"]) == set(MODELS)
+    confusion = json.loads((tmp_path / "cv" / "confusion.json").read_text())
+    assert confusion["classes"] == ["pick", "place", "push"]
+    assert sum(map(sum, confusion["models"]["chain"]["recognition"])) == 15
     kitchen = load_folder(KITCHEN, announce=None)
     done = reproduce(
         "kitchen",
@@ -112,3 +119,42 @@ def test_cv_and_reproduce_run_on_a_folder(tmp_path: Path) -> None:
         source=kitchen,
     )
     assert {"test", "temporal", "chain"} <= set(done) and done["dataset"] == "kitchen"
+
+
+def _kitchen_lines() -> list[str]:
+    return [p.read_text().strip() for p in sorted(KITCHEN.glob("*/*.json"))]
+
+
+def test_a_json_lines_file_without_a_declaration_is_inferred_and_announced(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "kitchen.jsonl"
+    data.write_text("\n".join(_kitchen_lines()) + "\n")
+    out = tmp_path / "run"
+    assert main(["train", "--dataset", str(data), "--model", "chain", "--trees", "10",
+                 "--out", str(out)]) == 0  # fmt: skip
+    said = capsys.readouterr().out
+    assert (
+        f"{data}: inferred (no dataset.json declares them): object_labels "
+        "['Gripper', 'Mug', 'Shelf', 'Table']; relations ['apart', 'touching']; "
+        "actions ['pick', 'place', 'push']"
+    ) in said
+    assert "15 sequences (pick 5, place 5, push 5); split training 9, validation 3, test 3" in said
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["dataset"] == "kitchen" and metrics["spec"]["null_relations"] == []
+
+
+def test_a_declared_split_is_kept(tmp_path: Path) -> None:
+    folder = tmp_path / "data"
+    shutil.copytree(KITCHEN, folder)
+    declaration = json.loads((folder / "dataset.json").read_text())
+    test = ["pick_01", "place_01", "push_01"]
+    validation = ["pick_02", "place_02", "push_02"]
+    training = [f"{a}_0{n}" for a in ("pick", "place", "push") for n in (3, 4, 5)]
+    declaration["split"] = {"training": training, "validation": validation, "test": test}
+    (folder / "dataset.json").write_text(json.dumps(declaration))
+    kitchen = load_folder(folder, announce=None)
+    assert [d.name for d in kitchen.splits["test"]] == test
+    assert sorted(d.name for d in kitchen.splits["training"]) == sorted(training)
+    assert kitchen.vocabulary.null_relations == ("apart",)
+    assert kitchen.vocabulary.hand_labels == ("Gripper",)

@@ -126,9 +126,11 @@ def _inferred(demos: list[LabelledSequence], declared: Declaration) -> tuple[Voc
         return tuple(data)
 
     null = declared.null_relations or ()
+    object_labels = pick("object_labels", declared.object_labels, nodes)
     relations = pick("relations", declared.relations, [r for r in edges if r not in null])
     vocabulary = Vocabulary(
-        object_labels=pick("object_labels", declared.object_labels, nodes),
+        object_labels=object_labels,
+        # A spec needs one relation; data without a single edge still trains on labels alone.
         relations=relations or ("touching",),
         null_relations=null,
         actions=pick("actions", declared.actions, actions),
@@ -238,7 +240,7 @@ def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> D
     if declared.folds is not None:
         check_folds(dataset, declared.folds, folder / DECLARATION)
     if announce is not None and inferred:
-        announce(f"{path}: no {DECLARATION} entry for them, inferred " + "; ".join(inferred))
+        announce(f"{path}: inferred (no {DECLARATION} declares them): " + "; ".join(inferred))
     if announce is not None:
         counts = ", ".join(f"{a} {n}" for a, n in dataset.counts().items())
         sizes = ", ".join(f"{s} {len(v)}" for s, v in dataset.splits.items())
