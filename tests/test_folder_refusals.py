@@ -175,3 +175,18 @@ def test_epochs_minus_three_is_refused_before_maniac_is_loaded(
         main(["train", "--dataset", "maniac", "--epochs", "-3", "--data-dir", str(missing)])
     assert stopped.value.code == 2
     assert "--epochs: must be at least 1, got -3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["cv", "reproduce"])
+def test_cv_and_reproduce_refuse_a_bad_folder_alike(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "data"
+    shutil.copytree(KITCHEN, folder)
+    at_fault, field = _no_action(folder)
+    out = tmp_path / "out"
+    assert main([command, "--dataset", str(folder), "--out", str(out), "--seeds", "1"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"gnet {command}: error: ")
+    assert str(at_fault) in lines[0] and field in lines[0]
+    assert not out.exists()
