@@ -103,7 +103,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     classes = served.classes["recognition"]
     answers, listed = [], {}
     for demo in kept:
-        steps = served.answer(demo.sequence)
+        try:
+            steps = served.answer(demo.sequence)
+        except LookupError as error:  # the server went away, or refused a request
+            print(f"gnet evaluate: error: {' '.join(str(error).split())}", file=sys.stderr)
+            return 2
         answers.append(sequence_answers(demo.name, classes.index(demo.label), steps))
         listed[demo.name] = {
             "action": demo.label,

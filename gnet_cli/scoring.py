@@ -85,14 +85,23 @@ def over_http(url: str, name: str, version: int | None, alias: str | None) -> Se
     http = httpx.Client(base_url=url.rstrip("/"), timeout=60.0)
     params = {k: v for k, v in (("version", version), ("alias", alias)) if v is not None}
 
+    def get(path: str) -> httpx.Response:
+        try:
+            return http.get(path)
+        except httpx.TransportError as error:  # a wrong --url is bad input, not a crash
+            raise LookupError(f"{url}: cannot reach the server: {error}") from None
+
     def predict(body: dict[str, Any]) -> dict[str, Any]:
-        response = http.post(f"/v1/models/{name}/predict", json=body, params=params)
+        try:
+            response = http.post(f"/v1/models/{name}/predict", json=body, params=params)
+        except httpx.TransportError as error:
+            raise LookupError(f"{url}: cannot reach the server: {error}") from None
         if response.status_code != 200:
             raise LookupError(f"{url}: /v1/models/{name}/predict: {response.text[:300]}")
         reply: dict[str, Any] = response.json()
         return reply
 
-    info = http.get(f"/v1/models/{name}")
+    info = get(f"/v1/models/{name}")
     if info.status_code != 200:
         raise LookupError(f"{url}: no model {name!r} served ({info.status_code})")
     versions = {v["version"]: v for v in info.json()["versions"]}

@@ -130,3 +130,13 @@ def test_a_model_version_or_alias_not_there_exits_2(
     assert len(lines) == 1 and lines[0].startswith("gnet evaluate: error: ")
     code = main(["store", "show", tag.replace("@", ":"), "--store", str(published)])
     assert code == 2
+
+
+def test_a_server_not_there_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["--model", "maniac", "--data", str(KITCHEN), "--url", "http://127.0.0.1:9"]
+    code, _, _ = _evaluate(*argv, "--out", str(tmp_path / "out"))
+    assert code == 2 and not (tmp_path / "out").exists()
+    line = capsys.readouterr().err.strip()
+    assert line.startswith("gnet evaluate: error: http://127.0.0.1:9: cannot reach the server")

@@ -158,3 +158,17 @@ def test_a_declared_split_is_kept(tmp_path: Path) -> None:
     assert sorted(d.name for d in kitchen.splits["training"]) == sorted(training)
     assert kitchen.vocabulary.null_relations == ("apart",)
     assert kitchen.vocabulary.hand_labels == ("Gripper",)
+
+
+@pytest.mark.parametrize("flags", [{}, {"position_features": True, "relation_changes": True},
+                                   {"temporal_edges": False, "node_positions": True}])  # fmt: skip
+def test_maniacs_vocabulary_builds_maniacs_specs(flags: dict[str, bool]) -> None:
+    # The units of a running MANIAC cross-validation keep their inputs: same specs either way.
+    from training.data.dataset import maniac_vocabulary
+    from training.data.maniac import maniac_spec
+    from training.families.chain import CHAIN_DEFAULT, chain_spec, chain_spec_for
+    from training.families.chain_model import ChainRecipe
+
+    assert maniac_vocabulary().input_spec(**flags) == maniac_spec(**flags)
+    for recipe in (CHAIN_DEFAULT, ChainRecipe(object_classes=False)):
+        assert chain_spec_for(maniac_vocabulary(), recipe) == chain_spec(recipe)
