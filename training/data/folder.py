@@ -143,7 +143,8 @@ def _inferred(demos: list[LabelledSequence], declared: Declaration) -> tuple[Voc
 def _assign_splits(
     demos: list[LabelledSequence], declared: Declaration, where: Path
 ) -> dict[str, list[LabelledSequence]]:
-    """Each sequence's split: ``dataset.json``'s, else ``source.split``'s, else one drawn here.
+    """Each sequence's split: ``dataset.json``'s, else ``source.split`` (when every sequence
+    has one), else one drawn here.
 
     The drawn split is deterministic: per action, in name order, the last
     2/15 (at least one) test and the 3/15 before them (at least one)
