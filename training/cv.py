@@ -119,7 +119,13 @@ def cross_validate(
         }
         _write_atomically(path, json.dumps(record) + "\n")
 
-    results: dict[str, Any] = {"dataset": source.name, "folds": folds, "seeds": seeds, "models": {}}
+    results: dict[str, Any] = {
+        "dataset": source.name,
+        "demos": len(source.demos()),
+        "folds": folds,
+        "seeds": seeds,
+        "models": {},
+    }
     seconds: dict[str, float] = {}
     confusion: dict[str, dict[str, list[list[int]]]] = {}
     robust: dict[str, dict[str, Any]] = {}

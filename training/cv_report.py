@@ -27,14 +27,16 @@ def _cell(figure: dict[str, float]) -> str:
 
 def cv_markdown(results: dict[str, Any]) -> str:
     folds, seeds = results["folds"], results["seeds"]
+    dataset = results.get("dataset", "maniac")
+    name = "MANIAC" if dataset == "maniac" else dataset
     lines = [
-        f"# Leave-demos-out cross-validation on MANIAC ({folds} folds × {seeds} seeds)",
+        f"# Leave-demos-out cross-validation on {name} ({folds} folds × {seeds} seeds)",
         "",
-        f"All 120 demos, each in one test fold (stratified by action); mean ± sample std over "
-        f"the {folds * seeds} fold × seed runs, in %. `window`: per step (a keyframe for a "
-        "sequence model, a window for a windowed one); `demo`: the answer at the end of each "
-        "demo, by the model's rule; `*_bal.`: mean per-class recall; `early f`: demos right "
-        "after a fraction f of their keyframes.",
+        f"All {results.get('demos', 120)} demos, each in one test fold (stratified by action); "
+        f"mean ± sample std over the {folds * seeds} fold × seed runs, in %. `window`: per step "
+        "(a keyframe for a sequence model, a window for a windowed one); `demo`: the answer at "
+        "the end of each demo, by the model's rule; `*_bal.`: mean per-class recall; `early f`: "
+        "demos right after a fraction f of their keyframes.",
         "",
         "| model | head | step | window | window_bal. | demo | demo_bal. | early 0.1 | early 0.5 "
         "| demo rule | seconds |",
