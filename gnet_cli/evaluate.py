@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -81,7 +82,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     try:
         if args.url:
-            served = scoring.over_http(args.url, name, version, alias)
+            key = args.api_key or os.environ.get("GNET_API_KEY")
+            served = scoring.over_http(args.url, name, version, alias, key)
         else:
             served = scoring.offline(open_store(args.store), name, version, alias)
     except (NotFoundError, LookupError) as error:  # a model, version or alias not there
@@ -152,6 +154,7 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     evaluate.add_argument(
         "--url", help="score a running server over its API instead, e.g. http://…"
     )
+    evaluate.add_argument("--api-key", help="with --url: sent as X-API-Key (default $GNET_API_KEY)")
     evaluate.add_argument("--out", type=Path, help="report folder (metrics.json, PNGs)")
     evaluate.add_argument(
         "--strict", action="store_true", help="stop (exit 2) on any vocabulary mismatch"

@@ -78,11 +78,15 @@ def offline(store: Any, name: str, version: int | None, alias: str | None) -> Se
     )
 
 
-def over_http(url: str, name: str, version: int | None, alias: str | None) -> Served:
-    """A model of a running server: ``POST /v1/models/{name}/predict`` on every prefix."""
+def over_http(
+    url: str, name: str, version: int | None, alias: str | None, api_key: str | None = None
+) -> Served:
+    """A model of a running server: ``POST /v1/models/{name}/predict`` on every prefix
+    (with ``X-API-Key`` where the server names its callers by key)."""
     import httpx
 
-    http = httpx.Client(base_url=url.rstrip("/"), timeout=60.0)
+    headers = {"X-API-Key": api_key} if api_key else {}
+    http = httpx.Client(base_url=url.rstrip("/"), timeout=60.0, headers=headers)
     params = {k: v for k, v in (("version", version), ("alias", alias)) if v is not None}
 
     def get(path: str) -> httpx.Response:
