@@ -85,7 +85,8 @@ class CachingStore:
         except StoreUnavailableError as error:
             if self._offline is None:
                 log.warning("object store unavailable, serving from the cache: %s", error)
-            self._offline = str(error)
+            # /readyz shows the kind only; the text (endpoint, bucket) is in the log above
+            self._offline = f"{type(error).__name__}; details in the server log"
             raise
         if self._offline is not None:
             log.info("object store %s is back", self.source.url)

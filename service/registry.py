@@ -27,7 +27,14 @@ from dataclasses import dataclass, field
 import anyio.to_thread
 
 from model_store import LATEST, PRODUCTION, Manifest, Store, StoreError
-from service.failures import InvalidInput, NotFound, Unavailable, version_not_found
+from service.failures import (
+    IN_THE_LOG,
+    InvalidInput,
+    NotFound,
+    Unavailable,
+    public,
+    version_not_found,
+)
 from service.metrics import Metrics
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
@@ -57,7 +64,7 @@ class Served:
         target = self.target
         if target is None or target not in self.failed:
             return None
-        return f"refused {self.name}:{target}: {self.failed[target][1]}"
+        return f"refused {self.name}:{target} ({self.failed[target][1]})"
 
     def loaded(self) -> list[int]:
         held = list(self.others)
@@ -83,6 +90,7 @@ class ModelRegistry:
         self._refresh_lock = asyncio.Lock()
         self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
         self._store_errors: dict[str, str] = {}
+        self._listed_at: dict[str, float] = {}  # model → when an unknown version listed it
 
     # -- readiness --------------------------------------------------------------
 
@@ -116,8 +124,9 @@ class ModelRegistry:
         self.metrics.ready.set(1 if self.ready else 0)
 
     def _note_store_error(self, name: str, error: StoreError) -> None:
-        if self._store_errors.get(name) != str(error):
-            self._store_errors[name] = str(error)
+        """Logged once with its text; /readyz says only its kind (``failures.public``)."""
+        if self._store_errors.get(name) != public(error):
+            self._store_errors[name] = public(error)
             log.warning("cannot read %s from the store: %s", name, error)
 
     async def refresh(self, name: str) -> None:
@@ -222,7 +231,8 @@ class ModelRegistry:
                 )
             except Exception as error:  # any failure means "do not serve it"
                 reason = type(error).__name__
-                served.failed[version] = (time.monotonic(), f"{reason}: {error}")
+                # What clients hear is the kind only; the text (paths, keys) is logged here.
+                served.failed[version] = (time.monotonic(), public(error))
                 self.metrics.model_loads.labels(outcome="failed", **labels).inc()
                 self.metrics.model_load_failures.labels(reason=reason, **labels).inc()
                 log.error(
@@ -289,17 +299,21 @@ class ModelRegistry:
         if version in served.others:
             served.others.move_to_end(version)
             return served.others[version]
-        # Published since the last poll? A cheap listing first, a refresh only if so.
-        if version not in served.versions and version in await anyio.to_thread.run_sync(
-            self._versions_now, name
+        # Published since the last poll? A cheap listing first, a refresh only if so; at
+        # most one listing per model per poll interval, so that unknown ?version= values
+        # (a LIST on S3 each) cost the store nothing more than the watcher does.
+        if (
+            version not in served.versions
+            and self._may_list(name)
+            and version in await anyio.to_thread.run_sync(self._versions_now, name)
         ):
             await self.refresh(name)
         if version not in served.versions:
             raise version_not_found(name, version, served.versions)
         model = await self._try_load(served, version)
         if model is None:
-            reason = served.failed.get(version, (0.0, "load failed"))[1]
-            raise Unavailable(f"{name}:{version} cannot be served: {reason}")
+            reason = served.failed.get(version, (0.0, f"load failed; {IN_THE_LOG}"))[1]
+            raise Unavailable(f"{name}:{version} cannot be served ({reason})")
         self._keep(served, model)
         return model
 
@@ -311,6 +325,13 @@ class ModelRegistry:
     def store_problems(self) -> dict[str, str]:
         """Model → why the store could not be read for it on the last poll."""
         return dict(self._store_errors)
+
+    def _may_list(self, name: str) -> bool:
+        now = time.monotonic()
+        if now - self._listed_at.get(name, -float("inf")) < self.settings.reload_interval_s:
+            return False
+        self._listed_at[name] = now
+        return True
 
     def _versions_now(self, name: str) -> list[int]:
         try:

@@ -193,10 +193,11 @@ def test_a_sequence_resumes_from_its_token(setup: dict[str, Any], client: httpx.
         ).json()
         token = reply["state"]
     assert token is not None
-    resumed = client.post(
-        "/v1/models/chain/sequences/second",
-        json={"keyframes": [frames[half]], "start": True, "state": token},
-    )
+    # A token resumes its own sequence id only (issue 18): under another id it is refused.
+    body = {"keyframes": [frames[half]], "start": True, "state": token}
+    elsewhere = client.post("/v1/models/chain/sequences/second", json=body)
+    assert elsewhere.status_code == 422 and "belongs to sequence" in elsewhere.text
+    resumed = client.post("/v1/models/chain/sequences/first", json=body)
     assert resumed.status_code == 200, resumed.text
     want = _forest_answers(setup, demo)[half]
     got = resumed.json()["recognition"]["probabilities"]
