@@ -67,6 +67,8 @@ _SLOT = (
     "born",
 )
 
+_COLUMN = {name: i for i, name in enumerate(_SLOT)}
+
 
 def _transitions(states: tuple[str, ...]) -> list[tuple[int, int]]:
     return [(a, b) for a in range(len(states)) for b in range(len(states)) if a != b]
@@ -187,7 +189,7 @@ class ChainFeaturizer:
         header[_HEADER.index("steps")] += 1
         self._update_scale(header, positions[present & has_pos])
 
-        col = {name: i for i, name in enumerate(_SLOT)}
+        col = _COLUMN
         if steps > 0:
             slots[:, col["births"]] += present & ~alive
             slots[:, col["deaths"]] += alive & ~present
@@ -239,7 +241,7 @@ class ChainFeaturizer:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Slots present, their classes, positions (NaN if none), contacts [R, K, K]."""
         k = self.spec.max_tracks
-        col = {name: i for i, name in enumerate(_SLOT)}
+        col = _COLUMN
         present = np.zeros(k, dtype=bool)
         classes = np.full(k, UNKNOWN, dtype=np.float32)
         positions = np.full((k, 2), np.nan, dtype=np.float32)
@@ -299,7 +301,7 @@ class ChainFeaturizer:
         """The keyframe is the previous one again: the same tracks, positions and contacts
         (a track keeps the class it was first seen with, so its label is not compared)."""
         slots, header = v["slots"], v["header"]
-        col = {name: i for i, name in enumerate(_SLOT)}
+        col = _COLUMN
         if header[_HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
             return False
         if not np.array_equal(has_pos[present], slots[present, col["has_pos"]] > 0):
@@ -366,9 +368,11 @@ class ChainFeaturizer:
 
     def roles(self, state: np.ndarray) -> np.ndarray:
         """Each slot's role (index into ROLES), -1 for an unused slot."""
-        v = self._layout.views(state)
+        return self._roles(self._layout.views(state))
+
+    def _roles(self, v: dict[str, np.ndarray]) -> np.ndarray:
         slots = v["slots"]
-        col = {name: i for i, name in enumerate(_SLOT)}
+        col = _COLUMN
         used = slots[:, col["used"]] > 0
         cls = slots[:, col["cls"]].astype(np.int64)
         role = np.where(used, self._fixed_role[cls], -1)
@@ -381,7 +385,9 @@ class ChainFeaturizer:
             ("manipulated", ("hand", "tool")),
             ("support", ("manipulated",)),
         ):
-            partners = np.isin(role, [ROLES.index(r) for r in partner_roles])
+            partners = np.zeros(len(role), dtype=bool)
+            for partner in partner_roles:
+                partners |= role == ROLES.index(partner)
             count = touches[:, partners].sum(axis=1)
             touched = touches[:, partners] > 0
             earliest = np.where(touched, first[:, partners], never).min(axis=1, initial=never)
@@ -399,8 +405,8 @@ class ChainFeaturizer:
         self.check_state(state)
         v = self._layout.views(state)
         slots = v["slots"]
-        col = {name: i for i, name in enumerate(_SLOT)}
-        role = self.roles(state)
+        col = _COLUMN
+        role = self._roles(v)
         i, j = self._pairs
         valid = (role[i] >= 0) & (role[j] >= 0) & (v["met"] > 0)
         pi, pj = i[valid], j[valid]
@@ -443,7 +449,8 @@ class ChainFeaturizer:
                 dx = (slots[members, col["x"]] - slots[members, col["x0"]]) / scale
                 dy = (slots[members, col["y"]] - slots[members, col["y0"]]) / scale
                 path = slots[members, col["path"]] / scale
-                moved = np.array([1.0, dx.mean(), dy.mean(), path.mean()])
+                n = len(members)  # (sum / n is np.mean's own arithmetic, without its overhead)
+                moved = np.array([1.0, dx.sum() / n, dy.sum() / n, path.sum() / n])
             out.append(moved)
         if self.spec.object_classes:
             c = len(self.spec.object_labels)

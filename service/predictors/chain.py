@@ -63,14 +63,18 @@ class ChainPredictor:
 
     def predict_features(self, features: np.ndarray) -> Probabilities:
         """Head → [B, C] of B feature rows, ``chunk`` rows per onnxruntime call."""
-        parts = [
-            self.session.run(self._outputs, {CHAIN_INPUT: features[i : i + self.chunk]})
-            for i in range(0, len(features), self.chunk)
-        ]
-        out = {
-            name: np.concatenate([np.asarray(p[k]) for p in parts])
-            for k, name in enumerate(self._outputs)
-        }
+        if len(features) <= self.chunk:  # one call: a stream's step, most often
+            arrays = self.session.run(self._outputs, {CHAIN_INPUT: features})
+            out = {name: np.asarray(a) for name, a in zip(self._outputs, arrays, strict=True)}
+        else:
+            parts = [
+                self.session.run(self._outputs, {CHAIN_INPUT: features[i : i + self.chunk]})
+                for i in range(0, len(features), self.chunk)
+            ]
+            out = {
+                name: np.concatenate([np.asarray(p[k]) for p in parts])
+                for k, name in enumerate(self._outputs)
+            }
         check_finite(out, self.where)
         return {head: out[name] for head, name in zip(self.classes, self._outputs, strict=True)}
 
