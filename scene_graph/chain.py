@@ -6,10 +6,12 @@ Tamosiunaite (RAS 2018), a manipulation is read as the events between the
 
 * **roles**: ``hand`` and ``tool`` by class (:class:`ChainSpec`); the
   ``manipulated`` object is the other object that a hand or tool has touched
-  in most keyframes (ties to the earliest touched); its ``support`` the
+  in most keyframes (ties to the earliest touched, then the first seen, then
+  the class: never the order of a keyframe's lists); its ``support`` the
   object that has touched the manipulated one most (ties likewise); every
   other object is ``other``. Roles are read from the counters whenever the
-  features are, so they always describe the whole prefix seen so far;
+  features are (:mod:`scene_graph.chain_readout`), so they always describe
+  the whole prefix seen so far;
 * **relations** of every pair of tracks at every keyframe: each spatial
   relation of the spec (touching …); and, where both carry a position, the
   vertical relation (above, level, below; image ``y`` points down), near or
@@ -18,16 +20,20 @@ Tamosiunaite (RAS 2018), a manipulation is read as the events between the
   per sequence, the RMS spread about their centroid in the first keyframe
   with two positioned nodes, so pixels and metres, and any rescaling or
   shift, give the same relations;
-* **features**, all counters, summed over the track pairs of each role pair:
-  relation onsets and offsets, keyframes in contact, contact at the pair's
-  first keyframe, transitions of each geometric relation, the pairs in each
-  state now; track births and deaths per role; and, when the spec names
-  object classes, the classes present per role and touch onsets and offsets
-  per class pair.
+* **features**, summed over the track pairs of each role pair: relation
+  onsets and offsets, keyframes in contact, contact at the pair's first
+  keyframe and at the sequence's, the pairs in contact now, transitions of
+  each geometric relation and the pairs in each state now; per role: tracks,
+  tracks alive, births, deaths, tracks first seen after the first keyframe,
+  tracks gone, and where its objects went (mean net ``dx, dy`` and path, in
+  units of the scale); and, when the spec names object classes, the classes
+  present per role and touch onsets and offsets per class pair.
 
-The state is one float32 vector (:attr:`ChainFeaturizer.state_size`): per
-track slot its id, class, presence and last position; per slot pair the last
-relations and the counters. :meth:`ChainFeaturizer.step` updates it in
+The state is one float32 vector (:attr:`ChainFeaturizer.state_size`, laid out
+by :mod:`scene_graph.chain_layout`): per track slot its id, class, presence,
+first and last position and path; per slot pair the last relations and the
+counters. It keeps positions as float32, so an origin far outside the scene
+costs digits. :meth:`ChainFeaturizer.step` updates it in
 O(pairs) per keyframe. A keyframe equal to the previous one changes nothing,
 so a keyframe sent twice is an event of nothing.
 """
@@ -38,71 +44,27 @@ from collections.abc import Sequence as SequenceOf
 
 import numpy as np
 
+from scene_graph.chain_layout import (
+    COLUMN,
+    DISTANCE,
+    HEADER,
+    MOTION,
+    SLOT,
+    TRANSITION_ROW,
+    UNKNOWN,
+    VERTICAL,
+    Layout,
+    transitions,
+)
+from scene_graph.chain_readout import ChainReadout
 from scene_graph.chain_spec import ROLES, ChainSpec
 from scene_graph.schema import Keyframe
 from scene_graph.spec import FeaturizationError
 
-VERTICAL = ("above", "level", "below")
-DISTANCE = ("far", "near")
-MOTION = ("closing", "apart", "together", "static")
-UNKNOWN = -1.0
-_COUNTERS = ("onsets", "offsets", "in_contact", "initial", "at_start")
-_HEADER = ("seen", "steps", "has_scale", "scale")
-_SLOT = (
-    "used",
-    "id_hi",
-    "id_lo",
-    "cls",
-    "alive",
-    "has_pos",
-    "x",
-    "y",
-    "births",
-    "deaths",
-    "late",
-    "x0",
-    "y0",
-    "path",
-    "placed",
-    "born",
-)
-
-_COLUMN = {name: i for i, name in enumerate(_SLOT)}
+__all__ = ["DISTANCE", "MOTION", "UNKNOWN", "VERTICAL", "ChainFeaturizer"]
 
 
-def _transitions(states: tuple[str, ...]) -> list[tuple[int, int]]:
-    return [(a, b) for a in range(len(states)) for b in range(len(states)) if a != b]
-
-
-def _transition_rows(count: int) -> np.ndarray:
-    """Row of transition ``a → b`` (code ``a * count + b``) in a ``*_moves`` block."""
-    rows = np.full(count * count, -1, dtype=np.int64)
-    for row, (a, b) in enumerate(_transitions(tuple(map(str, range(count))))):
-        rows[a * count + b] = row
-    return rows
-
-
-_MIRROR = [_transitions(VERTICAL).index((2 - a, 2 - b)) for a, b in _transitions(VERTICAL)]
-_TRANSITION_ROW = {n: _transition_rows(n) for n in (len(VERTICAL), len(DISTANCE), len(MOTION))}
-
-
-class _Layout:
-    """Named views into one flat float32 state vector."""
-
-    def __init__(self, fields: list[tuple[str, tuple[int, ...]]]) -> None:
-        self._fields: list[tuple[str, slice, tuple[int, ...]]] = []
-        offset = 0
-        for name, shape in fields:
-            size = int(np.prod(shape))
-            self._fields.append((name, slice(offset, offset + size), shape))
-            offset += size
-        self.size = offset
-
-    def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: state[where].reshape(shape) for name, where, shape in self._fields}
-
-
-class ChainFeaturizer:
+class ChainFeaturizer(ChainReadout):
     """The state, its update, and the features read from it, for one :class:`ChainSpec`."""
 
     def __init__(self, spec: ChainSpec) -> None:
@@ -122,10 +84,10 @@ class ChainFeaturizer:
         self._fixed_role = np.full(len(spec.object_labels) + 1, -1, dtype=np.int64)
         self._fixed_role[hand] = ROLES.index("hand")
         self._fixed_role[tool] = ROLES.index("tool")
-        self._layout = _Layout(
+        self._layout = Layout(
             [
-                ("header", (len(_HEADER),)),
-                ("slots", (k, len(_SLOT))),
+                ("header", (len(HEADER),)),
+                ("slots", (k, len(SLOT))),
                 ("contact", (r, p)),  # in contact at the last keyframe both were seen
                 ("onsets", (r, p)),
                 ("offsets", (r, p)),
@@ -137,9 +99,9 @@ class ChainFeaturizer:
                 ("vertical", (p,)),  # last known state (index of VERTICAL), or UNKNOWN
                 ("distance", (p,)),
                 ("motion", (p,)),
-                ("vertical_moves", (len(_transitions(VERTICAL)), p)),
-                ("distance_moves", (len(_transitions(DISTANCE)), p)),
-                ("motion_moves", (len(_transitions(MOTION)), p)),
+                ("vertical_moves", (len(transitions(VERTICAL)), p)),
+                ("distance_moves", (len(transitions(DISTANCE)), p)),
+                ("motion_moves", (len(transitions(MOTION)), p)),
             ]
         )
         self.state_size = self._layout.size
@@ -162,7 +124,7 @@ class ChainFeaturizer:
         views = self._layout.views(state)
         for name in ("vertical", "distance", "motion"):
             views[name][:] = UNKNOWN
-        views["slots"][:, _SLOT.index("cls")] = UNKNOWN
+        views["slots"][:, SLOT.index("cls")] = UNKNOWN
         return state
 
     def check_state(self, state: np.ndarray, where: str = "state") -> None:
@@ -178,18 +140,18 @@ class ChainFeaturizer:
         new = state.copy()
         v = self._layout.views(new)
         header, slots = v["header"], v["slots"]
-        index = int(header[_HEADER.index("seen")])
-        header[_HEADER.index("seen")] += 1
+        index = int(header[HEADER.index("seen")])
+        header[HEADER.index("seen")] += 1
         present, classes, positions, contact = self._read(keyframe, slots, index)
-        alive = slots[:, _SLOT.index("alive")] > 0
+        alive = slots[:, SLOT.index("alive")] > 0
         has_pos = ~np.isnan(positions[:, 0])
         if self._unchanged(v, present, positions, has_pos, contact, alive):
             return new
-        steps = int(header[_HEADER.index("steps")])
-        header[_HEADER.index("steps")] += 1
+        steps = int(header[HEADER.index("steps")])
+        header[HEADER.index("steps")] += 1
         self._update_scale(header, positions[present & has_pos])
 
-        col = _COLUMN
+        col = COLUMN
         if steps > 0:
             slots[:, col["births"]] += present & ~alive
             slots[:, col["deaths"]] += alive & ~present
@@ -215,8 +177,8 @@ class ChainFeaturizer:
         new_touch = touching & (v["first_touch"] == 0)
         v["first_touch"][new_touch] = steps + 1
 
-        if self.spec.positions and bool(header[_HEADER.index("has_scale")]):
-            scale = float(header[_HEADER.index("scale")])
+        if self.spec.positions and bool(header[HEADER.index("has_scale")]):
+            scale = float(header[HEADER.index("scale")])
             was_pos = alive & (slots[:, col["has_pos"]] > 0)
             last = np.stack([slots[:, col["x"]], slots[:, col["y"]]], axis=1).astype(np.float64)
             self._geometry(v, together & has_pos[i] & has_pos[j], was_pos, positions, last, scale)
@@ -241,7 +203,7 @@ class ChainFeaturizer:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Slots present, their classes, positions (NaN if none), contacts [R, K, K]."""
         k = self.spec.max_tracks
-        col = _COLUMN
+        col = COLUMN
         present = np.zeros(k, dtype=bool)
         classes = np.full(k, UNKNOWN, dtype=np.float32)
         positions = np.full((k, 2), np.nan, dtype=np.float32)
@@ -301,8 +263,8 @@ class ChainFeaturizer:
         """The keyframe is the previous one again: the same tracks, positions and contacts
         (a track keeps the class it was first seen with, so its label is not compared)."""
         slots, header = v["slots"], v["header"]
-        col = _COLUMN
-        if header[_HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
+        col = COLUMN
+        if header[HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
             return False
         if not np.array_equal(has_pos[present], slots[present, col["has_pos"]] > 0):
             return False
@@ -317,13 +279,13 @@ class ChainFeaturizer:
         )
 
     def _update_scale(self, header: np.ndarray, positioned: np.ndarray) -> None:
-        if not self.spec.positions or header[_HEADER.index("has_scale")] or len(positioned) < 2:
+        if not self.spec.positions or header[HEADER.index("has_scale")] or len(positioned) < 2:
             return
         xy = positioned.astype(np.float64)
         spread = float(np.sqrt(np.mean(np.sum((xy - xy.mean(axis=0)) ** 2, axis=1))))
         if spread > 0 and np.isfinite(spread):
-            header[_HEADER.index("has_scale")] = 1
-            header[_HEADER.index("scale")] = spread
+            header[HEADER.index("has_scale")] = 1
+            header[HEADER.index("scale")] = spread
 
     def _geometry(
         self,
@@ -361,129 +323,8 @@ class ChainFeaturizer:
             before_now = last_state.astype(np.int64)
             changed = np.flatnonzero(valid & (before_now >= 0) & (before_now != now))
             code = before_now[changed] * len(states) + now[changed]
-            v[f"{name}_moves"][_TRANSITION_ROW[len(states)][code], changed] += 1
+            v[f"{name}_moves"][TRANSITION_ROW[len(states)][code], changed] += 1
             last_state[:] = np.where(valid, now, last_state)
-
-    # -- the features ------------------------------------------------------------------
-
-    def roles(self, state: np.ndarray) -> np.ndarray:
-        """Each slot's role (index into ROLES), -1 for an unused slot."""
-        return self._roles(self._layout.views(state))
-
-    def _roles(self, v: dict[str, np.ndarray]) -> np.ndarray:
-        slots = v["slots"]
-        col = _COLUMN
-        used = slots[:, col["used"]] > 0
-        cls = slots[:, col["cls"]].astype(np.int64)
-        role = np.where(used, self._fixed_role[cls], -1)
-        role[used & (role < 0)] = ROLES.index("other")
-        touches = v["in_contact"].sum(axis=0)[self._pair_of]  # [K, K]; the diagonal reads -1
-        first = v["first_touch"][self._pair_of].astype(np.float64)
-        np.fill_diagonal(touches, 0)
-        never = np.float64(np.inf)
-        for name, partner_roles in (
-            ("manipulated", ("hand", "tool")),
-            ("support", ("manipulated",)),
-        ):
-            partners = np.zeros(len(role), dtype=bool)
-            for partner in partner_roles:
-                partners |= role == ROLES.index(partner)
-            count = touches[:, partners].sum(axis=1)
-            touched = touches[:, partners] > 0
-            earliest = np.where(touched, first[:, partners], never).min(axis=1, initial=never)
-            count[role != ROLES.index("other")] = 0
-            if count.max(initial=0) > 0:
-                # Most touched first, then earliest touched, then the lowest slot.
-                # (the order of the nodes in a keyframe never decides: ids and lists are free)
-                born, cls = slots[:, col["born"]], slots[:, col["cls"]]
-                best = np.lexsort((np.arange(len(count)), cls, born, earliest, -count))[0]
-                role[best] = ROLES.index(name)
-        return role
-
-    def features(self, state: np.ndarray) -> np.ndarray:
-        """The feature vector [F] float32 of the prefix the state has read."""
-        self.check_state(state)
-        v = self._layout.views(state)
-        slots = v["slots"]
-        col = _COLUMN
-        role = self._roles(v)
-        i, j = self._pairs
-        valid = (role[i] >= 0) & (role[j] >= 0) & (v["met"] > 0)
-        pi, pj = i[valid], j[valid]
-        rp = self._role_pair_index[role[pi], role[pj]]
-        swap = role[pi] > role[pj]
-        same = role[pi] == role[pj]
-        n = len(self._role_pairs)
-        onehot = np.zeros((len(rp), n))
-        onehot[np.arange(len(rp)), rp] = 1.0
-        alive = slots[:, col["alive"]] > 0
-        both_alive = (alive[i] & alive[j])[valid]
-        rows = [v[name][:, valid] for name in _COUNTERS]
-        rows.append((v["contact"][:, valid] > 0) & both_alive)
-        # The vertical relation is oriented (i above j): mirror it where the pair's roles come
-        # in the other order, and count both orientations for a pair of one role.
-        vm = v["vertical_moves"][:, valid]
-        rows.append(np.where(swap, vm[_MIRROR], vm) + np.where(same, vm[_MIRROR], 0))
-        vertical = v["vertical"][valid]
-        flipped = np.where(vertical >= 0, 2 - vertical, vertical)
-        oriented_now = np.where(swap, flipped, vertical)
-        states = np.arange(len(VERTICAL))[:, None]
-        rows.append((oriented_now == states).astype(np.float64) + (same & (flipped == states)))
-        for name, labels in (("distance", DISTANCE), ("motion", MOTION)):
-            rows.append(v[f"{name}_moves"][:, valid])
-            rows.append(v[name][valid] == np.arange(len(labels))[:, None])
-        per_pair = np.concatenate([np.asarray(r, dtype=np.float64) for r in rows])
-        out: list[np.ndarray] = [(per_pair @ onehot).ravel()]
-        used = role >= 0
-        for name in ("used", "alive", "births", "deaths", "late"):
-            out.append(np.bincount(role[used], weights=slots[used, col[name]], minlength=5))
-        gone = slots[used, col["used"]] - slots[used, col["alive"]]
-        out.append(np.bincount(role[used], weights=gone, minlength=5))
-        # Where the objects of a role went, in units of the sequence's scale.
-        header = v["header"]
-        scale = float(header[_HEADER.index("scale")]) if header[_HEADER.index("has_scale")] else 0
-        for name in ("tool", "manipulated", "support"):
-            members = np.flatnonzero((role == ROLES.index(name)) & (slots[:, col["placed"]] > 0))
-            moved = np.zeros(4)
-            if scale > 0 and len(members):  # the mean over the role's tracks (tools: several)
-                dx = (slots[members, col["x"]] - slots[members, col["x0"]]) / scale
-                dy = (slots[members, col["y"]] - slots[members, col["y0"]]) / scale
-                path = slots[members, col["path"]] / scale
-                n = len(members)  # (sum / n is np.mean's own arithmetic, without its overhead)
-                moved = np.array([1.0, dx.sum() / n, dy.sum() / n, path.sum() / n])
-            out.append(moved)
-        if self.spec.object_classes:
-            c = len(self.spec.object_labels)
-            cls = slots[:, col["cls"]].astype(np.int64)
-            out.append(np.bincount(role[used] * c + cls[used], minlength=5 * c).astype(float))
-            cp = self._class_pair_index[cls[pi], cls[pj]]
-            for name in ("onsets", "offsets"):
-                counts = v[name][:, valid].sum(axis=0)
-                out.append(np.bincount(cp, weights=counts, minlength=len(self._class_pairs)))
-        return np.concatenate(out).astype(np.float32)
-
-    def _names(self) -> list[str]:
-        pairs = [f"{ROLES[a]}-{ROLES[b]}" for a, b in self._role_pairs]
-        names: list[str] = []
-        for name in ("onsets", "offsets", "in_contact", "initial", "at_start", "contact_now"):
-            names += [f"{name}.{rel}.{p}" for rel in self.spec.relations for p in pairs]
-        for a, b in _transitions(VERTICAL):
-            names += [f"vertical.{VERTICAL[a]}>{VERTICAL[b]}.{p}" for p in pairs]
-        names += [f"vertical_now.{s}.{p}" for s in VERTICAL for p in pairs]
-        for label, states in (("distance", DISTANCE), ("motion", MOTION)):
-            for a, b in _transitions(states):
-                names += [f"{label}.{states[a]}>{states[b]}.{p}" for p in pairs]
-            names += [f"{label}_now.{s}.{p}" for s in states for p in pairs]
-        for name in ("tracks", "alive", "births", "deaths", "late", "gone"):
-            names += [f"{name}.{role}" for role in ROLES]
-        for role in ("tool", "manipulated", "support"):
-            names += [f"{role}.{what}" for what in ("placed", "dx", "dy", "path")]
-        if self.spec.object_classes:
-            labels = self.spec.object_labels
-            names += [f"class.{role}.{label}" for role in ROLES for label in labels]
-            for name in ("touch_onsets", "touch_offsets"):
-                names += [f"{name}.{labels[a]}-{labels[b]}" for a, b in self._class_pairs]
-        return names
 
     def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
         """The features after each keyframe, [T, F] float32."""

@@ -1,0 +1,66 @@
+"""The event-chain state's layout: its named fields in one float32 vector, and the
+relations' states (:mod:`scene_graph.chain` updates it, :mod:`scene_graph.chain_readout`
+reads the features off it)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+VERTICAL = ("above", "level", "below")
+DISTANCE = ("far", "near")
+MOTION = ("closing", "apart", "together", "static")
+UNKNOWN = -1.0
+COUNTERS = ("onsets", "offsets", "in_contact", "initial", "at_start")
+HEADER = ("seen", "steps", "has_scale", "scale")
+SLOT = (
+    "used",
+    "id_hi",
+    "id_lo",
+    "cls",
+    "alive",
+    "has_pos",
+    "x",
+    "y",
+    "births",
+    "deaths",
+    "late",
+    "x0",
+    "y0",
+    "path",
+    "placed",
+    "born",
+)
+
+COLUMN = {name: i for i, name in enumerate(SLOT)}
+
+
+def transitions(states: tuple[str, ...]) -> list[tuple[int, int]]:
+    return [(a, b) for a in range(len(states)) for b in range(len(states)) if a != b]
+
+
+def _transition_rows(count: int) -> np.ndarray:
+    """Row of transition ``a → b`` (code ``a * count + b``) in a ``*_moves`` block."""
+    rows = np.full(count * count, -1, dtype=np.int64)
+    for row, (a, b) in enumerate(transitions(tuple(map(str, range(count))))):
+        rows[a * count + b] = row
+    return rows
+
+
+MIRROR = [transitions(VERTICAL).index((2 - a, 2 - b)) for a, b in transitions(VERTICAL)]
+TRANSITION_ROW = {n: _transition_rows(n) for n in (len(VERTICAL), len(DISTANCE), len(MOTION))}
+
+
+class Layout:
+    """Named views into one flat float32 state vector."""
+
+    def __init__(self, fields: list[tuple[str, tuple[int, ...]]]) -> None:
+        self._fields: list[tuple[str, slice, tuple[int, ...]]] = []
+        offset = 0
+        for name, shape in fields:
+            size = int(np.prod(shape))
+            self._fields.append((name, slice(offset, offset + size), shape))
+            offset += size
+        self.size = offset
+
+    def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: state[where].reshape(shape) for name, where, shape in self._fields}
