@@ -95,12 +95,6 @@ def publish_exported(
     A sequence ``dataset`` is recorded in ``training.data`` (name, content hash, sequences per
     action and per split), its hash as the manifest's ``data_fingerprint``.
     """
-    if isinstance(dataset, Dataset):
-        provenance = dataset.provenance()
-        training = {**training, "data": provenance}
-        fingerprint = provenance["hash"]
-    else:
-        fingerprint = data_fingerprint(dataset, data_root)
     with tempfile.TemporaryDirectory(prefix="gnet-export-") as scratch:
         folder = Path(scratch)
         write_checkpoint(folder)
@@ -124,6 +118,13 @@ def publish_exported(
                 for found in sorted(report_dir.glob(pattern)):
                     files[f"report/{found.name}"] = found
         gate = {**parity["model"].to_dict(), "graphs": {k: r.to_dict() for k, r in parity.items()}}
+        # The dataset is read for its fingerprint only once every graph has passed its gate.
+        if isinstance(dataset, Dataset):
+            provenance = dataset.provenance()
+            training = {**training, "data": provenance}
+            fingerprint = provenance["hash"]
+        else:
+            fingerprint = data_fingerprint(dataset, data_root)
         manifest = store.publish(
             name,
             files,
