@@ -14,7 +14,7 @@ from scene_graph.featurize import (
     featurize_window,
     sliding_windows,
 )
-from scene_graph.schema import Edge, Keyframe, Node, Sequence, Source
+from scene_graph.schema import Edge, Keyframe, Node, Segment, Sequence, Source
 from scene_graph.spec import FeaturizationError, InputSpec
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "InputSpec",
     "Keyframe",
     "Node",
+    "Segment",
     "Sequence",
     "Source",
     "batch_graphs",

@@ -46,9 +46,13 @@ import numpy as np
 
 from scene_graph.chain_layout import (
     COLUMN,
+    DECAYED_PAIR,
+    DECAYED_SLOT,
     DISTANCE,
     HEADER,
     MOTION,
+    PAIR_FIELDS,
+    RELATION_STATES,
     SLOT,
     TRANSITION_ROW,
     UNKNOWN,
@@ -61,11 +65,16 @@ from scene_graph.chain_spec import ROLES, ChainSpec
 from scene_graph.schema import Keyframe
 from scene_graph.spec import FeaturizationError
 
+FADED = np.float32(1e-3)
+"""A decayed counter below this is zero."""
+
 __all__ = ["DISTANCE", "MOTION", "UNKNOWN", "VERTICAL", "ChainFeaturizer"]
 
 
 class ChainFeaturizer(ChainReadout):
     """The state, its update, and the features read from it, for one :class:`ChainSpec`."""
+
+    state_size: int
 
     def __init__(self, spec: ChainSpec) -> None:
         self.spec = spec
@@ -104,7 +113,16 @@ class ChainFeaturizer(ChainReadout):
                 ("motion_moves", (len(transitions(MOTION)), p)),
             ]
         )
-        self.state_size = self._layout.size
+        self._own_size = self._layout.size
+        self._context: ChainFeaturizer | None = (
+            None
+            if spec.context_decay is None
+            else ChainFeaturizer(
+                spec.model_copy(update={"decay": spec.context_decay, "context_decay": None})
+            )
+        )
+        context_size = 0 if self._context is None else int(self._context.state_size)
+        self.state_size = self._own_size + context_size
         self._role_pairs = [(a, b) for a in range(len(ROLES)) for b in range(a, len(ROLES))]
         self._role_pair_index = np.zeros((len(ROLES), len(ROLES)), dtype=np.int64)
         for i, (a, b) in enumerate(self._role_pairs):
@@ -115,16 +133,20 @@ class ChainFeaturizer(ChainReadout):
         for i, (a, b) in enumerate(self._class_pairs):
             self._class_pair_index[a, b] = self._class_pair_index[b, a] = i
         self.feature_names = self._names()
+        if self._context is not None:
+            self.feature_names += [f"context.{n}" for n in self._context.feature_names]
         self.num_features = len(self.feature_names)
 
     # -- the state ---------------------------------------------------------------------
 
     def initial_state(self) -> np.ndarray:
-        state = np.zeros(self.state_size, dtype=np.float32)
+        state = np.zeros(self._own_size, dtype=np.float32)
         views = self._layout.views(state)
-        for name in ("vertical", "distance", "motion"):
+        for name in RELATION_STATES:
             views[name][:] = UNKNOWN
         views["slots"][:, SLOT.index("cls")] = UNKNOWN
+        if self._context is not None:
+            return np.concatenate([state, self._context.initial_state()])
         return state
 
     def check_state(self, state: np.ndarray, where: str = "state") -> None:
@@ -137,12 +159,24 @@ class ChainFeaturizer(ChainReadout):
     def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """The state after ``keyframe`` (a new array); FeaturizationError for a bad keyframe."""
         self.check_state(state)
+        own = self._step_own(state[: self._own_size], keyframe)
+        if self._context is None:
+            return own
+        return np.concatenate([own, self._context.step(state[self._own_size :], keyframe)])
+
+    def features(self, state: np.ndarray) -> np.ndarray:
+        own = super().features(state)  # reads the first chain's fields only
+        if self._context is None:
+            return own
+        return np.concatenate([own, self._context.features(state[self._own_size :])])
+
+    def _step_own(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         new = state.copy()
         v = self._layout.views(new)
         header, slots = v["header"], v["slots"]
         index = int(header[HEADER.index("seen")])
         header[HEADER.index("seen")] += 1
-        present, classes, positions, contact = self._read(keyframe, slots, index)
+        present, classes, positions, contact = self._read(keyframe, v, index)
         alive = slots[:, SLOT.index("alive")] > 0
         has_pos = ~np.isnan(positions[:, 0])
         if self._unchanged(v, present, positions, has_pos, contact, alive):
@@ -152,6 +186,9 @@ class ChainFeaturizer(ChainReadout):
         self._update_scale(header, positions[present & has_pos])
 
         col = COLUMN
+        if self.spec.decay < 1:
+            self._fade(v)
+        slots[present, col["last_seen"]] = steps
         if steps > 0:
             slots[:, col["births"]] += present & ~alive
             slots[:, col["deaths"]] += alive & ~present
@@ -196,20 +233,72 @@ class ChainFeaturizer(ChainReadout):
         slots[again, col["path"]] += step_len[again]
         slots[moved, col["x"]] = positions[moved, 0]
         slots[moved, col["y"]] = positions[moved, 1]
+        if self.spec.forget_after is not None:
+            absent = (slots[:, col["used"]] > 0) & ~present
+            gone = absent & (steps - slots[:, col["last_seen"]] >= self.spec.forget_after)
+            for slot in np.flatnonzero(gone):
+                self._release(v, int(slot))
         return new
 
+    def _fade(self, v: dict[str, np.ndarray]) -> None:
+        """Every event counter times ``decay``; where a track started drifts to where it is,
+        so its net motion too is that of the recent keyframes."""
+        decay = np.float32(self.spec.decay)
+        for name in DECAYED_PAIR:
+            v[name] *= decay
+            v[name][v[name] < FADED] = 0  # gone, not a denormal that keeps the state dense
+        slots = v["slots"]
+        col = COLUMN
+        for name in DECAYED_SLOT:
+            slots[:, col[name]] *= decay
+            slots[slots[:, col[name]] < FADED, col[name]] = 0
+        placed = slots[:, col["placed"]] > 0
+        for start, now in (("x0", "x"), ("y0", "y")):
+            blend = decay * slots[:, col[start]] + (1 - decay) * slots[:, col[now]]
+            slots[:, col[start]] = np.where(placed, blend, slots[:, col[start]])
+
+    def _release(self, v: dict[str, np.ndarray], slot: int) -> None:
+        """Let a track go: its slot and every counter of its pairs back to the initial state."""
+        slots = v["slots"]
+        slots[slot] = 0
+        slots[slot, COLUMN["cls"]] = UNKNOWN
+        pairs = self._pair_of[slot]
+        pairs = pairs[pairs >= 0]
+        for name in PAIR_FIELDS:
+            v[name][..., pairs] = UNKNOWN if name in RELATION_STATES else 0
+
+    def _free_slot(self, v: dict[str, np.ndarray], taken: np.ndarray, where: str) -> int:
+        """The lowest unused slot; when every slot is used, the one whose track has been gone
+        longest (its history let go); a keyframe holding more tracks than slots is refused."""
+        slots = v["slots"]
+        col = COLUMN
+        unused = np.flatnonzero(slots[:, col["used"]] == 0)
+        if len(unused):
+            return int(unused[0])
+        candidates = np.flatnonzero(~taken)
+        if not len(candidates):
+            k = self.spec.max_tracks
+            raise FeaturizationError(where, f"more than {k} tracks in one keyframe (max_tracks)")
+        oldest = candidates[np.argmin(slots[candidates, col["last_seen"]])]  # the first of equals
+        self._release(v, int(oldest))
+        return int(oldest)
+
     def _read(
-        self, keyframe: Keyframe, slots: np.ndarray, index: int
+        self, keyframe: Keyframe, v: dict[str, np.ndarray], index: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Slots present, their classes, positions (NaN if none), contacts [R, K, K]."""
         k = self.spec.max_tracks
         col = COLUMN
+        slots = v["slots"]
         present = np.zeros(k, dtype=bool)
         classes = np.full(k, UNKNOWN, dtype=np.float32)
         positions = np.full((k, 2), np.nan, dtype=np.float32)
         used = slots[:, col["used"]] > 0
         ids = slots[:, col["id_hi"]].astype(np.int64) * 65536 + slots[:, col["id_lo"]]
         slot_of: dict[int, int] = {int(t): s for s, t in enumerate(ids) if used[s]}
+        # A slot whose track this keyframe shows is never the one given to a new track.
+        shown = {node.id for node in keyframe.nodes}
+        kept = np.array([used[s] and int(t) in shown for s, t in enumerate(ids)], dtype=bool)
         for n, node in enumerate(keyframe.nodes):
             where = f"keyframes[{index}].nodes[{n}]"
             cls = self._class.get(node.label)
@@ -221,11 +310,8 @@ class ChainFeaturizer(ChainReadout):
                 )
             slot = slot_of.get(node.id)
             if slot is None:
-                slot = len(slot_of)
-                if slot >= k:
-                    raise FeaturizationError(
-                        f"{where}.id", f"more than {k} tracks in one sequence (max_tracks)"
-                    )
+                slot = self._free_slot(v, present | kept, f"{where}.id")
+                slot_of = {t: s for t, s in slot_of.items() if s != slot}
                 slot_of[node.id] = slot
                 slots[slot, col["used"]] = 1
                 slots[slot, col["id_hi"]] = node.id // 65536

@@ -29,9 +29,26 @@ SLOT = (
     "path",
     "placed",
     "born",
+    "last_seen",
 )
 
 COLUMN = {name: i for i, name in enumerate(SLOT)}
+DECAYED_SLOT = ("births", "deaths", "path")
+"""The slot counters a decaying chain lets fade (its pair counters fade too)."""
+PAIR_FIELDS = (
+    *COUNTERS,
+    "contact",
+    "met",
+    "first_touch",
+    "vertical",
+    "distance",
+    "motion",
+    "vertical_moves",
+    "distance_moves",
+    "motion_moves",
+)
+DECAYED_PAIR = (*COUNTERS, "vertical_moves", "distance_moves", "motion_moves")
+RELATION_STATES = ("vertical", "distance", "motion")
 
 
 def transitions(states: tuple[str, ...]) -> list[tuple[int, int]]:

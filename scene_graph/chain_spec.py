@@ -43,7 +43,35 @@ class ChainSpec(BaseModel):
         default=True,
         description="Geometric relations from node positions, where a node has one.",
     )
-    max_tracks: int = Field(default=32, ge=2, le=64, description="Tracks one sequence may hold.")
+    max_tracks: int = Field(
+        default=32,
+        ge=2,
+        le=64,
+        description="Tracks the state holds at once; a new track takes the slot of the one "
+        "longest gone when every slot is held.",
+    )
+    decay: float = Field(
+        default=1.0,
+        gt=0,
+        le=1,
+        description="Each keyframe multiplies every event counter by this (1: a chain that "
+        "counts from the sequence's start; below 1: recent events weigh most, so an action "
+        "that has finished fades from a continuous stream).",
+    )
+    context_decay: float | None = Field(
+        default=None,
+        gt=0,
+        le=1,
+        description="A second chain beside the first, decaying by this (slower) factor, "
+        "whose features are appended as context.*: what has been going on for a while, "
+        "beside what has just happened (None: one chain).",
+    )
+    forget_after: int | None = Field(
+        default=None,
+        ge=1,
+        description="A track absent this many keyframes is let go with its pairs' counters "
+        "(None: kept until its slot is needed).",
+    )
     near: float = Field(default=0.6, gt=0)
     level: float = Field(default=0.25, gt=0)
     still: float = Field(default=0.05, gt=0)

@@ -70,6 +70,22 @@ class Keyframe(BaseModel):
         return self
 
 
+class Segment(BaseModel):
+    """One action of a recording that shows several: keyframes ``start`` to ``end - 1``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    action: Label = Field(description="The action these keyframes show, e.g. 'cutting'.")
+    start: Annotated[int, Field(ge=0)] = Field(description="Its first keyframe's index.")
+    end: Annotated[int, Field(ge=1)] = Field(description="One past its last keyframe's index.")
+
+    @model_validator(mode="after")
+    def _not_empty(self) -> Segment:
+        if self.end <= self.start:
+            raise ValueError(f"end {self.end} is not after start {self.start}")
+        return self
+
+
 class Source(BaseModel):
     """Where a recorded sequence comes from: what ``gnet export-demo`` notes beside it.
 
@@ -87,6 +103,18 @@ class Source(BaseModel):
     keyframe_ids: list[Annotated[int, Field(ge=0, le=2**31 - 1)]] | None = Field(
         default=None, description="The recording's id of each keyframe, in order."
     )
+    segments: list[Segment] | None = Field(
+        default=None,
+        min_length=1,
+        description="A recording of several actions: the action of every keyframe, as "
+        "segments in order that cover every keyframe once (end exclusive).",
+    )
+
+    def keyframe_actions(self, num_keyframes: int) -> list[str] | None:
+        """The action of each keyframe (from ``segments``, else ``action``), or None."""
+        if self.segments is not None:
+            return [s.action for s in self.segments for _ in range(s.start, s.end)]
+        return None if self.action is None else [self.action] * num_keyframes
 
 
 class Sequence(BaseModel):
@@ -106,4 +134,37 @@ class Sequence(BaseModel):
             raise ValueError(
                 f"source.keyframe_ids has {len(ids)} ids for {len(self.keyframes)} keyframes"
             )
+        if self.source is not None and self.source.segments is not None:
+            _check_segments(self.source, len(self.keyframes))
         return self
+
+
+def _check_segments(source: Source, num_keyframes: int) -> None:
+    """Segments in order, without gap or overlap, covering keyframes 0 … T-1."""
+    segments = source.segments or []
+    expected = 0
+    for index, segment in enumerate(segments):
+        where = f"source.segments[{index}]"
+        if segment.start != expected:
+            what = "a gap" if segment.start > expected else "an overlap"
+            raise ValueError(
+                f"{where}.start = {segment.start}: expected {expected} ({what}; segments must "
+                "cover every keyframe once, in order)"
+            )
+        if segment.end > num_keyframes:
+            raise ValueError(
+                f"{where}.end = {segment.end}: past the last keyframe (the sequence has "
+                f"{num_keyframes})"
+            )
+        expected = segment.end
+    if expected != num_keyframes:
+        raise ValueError(
+            f"source.segments[{len(segments) - 1}].end = {expected}: keyframes {expected} to "
+            f"{num_keyframes - 1} have no segment"
+        )
+    actions = {s.action for s in segments}
+    if source.action is not None and source.action not in actions:
+        raise ValueError(
+            f"source.action = {source.action!r}: not the action of any of source.segments "
+            f"{sorted(actions)}"
+        )

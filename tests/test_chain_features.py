@@ -220,7 +220,7 @@ def test_bad_keyframes_name_the_field(featurizer: ChainFeaturizer) -> None:
         featurizer.step(state, unknown)
     assert caught.value.field == "keyframes[1].edges[0].relation"
     many = Keyframe(nodes=[Node(id=i, label="Cup") for i in range(33)])
-    with pytest.raises(FeaturizationError, match="more than 32 tracks") as caught:
+    with pytest.raises(FeaturizationError, match="more than 32 tracks in one keyframe") as caught:
         featurizer.step(featurizer.initial_state(), many)
     assert caught.value.field == "keyframes[0].nodes[32].id"
     with pytest.raises(ValueError, match="state"):

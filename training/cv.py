@@ -26,8 +26,10 @@ from training.data.dataset import Dataset, maniac_dataset
 from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
 from training.families import FAMILIES, MODELS
 from training.folds import demo_folds
+from training.streams.chained import STREAM_SPLITS, test_streams
+from training.streams.scoring import stream_records, summarise_streams
 
-PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled")
+PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled", "flicker", "missed")
 
 
 def _stat(values: Sequence[float]) -> dict[str, float]:
@@ -105,8 +107,10 @@ def cross_validate(
         if path.is_file():
             continue
         started = time.perf_counter()
+        unit_splits = splits[fold].as_splits()
+        streams = test_streams(unit_splits["test"], fold, seed, source.vocabulary.hand_labels)
         answers = FAMILIES[model].run_unit(
-            splits[fold].as_splits(), seed, options.get(model, {}), vocabulary
+            unit_splits | streams, seed, options.get(model, {}), vocabulary
         )
         record: dict[str, Any] = {
             "model": model,
@@ -115,7 +119,12 @@ def cross_validate(
             "seconds": time.perf_counter() - started,
             "options": options.get(model, {}),
             "demos": [a.to_dict() for a in answers["clean"]],
-            "robustness": {k: [a.to_dict() for a in v] for k, v in answers.items() if k != "clean"},
+            "robustness": {
+                k: [a.to_dict() for a in v]
+                for k, v in answers.items()
+                if k != "clean" and k not in STREAM_SPLITS
+            },
+            "streams": stream_records(streams, answers, classes),
         }
         _write_atomically(path, json.dumps(record) + "\n")
 
@@ -148,6 +157,13 @@ def cross_validate(
             for condition in PERTURBATIONS
             if all(condition in r.get("robustness", {}) for r in records)
         }
+    results["streams"] = summarise_streams(
+        {
+            m: [unit_path(out, m, f, s) for f in range(folds) for s in range(seeds_of[m])]
+            for m in models
+        },
+        len(classes),
+    )
     results["seconds"] = seconds
     results["units"] = {m: folds * seeds_of[m] for m in models}
     _write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")

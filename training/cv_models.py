@@ -36,9 +36,10 @@ from training.demo_answers import (
     sequence_answers,
     windowed_answers,
 )
-from training.evaluate import gnet_demo_answers
+from training.evaluate import gnet_demo_answers, gnet_probabilities
 from training.perturb import add_spurious_object, repeat_every_keyframe
 from training.recipe import recipe_for
+from training.streams.chained import STREAM_SPLITS
 from training.train import train
 from training.train_temporal import TEMPORAL_DEFAULT, predict_steps, train_temporal
 
@@ -81,7 +82,11 @@ def run_temporal(
         relation_changes=recipe.relation_changes,
         node_positions=recipe.node_positions,
     )
-    data = {k: make_step_sequences(v, spec, classes, recipe.horizon) for k, v in splits.items()}
+    data = {
+        k: make_step_sequences(v, spec, classes, recipe.horizon)
+        for k, v in splits.items()
+        if k not in STREAM_SPLITS
+    }
     trained = train_temporal(
         recipe, spec, classes, data["training"], data["validation"], seed, progress=False
     )
@@ -93,7 +98,8 @@ def run_temporal(
             for d, p in zip(demos, predict_steps(trained.model, steps), strict=True)
         ]
 
-    return _with_robustness(answer, splits["test"], spec, seed)
+    out = _with_robustness(answer, splits["test"], spec, seed)
+    return out | {k: answer(v) for k, v in splits.items() if k in STREAM_SPLITS}
 
 
 def run_gnet(
@@ -107,16 +113,31 @@ def run_gnet(
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
     )
-    windows = {k: make_windows(splits[k], spec, classes, recipe.horizon) for k in splits}
+    windows = {
+        k: make_windows(splits[k], spec, classes, recipe.horizon)
+        for k in splits
+        if k not in STREAM_SPLITS
+    }
     trained = train(
         recipe, spec, classes, windows["training"], windows["validation"], seed, progress=False
     )
-    return _with_robustness(
+    out = _with_robustness(
         lambda demos: gnet_demo_answers(trained.model, demos, spec, classes),
         splits["test"],
         spec,
         seed,
     )
+
+    def every_keyframe(demos: list[LabelledSequence]) -> list[DemoAnswers]:
+        """On a stream: the answer on the newest window after every keyframe."""
+        return [
+            sequence_answers(
+                d.name, _label(d, classes), {h: p.argmax(axis=1) for h, p in q.items()}
+            )
+            for d, q in zip(demos, gnet_probabilities(trained.model, demos, spec), strict=True)
+        ]
+
+    return out | {k: every_keyframe(v) for k, v in splits.items() if k in STREAM_SPLITS}
 
 
 def run_wl(

@@ -97,3 +97,32 @@ def shuffle_lists(demo: LabelledSequence, rng: np.random.Generator) -> LabelledS
         for k in demo.sequence.keyframes
     ]
     return _rebuild(demo, keyframes, list(demo.labels))
+
+
+def flicker_contacts(
+    demo: LabelledSequence, rng: np.random.Generator, relation: str, probability: float = 0.1
+) -> LabelledSequence:
+    """Contacts that flicker: each ``relation`` edge dropped with ``probability`` in each
+    keyframe, as a contact detector near its threshold does."""
+    keyframes = [
+        Keyframe(
+            nodes=k.nodes,
+            edges=[e for e in k.edges if e.relation != relation or rng.random() >= probability],
+        )
+        for k in demo.sequence.keyframes
+    ]
+    return _rebuild(demo, keyframes, list(demo.labels))
+
+
+def miss_detections(
+    demo: LabelledSequence, rng: np.random.Generator, probability: float = 0.05
+) -> LabelledSequence:
+    """Missed detections: each node dropped with ``probability`` in each keyframe, its edges
+    with it."""
+    keyframes = []
+    for keyframe in demo.sequence.keyframes:
+        nodes = [n for n in keyframe.nodes if rng.random() >= probability]
+        kept = {n.id for n in nodes}
+        edges = [e for e in keyframe.edges if e.source in kept and e.target in kept]
+        keyframes.append(Keyframe(nodes=nodes, edges=edges))
+    return _rebuild(demo, keyframes, list(demo.labels))

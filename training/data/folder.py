@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from scene_graph import Sequence
+from scene_graph import Sequence, Source
 from training.data.dataset import SPLITS, Dataset, Vocabulary
 from training.data.declared import DECLARATION, Declaration, read_declaration
 from training.data.errors import DatasetError
@@ -52,7 +52,10 @@ def _sequence(path: Path, where: str, body: object) -> Sequence:
         return Sequence.model_validate(body)
     except ValidationError as error:
         first = error.errors()[0]
-        field = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        field = ".".join(str(p) for p in first["loc"])
+        if not field:  # a check across fields names its own (source.segments[2].start …)
+            message = str(first["msg"]).removeprefix("Value error, ")
+            raise DatasetError(path, f"{prefix}{message}") from None
         raise DatasetError(path, f"{prefix}{field}: not a sequence: {first['msg']}") from None
 
 
@@ -76,6 +79,19 @@ def _check_vocabulary(path: Path, where: str, sequence: Sequence, declared: Decl
                 )
 
 
+def _check_actions(file: Path, prefix: str, source: Source, declared: Declaration) -> None:
+    """Every action a sequence names is one ``dataset.json`` declares (when it declares any)."""
+    if declared.actions is None:
+        return
+    named = [("source.action", source.action)] if source.action is not None else []
+    named += [
+        (f"source.segments[{i}].action", s.action) for i, s in enumerate(source.segments or [])
+    ]
+    for field, action in named:
+        if action not in declared.actions:
+            raise DatasetError(file, f"{prefix}{field}: {action!r} is not in {DECLARATION} actions")
+
+
 def read_sequences(
     path: Path, declared: Declaration | None = None
 ) -> list[tuple[Path, LabelledSequence]]:
@@ -87,12 +103,14 @@ def read_sequences(
         sequence = _sequence(file, where, body)
         prefix = f"{where}: " if where else ""
         source = sequence.source
-        if source is None or source.action is None:
-            raise DatasetError(file, f"{prefix}source.action: missing (the sequence's true action)")
-        if declared.actions is not None and source.action not in declared.actions:
+        actions = source.keyframe_actions(len(sequence.keyframes)) if source else None
+        if source is None or actions is None:
             raise DatasetError(
-                file, f"{prefix}source.action: {source.action!r} is not in {DECLARATION} actions"
+                file,
+                f"{prefix}source.action: missing (the sequence's true action, or "
+                "source.segments: the action of every keyframe)",
             )
+        _check_actions(file, prefix, source, declared)
         _check_vocabulary(file, where, sequence, declared)
         name = source.demo if path.is_file() else (source.demo or file.stem)
         if name in seen:
@@ -100,7 +118,7 @@ def read_sequences(
                 file, f"{prefix}source.demo: duplicate sequence name {name!r} (also {seen[name]})"
             )
         seen[name] = file
-        labels = (source.action,) * len(sequence.keyframes)
+        labels = tuple(actions)
         keyframe_ids = tuple(source.keyframe_ids or ())
         out.append(
             (file, LabelledSequence(name, source.split or "", sequence, labels, keyframe_ids))

@@ -19,6 +19,7 @@ from training.data.dataset import Vocabulary
 from training.data.labelled import LabelledSequence
 from training.demo_answers import DemoAnswers
 from training.families.chain import run_chain_cv
+from training.families.stream import STREAM_OPTIONS
 
 Splits = dict[str, list[LabelledSequence]]
 Runner = Callable[[Splits, int, dict[str, Any], Vocabulary | None], dict[str, list[DemoAnswers]]]
@@ -49,6 +50,7 @@ FAMILIES: dict[str, Family] = {
     "chain-roles": Family(
         run_chain_cv, True, "last keyframe", "keyframe", {"object_classes": False}
     ),
+    "stream": Family(run_chain_cv, True, "last keyframe", "keyframe", STREAM_OPTIONS),
     "temporal": Family(run_temporal, True, "last step", "keyframe"),
     "gnet": Family(run_gnet, True, "majority vote of windows", "window"),
     "wl": Family(run_wl, False, "majority vote of windows", "window"),

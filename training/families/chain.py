@@ -29,7 +29,8 @@ from training.data.labelled import LabelledSequence
 from training.data.maniac import ACTIONS, OBJECT_LABELS
 from training.demo_answers import HEADS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
-from training.perturb import _rebuild, add_spurious_object
+from training.perturb import _rebuild, add_spurious_object, flicker_contacts, miss_detections
+from training.streams.chained import BOUNDARIES, STREAM_SPLITS, make_streams
 
 CHAIN_DEFAULT = ChainRecipe()
 MANIAC_HANDS = ("Hand", "Arm", "Body")
@@ -46,6 +47,9 @@ def chain_spec(recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
         tool_labels=list(MANIAC_TOOLS),
         object_classes=recipe.object_classes,
         positions=recipe.positions,
+        decay=recipe.decay,
+        context_decay=recipe.context_decay,
+        forget_after=recipe.forget_after,
     )
 
 
@@ -60,6 +64,9 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         tool_labels=list(vocabulary.tool_labels),
         object_classes=recipe.object_classes,
         positions=recipe.positions,
+        decay=recipe.decay,
+        context_decay=recipe.context_decay,
+        forget_after=recipe.forget_after,
     )
 
 
@@ -138,6 +145,12 @@ def fit(
     if missing := sorted(set(classes) - {d.label for d in training}):
         raise ValueError(f"no training demo of {missing}")
     demos = augmented(training, recipe, spec, seed)
+    if recipe.training_streams:
+        rng = np.random.default_rng(seed + 1000)
+        for boundary in BOUNDARIES:
+            demos += make_streams(
+                training, boundary, recipe.training_streams, rng, spec.hand_labels
+            )
     rows = featurize(ChainFeaturizer(spec), demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
     forests = fit_forests(recipe, samples, len(classes), seed)
@@ -177,6 +190,8 @@ def robustness(
         ),
         "no_positions": answers(trained, [without_positions(d) for d in demos]),
         "rescaled": answers(trained, [rescaled(d, 1000.0, 7.0) for d in demos]),
+        "flicker": answers(trained, [flicker_contacts(d, rng, spec.relations[0]) for d in demos]),
+        "missed": answers(trained, [miss_detections(d, rng) for d in demos]),
     }
 
 
@@ -194,7 +209,9 @@ def run_chain_cv(
     spec = chain_spec(recipe) if vocabulary is None else chain_spec_for(vocabulary, recipe)
     classes = list(ACTIONS) if vocabulary is None else list(vocabulary.actions)
     trained = fit(recipe, spec, classes, splits["training"] + splits["validation"], seed)
-    return robustness(trained, splits["test"], seed)
+    out = robustness(trained, splits["test"], seed)
+    out.update({k: answers(trained, v) for k, v in splits.items() if k in STREAM_SPLITS})
+    return out
 
 
 def train_chain(

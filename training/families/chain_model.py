@@ -44,6 +44,15 @@ class ChainRecipe:
     object_classes: bool = True
     positions: bool = True
     horizon: int = 1
+    decay: float = 1.0
+    """The chain's counters fade by this each keyframe (1: a chain over the whole prefix)."""
+    context_decay: float | None = None
+    """A second, slower chain beside it (``ChainSpec.context_decay``)."""
+    forget_after: int | None = None
+    """A track absent this many keyframes is let go."""
+    training_streams: int = 0
+    """Streams of each boundary kind (``cut``, ``carried``) chained from the training demos
+    and trained on beside them (:mod:`training.streams.chained`)."""
 
     def with_overrides(self, **overrides: Any) -> ChainRecipe:
         return replace(self, **{k: v for k, v in overrides.items() if v is not None})
@@ -85,17 +94,22 @@ class Samples:
 def samples_of(
     rows: Sequence[np.ndarray], demos: Sequence[LabelledSequence], classes: list[str], horizon: int
 ) -> Samples:
-    """``rows[i]`` holds the features after each keyframe of ``demos[i]`` ([T, F])."""
+    """``rows[i]`` holds the features after each keyframe of ``demos[i]`` ([T, F]).
+
+    A stream of several actions counts each of its segments (a run of one label) as one
+    demo: each weighs as one, and each one's last keyframe is a finished action."""
     index = {name: i for i, name in enumerate(classes)}
     xs, rec, pred, weight, end = [], [], [], [], []
     for x, demo in zip(rows, demos, strict=True):
         labels = np.array([index[label] for label in demo.labels])
         ahead = np.minimum(np.arange(len(labels)) + horizon, len(labels) - 1)
+        last = np.append(labels[1:] != labels[:-1], True)
+        segment = np.concatenate([[0], np.cumsum(last)[:-1]])
         xs.append(x)
         rec.append(labels)
         pred.append(labels[ahead])
-        weight.append(np.full(len(labels), 1.0 / len(labels)))
-        end.append(np.arange(len(labels)) == len(labels) - 1)
+        weight.append(1.0 / np.bincount(segment)[segment])
+        end.append(last)
     return Samples(
         x=np.concatenate(xs).astype(np.float32),
         targets={"recognition": np.concatenate(rec), "prediction": np.concatenate(pred)},
