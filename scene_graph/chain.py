@@ -251,7 +251,8 @@ class ChainFeaturizer(ChainReadout):
         col = COLUMN
         for name in DECAYED_SLOT:
             slots[:, col[name]] *= decay
-            slots[slots[:, col[name]] < FADED, col[name]] = 0
+            if name != "path":  # a length in the sequence's units: no threshold fits them all
+                slots[slots[:, col[name]] < FADED, col[name]] = 0
         placed = slots[:, col["placed"]] > 0
         for start, now in (("x0", "x"), ("y0", "y")):
             blend = decay * slots[:, col[start]] + (1 - decay) * slots[:, col[now]]

@@ -92,7 +92,52 @@ def _unknown_declared_field(folder: Path) -> tuple[Path, str]:
     return path, "colour"
 
 
+def _segments(change: Callable[[int], list[dict]]) -> Callable[[Path], tuple[Path, str]]:
+    """A pick demo given as two segments (pick, then place) spoilt by ``change``."""
+
+    def case(folder: Path) -> tuple[Path, str]:
+        def segmented(body: dict) -> dict:
+            body["source"].pop("action", None)
+            body["source"]["segments"] = change(len(body["keyframes"]))
+            return body
+
+        return _edit(folder, PICK, segmented), "source.segments"
+
+    return case
+
+
 CASES = {
+    "segments with a gap": _segments(
+        lambda n: [
+            {"action": "pick", "start": 0, "end": 2},
+            {"action": "place", "start": 3, "end": n},
+        ]
+    ),
+    "overlapping segments": _segments(
+        lambda n: [
+            {"action": "pick", "start": 0, "end": 3},
+            {"action": "place", "start": 2, "end": n},
+        ]
+    ),
+    "segments past the last keyframe": _segments(
+        lambda n: [
+            {"action": "pick", "start": 0, "end": 2},
+            {"action": "place", "start": 2, "end": n + 1},
+        ]
+    ),
+    "segments that stop short": _segments(lambda n: [{"action": "pick", "start": 0, "end": n - 1}]),
+    "an empty segment": _segments(
+        lambda n: [
+            {"action": "pick", "start": 0, "end": 0},
+            {"action": "place", "start": 0, "end": n},
+        ]
+    ),
+    "a segment's undeclared action": _segments(
+        lambda n: [
+            {"action": "pick", "start": 0, "end": 2},
+            {"action": "pour", "start": 2, "end": n},
+        ]
+    ),
     "not a sequence": _not_a_sequence,
     "no source.action": _no_action,
     "label outside the declared vocabulary": _label_outside,

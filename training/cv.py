@@ -26,7 +26,7 @@ from training.data.dataset import Dataset, maniac_dataset
 from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
 from training.families import FAMILIES, MODELS
 from training.folds import demo_folds
-from training.streams.chained import STREAM_SPLITS, test_streams
+from training.streams.chained import STREAM_SPLITS, unit_streams
 from training.streams.scoring import stream_records, summarise_streams
 
 PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled", "flicker", "missed")
@@ -108,7 +108,7 @@ def cross_validate(
             continue
         started = time.perf_counter()
         unit_splits = splits[fold].as_splits()
-        streams = test_streams(unit_splits["test"], fold, seed, source.vocabulary.hand_labels)
+        streams = unit_streams(unit_splits["test"], fold, seed, source.vocabulary.hand_labels)
         answers = FAMILIES[model].run_unit(
             unit_splits | streams, seed, options.get(model, {}), vocabulary
         )

@@ -155,7 +155,7 @@ def make_streams(
     return streams
 
 
-def test_streams(
+def unit_streams(
     test: Sequence[LabelledSequence], fold: int, seed: int, hand_labels: Sequence[str]
 ) -> dict[str, list[LabelledSequence]]:
     """The streams a ``gnet cv`` unit is scored on: seeded by fold and seed, so every model
