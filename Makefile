@@ -43,6 +43,8 @@ run: install
 	fi
 	@[ -n "$$(ls -A "$(DEMO_EXAMPLES)" 2>/dev/null)" ] || \
 		$(GNET) export-demo --all --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"
+	@ls "$(DEMO_EXAMPLES)"/stream-*.json >/dev/null 2>&1 || \
+		$(GNET) export-demo --streams 2 --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"
 	@echo "the demo page: http://$${GNET_HOST:-127.0.0.1}:$${GNET_PORT:-8000}/demo"
 	GNET_DEMO_EXAMPLES="$(DEMO_EXAMPLES)" \
 	GNET_DEMO_IMAGES="$$([ -d "$(DATA_DIR)/maniac_keyframes" ] && echo "$(DATA_DIR)/maniac_keyframes")" \

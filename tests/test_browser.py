@@ -48,6 +48,12 @@ def examples(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
         check=True,
         capture_output=True,
     )
+    subprocess.run(  # one stream of each kind: the true segments on the timeline
+        gnet("export-demo", "--streams", "1", "--out", str(folder), "--data-dir", str(data_root)),
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+    )
     return folder
 
 
@@ -294,6 +300,34 @@ def test_short_demo_plays_to_the_end_and_survives_a_lost_connection(
     ],
     ids=["not-json", "unknown-field", "bad-node-id", "unknown-label"],
 )
+def test_a_stream_shows_its_true_segments_against_the_answers(
+    page: webdriver.Chrome, demo_server: Server, examples: Path
+) -> None:
+    name = "stream-carried-0"
+    sequence = json.loads((examples / f"{name}.json").read_text())
+    truth = [
+        s["action"] for s in sequence["source"]["segments"] for _ in range(s["start"], s["end"])
+    ]
+    expected = api_labels(demo_server, sequence)
+    n = len(sequence["keyframes"])
+    choose_example(page, name)
+    assert js(page, "return document.getElementById('tl-truth-row').hidden") is False
+    titles = js(page, "return [...document.querySelectorAll('#tl-truth .mark')].map(m => m.title)")
+    assert [t.split(": ")[1].removesuffix(" (true)") for t in titles] == truth
+    Select(page.find_element(By.ID, "speed")).select_by_value("8")
+    page.find_element(By.ID, "play").click()
+    wait_shown(page, n - 1, timeout=120)
+    assert marks(page, "recognition") == [e["recognition"] for e in expected]
+    verdicts = js(
+        page, "return [...document.querySelectorAll('#tl-recognition .mark')].map(m => m.className)"
+    )
+    right = [e["recognition"] == truth[t] for t, e in enumerate(expected)]
+    assert [("right" in v) for v in verdicts] == right
+    save(page, "desktop-stream.png")
+    choose_example(page, LONG)  # a single demo has no true row
+    assert js(page, "return document.getElementById('tl-truth-row').hidden") is True
+
+
 def test_a_malformed_file_names_the_field(
     page: webdriver.Chrome, tmp_path: Path, content: str, words: str
 ) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scene_graph import FeaturizationError, Keyframe, Node
+from scene_graph import FeaturizationError, Keyframe, Node, Segment
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_layout import COLUMN
 from tests.test_chain_features import _assert_same_reading
@@ -37,16 +37,28 @@ def test_demos(data_root: Path) -> list[LabelledSequence]:
     return load_maniac(data_root)["test"]
 
 
+def _segments(stream: LabelledSequence) -> list[Segment]:
+    source = stream.sequence.source
+    assert source is not None and source.segments is not None
+    return source.segments
+
+
+def _spread(keyframes: list[Keyframe]) -> float:
+    spread = demo_spread(keyframes)
+    assert spread is not None
+    return spread
+
+
 def _ids(stream: LabelledSequence, start: int, end: int) -> set[int]:
     return {n.id for k in stream.sequence.keyframes[start:end] for n in k.nodes}
 
 
-def test_streams_are_seeded_chains_of_different_actions(test_demos: list) -> None:
+def test_streams_are_seeded_chains_of_different_actions(test_demos: list[LabelledSequence]) -> None:
     a = make_streams(test_demos, "cut", 6, np.random.default_rng(3), HANDS)
     b = make_streams(test_demos, "cut", 6, np.random.default_rng(3), HANDS)
     assert [s.sequence for s in a] == [s.sequence for s in b]
     for stream in a:
-        segments = stream.sequence.source.segments
+        segments = _segments(stream)
         assert 4 <= len(segments) <= 6
         assert len({s.action for s in segments}) == len(segments)
         assert segments[0].start == 0 and segments[-1].end == len(stream.sequence.keyframes)
@@ -61,7 +73,7 @@ def test_streams_are_seeded_chains_of_different_actions(test_demos: list) -> Non
 def test_cut_boundaries_renew_every_track(test_demos: list) -> None:
     demos = [test_demos[0], test_demos[5], test_demos[10]]
     stream = chain_demos("s", demos, "cut", HANDS)
-    spans = [(s.start, s.end) for s in stream.sequence.source.segments]
+    spans = [(s.start, s.end) for s in _segments(stream)]
     for (a0, a1), (b0, b1) in itertools.pairwise(spans):
         assert not _ids(stream, a0, a1) & _ids(stream, b0, b1)
     for demo, (start, end) in zip(demos, spans, strict=True):  # the graphs, renumbered
@@ -77,7 +89,7 @@ def test_carried_boundaries_keep_the_hand_and_the_objects_still_in_view(test_dem
     stream = chain_demos("s", [first, second], "carried", HANDS)
     boundary = len(first.sequence.keyframes)
     last = stream.sequence.keyframes[boundary - 1]
-    by_class = {}
+    by_class: dict[str, list[int]] = {}
     for node in last.nodes:
         by_class.setdefault(node.label, []).append(node.id)
     hand_ids = {
@@ -94,11 +106,11 @@ def test_carried_boundaries_keep_the_hand_and_the_objects_still_in_view(test_dem
 
 
 def test_a_stream_keeps_the_first_demos_units(test_demos: list) -> None:
-    pixels = next(d for d in test_demos if demo_spread(d.sequence.keyframes) > 10)
-    metres = next(d for d in test_demos if demo_spread(d.sequence.keyframes) < 1)
+    pixels = next(d for d in test_demos if _spread(d.sequence.keyframes) > 10)
+    metres = next(d for d in test_demos if _spread(d.sequence.keyframes) < 1)
     stream = chain_demos("s", [metres, pixels], "cut", HANDS)
     second = stream.sequence.keyframes[len(metres.sequence.keyframes) :]
-    assert demo_spread(second) == pytest.approx(demo_spread(metres.sequence.keyframes), rel=1e-6)
+    assert _spread(second) == pytest.approx(_spread(metres.sequence.keyframes), rel=1e-6)
 
 
 def test_segmentation_metrics_on_answers_worked_out_by_hand() -> None:

@@ -58,7 +58,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
         return 2
-    if args.model in ("temporal", "chain") and args.dataset == "msrc9":
+    if args.model in ("temporal", "chain", "stream") and args.dataset == "msrc9":
         print(
             f"--model {args.model} trains on sequences (--dataset maniac or a folder), "
             "not on MSRC-9's single graphs",
@@ -68,7 +68,7 @@ def _train(args: argparse.Namespace) -> int:
     source = _sequences(args)
     if args.model == "temporal":
         return _train_temporal(args, source)
-    if args.model == "chain":
+    if args.model in ("chain", "stream"):
         return _train_chain(args, source)
     from training.experiment import prepare, run
 
@@ -138,10 +138,13 @@ def _train_temporal(args: argparse.Namespace, source: Any) -> int:
 def _train_chain(args: argparse.Namespace, source: Any) -> int:
     from training.data.errors import DatasetError
     from training.families.chain import CHAIN_DEFAULT, publish_chain, train_chain
+    from training.families.stream import STREAM_OPTIONS
 
     root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"{source.name}-chain-seed{args.seed}"
-    recipe = CHAIN_DEFAULT.with_overrides(trees=args.trees)
+    out = args.out or Path("runs") / f"{source.name}-{args.model}-seed{args.seed}"
+    # The stream model is a chain model that lets go (training/families/stream.py).
+    options = STREAM_OPTIONS if args.model == "stream" else {}
+    recipe = CHAIN_DEFAULT.with_overrides(**options).with_overrides(trees=args.trees)
     try:
         trained, sequences, metrics = train_chain(root, recipe, args.seed, out, source)
     except DatasetError as error:
@@ -221,7 +224,7 @@ def _cv(args: argparse.Namespace) -> int:
     if args.epochs is not None:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
     if args.trees is not None:
-        options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles")})
+        options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles", "stream")})
     source = _sequences(args)
     folds = args.folds or source.folds or 5
     check_folds(source, folds)  # refused before any unit is trained
@@ -267,10 +270,11 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     _add_recipe_options(train)
     train.add_argument(
         "--model",
-        choices=("gnet", "temporal", "chain"),
+        choices=("gnet", "temporal", "chain", "stream"),
         default="gnet",
         help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
-        "chain: the event-chain model (trees over role events)",
+        "chain: the event-chain model (trees over role events); stream: the chain model "
+        "that lets go of finished actions, for continuous streams",
     )
     train.add_argument("--trees", type=POSITIVE, help="trees per head of a chain model")
     train.add_argument("--seed", type=SEED, default=0)

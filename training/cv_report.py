@@ -15,6 +15,7 @@ from training.cv import PERTURBATIONS
 from training.demo_answers import FRACTIONS, HEADS
 from training.families import FAMILIES
 from training.report import _plot_confusion
+from training.streams.report import plot_timelines, streams_markdown
 
 DEMO_RULE = {name: f.demo_rule for name, f in FAMILIES.items()}
 STEP = {name: f.step for name, f in FAMILIES.items()}
@@ -96,12 +97,15 @@ def robustness_markdown(results: dict[str, Any], robust: dict[str, Any]) -> str:
         "",
         "`repeated`: every keyframe sent twice; `spurious`: one hallucinated object (a random "
         "class) touching a random real node in every keyframe; `no positions`: every node "
-        "without its position; `rescaled`: every coordinate × 1000, shifted by 7. A model "
-        "that reads no positions (temporal, gnet) answers the last two as recorded by "
-        "construction; — where a unit did not measure it.",
+        "without its position; `rescaled`: every coordinate × 1000, shifted by 7; `flicker`: "
+        "each touching edge dropped with probability 0.1 in each keyframe; `missed`: each "
+        "node dropped with probability 0.05 in each keyframe, its edges with it. A model "
+        "that reads no positions (temporal, gnet) answers `no positions` and `rescaled` as "
+        "recorded by construction; — where a unit did not measure it.",
         "",
-        "| model | as recorded | repeated | spurious | no positions | rescaled |",
-        "|---|---|---|---|---|---|",
+        "| model | as recorded | repeated | spurious | no positions | rescaled | flicker "
+        "| missed |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for model, conditions in robust.items():
         if not conditions:
@@ -118,6 +122,9 @@ def write_cv_report(
     text = cv_markdown(results)
     if any(robust.values()):
         text += "\n" + robustness_markdown(results, robust)
+    if any(results.get("streams", {}).values()):
+        text += "\n" + streams_markdown(results["streams"])
+        plot_timelines(out, confusion["classes"])
     (out / "results.md").write_text(text)
     _plot_early_curves(results, out / "early.png")
     for model, heads in confusion["models"].items():

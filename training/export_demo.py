@@ -21,7 +21,10 @@ def _export_demo(args: argparse.Namespace) -> int:
     from training.data.dataset import maniac_vocabulary
     from training.data.maniac import load_maniac
 
-    demos = [d for split in load_maniac(args.data_dir or data_dir()).values() for d in split]
+    splits = load_maniac(args.data_dir or data_dir())
+    if args.streams:
+        return _export_streams(splits["test"], args.streams, args.out)
+    demos = [d for split in splits.values() for d in split]
     by_name = {d.name.lower(): d for d in demos}
     if args.all:
         chosen = demos
@@ -66,12 +69,39 @@ def _export_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_streams(test: list, count: int, out: Path) -> int:
+    """``count`` streams of each boundary kind made of the fixed split's test demos (seed 0):
+    what the demo page plays as a robot's continuous stream."""
+    import numpy as np
+
+    from training.data.dataset import maniac_vocabulary
+    from training.streams.chained import BOUNDARIES, make_streams
+
+    out.mkdir(parents=True, exist_ok=True)
+    hands = maniac_vocabulary().hand_labels
+    for k, boundary in enumerate(BOUNDARIES):
+        for stream in make_streams(test, boundary, count, np.random.default_rng([0, k]), hands):
+            target = out / f"stream-{stream.name}.json"
+            target.write_text(json.dumps(stream.sequence.model_dump(mode="json")) + "\n")
+            segments = stream.sequence.source.segments if stream.sequence.source else []
+            actions = " → ".join(s.action for s in segments or [])
+            print(f"{target}: {actions}, {len(stream.labels)} keyframes")
+    return 0
+
+
 def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     export = commands.add_parser(
         "export-demo", help="write MANIAC demos as request JSON for the service"
     )
     export.add_argument("names", nargs="*", help="demo names, e.g. Chopping_01")
     export.add_argument("--all", action="store_true", help="every demo, one file each")
+    export.add_argument(
+        "--streams",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: N streams of each kind (cut, carried) chained from the test demos",
+    )
     export.add_argument(
         "--out",
         type=Path,

@@ -44,8 +44,33 @@ function bar(name, p, top) {
   return li;
 }
 
+// The true action at keyframe t: its segment's, in a stream of several actions.
+export function truthAt(t) {
+  const source = S.seq?.source;
+  const segment = source?.segments?.find((s) => s.start <= t && t < s.end);
+  return segment?.action ?? source?.action ?? null;
+}
+
+// The true row of the timeline: one coloured slot per keyframe, by its segment's action.
+export function renderTruth() {
+  const row = $("tl-truth-row");
+  const segments = S.seq?.source?.segments;
+  row.hidden = !segments;
+  if (!segments) return;
+  $("tl-truth").replaceChildren(...(S.seq?.keyframes ?? []).map((_, t) => {
+    const li = document.createElement("li");
+    const action = truthAt(t);
+    li.className = "mark truth";
+    li.dataset.index = String(t);
+    li.style.background = actionColour(action);
+    li.title = `Keyframe ${t + 1}: ${action ?? "no segment"} (true)`;
+    li.setAttribute("aria-label", li.title);
+    return li;
+  }));
+}
+
 export function addMark(t, reply) {
-  const truth = S.seq?.source?.action ?? null;
+  const truth = truthAt(t);
   for (const head of ["recognition", "prediction"]) {
     const row = $(`tl-${head}`);
     const result = reply[head];
@@ -76,7 +101,8 @@ export function highlightMark() {
 }
 
 export function renderTimelineLegend() {
-  const truth = S.seq?.source?.action;
+  const segments = S.seq?.source?.segments;
+  const truth = segments ? "the true action of that keyframe" : S.seq?.source?.action;
   const legend = $("tl-legend");
   legend.replaceChildren();
   if (!truth) return;

@@ -33,7 +33,7 @@ export function wire() {
     drop.classList.remove("dragging");
     openFile(e.dataTransfer?.files?.[0]);
   });
-  for (const row of [$("tl-recognition"), $("tl-prediction")]) {
+  for (const row of [$("tl-truth"), $("tl-recognition"), $("tl-prediction")]) {
     row.addEventListener("click", (e) => {
       const li = e.target.closest("[data-index]");
       if (li) { pause(); goTo(Number(li.dataset.index)); }

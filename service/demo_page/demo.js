@@ -12,7 +12,7 @@
 // nothing; going forward sends the keyframes not yet sent. A lost connection
 // reconnects and resumes from the last reply's state token.
 
-import { addMark, highlightMark, renderHeads, showImage } from "./answers.js";
+import { addMark, highlightMark, renderHeads, renderTruth, showImage } from "./answers.js";
 import { drawKeyframe, layoutSequence } from "./graph.js";
 import { wire } from "./controls.js";
 import { $, BASE_DELAY_MS, ICON_PAUSE, ICON_PLAY, S, setConn, showMessage, spec } from "./page.js";
@@ -68,6 +68,7 @@ export function restartStream() {
     }));
   }
   renderHeads(null);
+  renderTruth();
   if (!S.seq || !S.model) return;
   connect();
   goTo(0);

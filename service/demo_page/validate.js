@@ -49,7 +49,8 @@ export function validateSequence(text, spec) {
   const { source } = body;
   if (source !== undefined && source !== null) {
     if (!isObject(source)) throw new FieldError("source", `must be an object, got ${show(source)}`);
-    only(source, ["dataset", "demo", "split", "action", "keyframe_ids"], "source");
+    only(source, ["dataset", "demo", "split", "action", "keyframe_ids", "segments"], "source");
+    if (source.segments != null) checkSegments(source.segments, keyframes.length);
     for (const k of ["dataset", "demo"]) {
       if (!isLabel(source[k])) throw new FieldError(`source.${k}`, `must be a name, got ${show(source[k])}`);
     }
@@ -68,6 +69,24 @@ export function validateSequence(text, spec) {
     }
   }
   return { keyframes, source: source ?? null };
+}
+
+// A stream's segments: in order, without gap or overlap, covering every keyframe.
+function checkSegments(segments, count) {
+  if (!Array.isArray(segments) || !segments.length) throw new FieldError("source.segments", "must be a non-empty list");
+  let expected = 0;
+  segments.forEach((segment, i) => {
+    const at = `source.segments[${i}]`;
+    if (!isObject(segment)) throw new FieldError(at, `must be an object {"action", "start", "end"}, got ${show(segment)}`);
+    only(segment, ["action", "start", "end"], at);
+    if (!isLabel(segment.action)) throw new FieldError(`${at}.action`, `must be a name, got ${show(segment.action)}`);
+    if (segment.start !== expected) throw new FieldError(`${at}.start`, `is ${show(segment.start)}, expected ${expected} (segments cover every keyframe once, in order)`);
+    if (!isId(segment.end) || segment.end <= segment.start || segment.end > count) {
+      throw new FieldError(`${at}.end`, `must be after start and at most ${count}, got ${show(segment.end)}`);
+    }
+    expected = segment.end;
+  });
+  if (expected !== count) throw new FieldError(`source.segments[${segments.length - 1}].end`, `is ${expected}: keyframes ${expected} to ${count - 1} have no segment`);
 }
 
 function checkKeyframe(kf, at, labels, relations, needsPositions) {
