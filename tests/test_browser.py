@@ -277,29 +277,6 @@ def test_short_demo_plays_to_the_end_and_survives_a_lost_connection(
     save(page, "desktop-end-of-short-demo.png")
 
 
-@pytest.mark.parametrize(
-    ("content", "words"),
-    [
-        ("{not json", "not valid JSON"),
-        ('{"frames": []}', "frames: unknown field"),
-        (
-            json.dumps(
-                {
-                    "keyframes": [
-                        {"nodes": [{"id": 1, "label": "Hand"}]},
-                        {"nodes": [{"id": "x", "label": "Hand"}]},
-                    ]
-                }
-            ),
-            "keyframes[1].nodes[0].id",
-        ),
-        (
-            json.dumps({"keyframes": [{"nodes": [{"id": 1, "label": "Dog"}]}]}),
-            'keyframes[0].nodes[0].label: unknown object label "Dog"',
-        ),
-    ],
-    ids=["not-json", "unknown-field", "bad-node-id", "unknown-label"],
-)
 def test_a_stream_shows_its_true_segments_against_the_answers(
     page: webdriver.Chrome, demo_server: Server, examples: Path
 ) -> None:
@@ -328,6 +305,29 @@ def test_a_stream_shows_its_true_segments_against_the_answers(
     assert js(page, "return document.getElementById('tl-truth-row').hidden") is True
 
 
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        ("{not json", "not valid JSON"),
+        ('{"frames": []}', "frames: unknown field"),
+        (
+            json.dumps(
+                {
+                    "keyframes": [
+                        {"nodes": [{"id": 1, "label": "Hand"}]},
+                        {"nodes": [{"id": "x", "label": "Hand"}]},
+                    ]
+                }
+            ),
+            "keyframes[1].nodes[0].id",
+        ),
+        (
+            json.dumps({"keyframes": [{"nodes": [{"id": 1, "label": "Dog"}]}]}),
+            'keyframes[0].nodes[0].label: unknown object label "Dog"',
+        ),
+    ],
+    ids=["not-json", "unknown-field", "bad-node-id", "unknown-label"],
+)
 def test_a_malformed_file_names_the_field(
     page: webdriver.Chrome, tmp_path: Path, content: str, words: str
 ) -> None:

@@ -136,9 +136,12 @@ export function useSequence(text, what, name) {
   relayout();
   const src = S.seq.source;
   const truth = src?.action;
-  $("truth").textContent = truth
-    ? `True action: ${truth.replaceAll("_", " ")} (${src.demo ?? name}${src.split ? `, ${src.split} split` : ""})`
-    : `${name}: the file names no action`;
+  const actions = src?.segments?.map((s) => s.action.replaceAll("_", " "));
+  $("truth").textContent = actions
+    ? `True actions: ${actions.join(" → ")} (${src.demo ?? name}, a stream of ${actions.length})`
+    : truth
+      ? `True action: ${truth.replaceAll("_", " ")} (${src.demo ?? name}${src.split ? `, ${src.split} split` : ""})`
+      : `${name}: the file names no action`;
   renderTimelineLegend();
   const scrub = $("scrubber");
   scrub.max = String(seq.keyframes.length - 1);
