@@ -28,7 +28,9 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train and publish a MANIAC model when the store holds none (the event-chain model,
+# Train and publish a MANIAC model when the store holds none (the stream model: the
+# event chain that lets go of finished actions, best on continuous streams and single
+# demos together in cross-validation, results/cv-streams; was: the event-chain model,
 # best on whole-demo accuracy in cross-validation: results/cv), write every
 # MANIAC demo as an example for the /demo page, then serve the store on
 # 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change) with the keyframe images.
@@ -39,7 +41,7 @@ run: install
 		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
 		$(GNET) store list maniac; \
 	else \
-		$(GNET) train --dataset maniac --model chain --out runs/maniac --publish maniac --alias production; \
+		$(GNET) train --dataset maniac --model stream --out runs/maniac --publish maniac --alias production; \
 	fi
 	@[ -n "$$(ls -A "$(DEMO_EXAMPLES)" 2>/dev/null)" ] || \
 		$(GNET) export-demo --all --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"
