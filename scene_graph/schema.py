@@ -84,6 +84,11 @@ class Source(BaseModel):
     demo: Label = Field(description="The recording's name, e.g. 'Chopping_14'.")
     split: Label | None = Field(default=None, description="'training', 'validation' or 'test'.")
     action: Label | None = Field(default=None, description="The action shown, e.g. 'chopping'.")
+    group: Label | None = Field(
+        default=None,
+        description="Who or when it was recorded (a subject, a day): `gnet cv` holds each "
+        "group out in turn when every sequence of a dataset names one.",
+    )
     keyframe_ids: list[Annotated[int, Field(ge=0, le=2**31 - 1)]] | None = Field(
         default=None, description="The recording's id of each keyframe, in order."
     )

@@ -66,6 +66,15 @@ def dataset(names: tuple[str, ...] = DATASETS) -> Callable[[str], str]:
     return convert
 
 
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler's address, ``tcp://HOST:PORT`` (checked here, reached later)."""
+    scheme, _, rest = text.partition("://")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("tcp", "tls") or not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected tcp://HOST:PORT, got {text!r}")
+    return text
+
+
 POSITIVE = integer(1)
 SEED = integer(0)
 FOLDS = integer(2)

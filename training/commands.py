@@ -11,7 +11,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from training.cli_args import FOLDS, POSITIVE, RATE, SEED, WEIGHT, dataset, integer
+from training.cli_args import (
+    FOLDS,
+    POSITIVE,
+    RATE,
+    SEED,
+    WEIGHT,
+    dataset,
+    integer,
+    scheduler_address,
+)
 from training.export_demo import register as register_export_demo
 from training.paths import data_dir
 from training.recipe import PRESETS
@@ -26,15 +35,17 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _sequences(args: argparse.Namespace) -> Any:
-    """The sequence dataset ``--dataset`` names, read and checked (None for MSRC-9's graphs).
+def _sequences(args: argparse.Namespace, graphs: bool = False) -> Any:
+    """The dataset ``--dataset`` names, read and checked. MSRC-9 is None unless ``graphs``
+    (``gnet cv`` folds it as a dataset of one-keyframe sequences; ``gnet train`` and
+    ``gnet reproduce`` keep the paper's random split of it).
 
     A folder's refusal is a ``DatasetError`` naming the file and field: ``gnet`` prints it on
     one line and exits 2, before anything is trained.
     """
-    from training.data.dataset import open_dataset
+    from training.data.sources import open_dataset
 
-    if args.dataset == "msrc9":
+    if args.dataset == "msrc9" and not graphs:
         return None
     return open_dataset(args.dataset, args.data_dir or data_dir())
 
@@ -196,6 +207,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _cv(args: argparse.Namespace) -> int:
     from training.cv import cross_validate
+    from training.cv_units import UnitsFailed
     from training.data.errors import DatasetError
     from training.data.folder import check_folds
     from training.families import MODELS
@@ -222,9 +234,20 @@ def _cv(args: argparse.Namespace) -> int:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
     if args.trees is not None:
         options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles")})
-    source = _sequences(args)
-    folds = args.folds or source.folds or 5
-    check_folds(source, folds)  # refused before any unit is trained
+    source = _sequences(args, graphs=True)
+    if source.test_folds is not None:
+        declared = len(source.test_folds)
+        if args.folds not in (None, declared):
+            print(
+                f"--folds: {source.name} declares its {declared} test folds (dataset.json "
+                "folds, or source.group); leave --folds out",
+                file=sys.stderr,
+            )
+            return 2
+        folds = declared
+    else:
+        folds = args.folds or source.folds or 5
+        check_folds(source, folds)  # refused before any unit is trained
     try:
         cross_validate(
             models,
@@ -237,7 +260,14 @@ def _cv(args: argparse.Namespace) -> int:
             model_seeds=model_seeds,
             # MANIAC by name runs exactly as before; a folder (MANIAC exported too) its own way.
             dataset=None if args.dataset == "maniac" else source,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
         )
+    except UnitsFailed as failed:
+        # The other units are on disk: a rerun resumes with the failed ones only.
+        for unit, why in failed.failures:
+            print(f"gnet cv: unit {unit.name} failed: {why}", file=sys.stderr)
+        return 1
     except (DatasetError, ValueError) as error:
         print(f"gnet cv: {error}", file=sys.stderr)
         return 2
@@ -313,9 +343,10 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     cv.add_argument(
         "--dataset",
-        type=dataset(("maniac",)),
+        type=dataset(),
         default="maniac",
-        help="maniac, or a folder (or .jsonl file) of sequence JSON with source.action",
+        help="maniac, msrc9 (each graph a one-keyframe sequence), or a folder (or .jsonl "
+        "file) of sequence JSON with source.action",
     )
     cv.add_argument("--models", default="chain,temporal,gnet,wl,sec", help="comma-separated")
     cv.add_argument("--trees", type=POSITIVE, help="override the trees of chain models")
@@ -330,6 +361,16 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         nargs="*",
         metavar="MODEL=N",
         help="fewer seeds for some models, e.g. gnet=1 (a slow baseline)",
+    )
+    where = cv.add_mutually_exclusive_group()
+    where.add_argument(
+        "--jobs", type=POSITIVE, default=1, help="units run in N local processes (default 1)"
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        type=scheduler_address,
+        help="run the units on this Dask distributed scheduler's workers",
     )
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_data_dir(cv)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,12 +21,19 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from training.cv_report import write_cv_report
+from training.cv_units import Context, Record, Unit, run_units
 from training.data.dataset import Dataset, maniac_dataset
-from training.demo_answers import FRACTIONS, HEADS, DemoAnswers, demo_confusion, head_figures
+from training.demo_answers import (
+    FRACTIONS,
+    HEADS,
+    PERTURBATIONS,
+    DemoAnswers,
+    demo_confusion,
+    head_figures,
+)
 from training.families import FAMILIES, MODELS
-from training.folds import demo_folds
-
-PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled")
+from training.folds import dataset_folds
 
 
 def _stat(values: Sequence[float]) -> dict[str, float]:
@@ -74,16 +80,18 @@ def cross_validate(
     progress: bool = True,
     model_seeds: dict[str, int] | None = None,
     dataset: Dataset | None = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) every unit, then write ``results.json``, ``results.md`` and plots.
 
     ``model_seeds`` runs a model on fewer seeds than ``seeds`` (a slow baseline on a
     busy machine); ``results.json`` then says how many units each model's figures hold.
     ``dataset`` is what is folded (default MANIAC under ``data_root``); a folder dataset's
-    units are trained in its own vocabulary.
+    units are trained in its own vocabulary; its declared test folds (``test_folds``) replace
+    the ``folds`` drawn. ``jobs`` local processes or a Dask ``scheduler`` address run the
+    units (:mod:`training.cv_units`); the results are the same wherever they ran.
     """
-    from training.cv_report import write_cv_report
-
     unknown = [m for m in models if m not in FAMILIES]
     if unknown:
         raise ValueError(f"unknown model(s) {unknown}; choose from {list(MODELS)}")
@@ -94,30 +102,32 @@ def cross_validate(
     # MANIAC's units run as they always have (no vocabulary passed: the running figures hold).
     vocabulary = None if dataset is None else dataset.vocabulary
     classes = source.classes
-    splits = demo_folds(source.demos(), folds)
+    splits = dataset_folds(source, folds)
+    folds = len(splits)
     seeds_of = {m: (model_seeds or {}).get(m, seeds) for m in models}
     # Seed-major: an interrupted run has whole seeds (every fold) done first.
-    todo = [(m, f.index, s) for m in models for s in range(seeds_of[m]) for f in splits]
-    bar = tqdm(todo, desc="cv", unit="unit", disable=not progress)
-    for model, fold, seed in bar:
-        bar.set_postfix(model=model, fold=fold, seed=seed)
-        path = unit_path(out, model, fold, seed)
-        if path.is_file():
-            continue
-        started = time.perf_counter()
-        answers = FAMILIES[model].run_unit(
-            splits[fold].as_splits(), seed, options.get(model, {}), vocabulary
+    todo = [
+        Unit(m, f.index, s, options.get(m, {}))
+        for m in models
+        for s in range(seeds_of[m])
+        for f in splits
+        if not unit_path(out, m, f.index, s).is_file()
+    ]
+    bar = tqdm(total=len(todo), desc="cv", unit="unit", disable=not progress)
+
+    def done(unit: Unit, record: Record) -> None:
+        _write_atomically(
+            unit_path(out, unit.model, unit.fold, unit.seed), json.dumps(record) + "\n"
         )
-        record: dict[str, Any] = {
-            "model": model,
-            "fold": fold,
-            "seed": seed,
-            "seconds": time.perf_counter() - started,
-            "options": options.get(model, {}),
-            "demos": [a.to_dict() for a in answers["clean"]],
-            "robustness": {k: [a.to_dict() for a in v] for k, v in answers.items() if k != "clean"},
-        }
-        _write_atomically(path, json.dumps(record) + "\n")
+
+    def tick(unit: Unit) -> None:
+        bar.set_postfix(model=unit.model, fold=unit.fold, seed=unit.seed)
+        bar.update()
+
+    try:
+        run_units(Context(splits, vocabulary), todo, done, jobs, scheduler, tick)
+    finally:
+        bar.close()
 
     results: dict[str, Any] = {
         "dataset": source.name,

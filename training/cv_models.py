@@ -96,27 +96,62 @@ def run_temporal(
     return _with_robustness(answer, splits["test"], spec, seed)
 
 
+def single_graphs(splits: Splits) -> bool:
+    """Every sequence one keyframe (MSRC-9's graphs): nothing to window, nothing to predict."""
+    return all(len(d.sequence.keyframes) == 1 for split in splits.values() for d in split)
+
+
+def _graph_spec(vocabulary: Vocabulary, graphs: bool) -> InputSpec:
+    # One graph at a time, as MSRC-9's own spec (training.data.msrc9.msrc9_spec) reads it.
+    return (
+        vocabulary.input_spec(window=1, temporal_edges=False) if graphs else vocabulary.input_spec()
+    )
+
+
+def _both_heads(answers: list[DemoAnswers]) -> list[DemoAnswers]:
+    """A one-head model's recognition answers reported for the prediction head too."""
+    return [
+        DemoAnswers(
+            a.name,
+            a.label,
+            a.num_keyframes,
+            {h: a.steps.get(h, a.steps["recognition"]) for h in HEADS},
+            {f: {h: v.get(h, v["recognition"]) for h in HEADS} for f, v in a.answers.items()},
+        )
+        for a in answers
+    ]
+
+
 def run_gnet(
     splits: Splits, seed: int, options: dict[str, Any], vocabulary: Vocabulary | None = None
 ) -> Answers:
     vocabulary = vocabulary or maniac_vocabulary()
     classes = list(vocabulary.actions)
-    recipe = recipe_for("maniac").with_overrides(**options)
+    graphs = single_graphs(splits)
+    # Single graphs train with MSRC-9's recipe and one head, as gnet reproduce trains them.
+    recipe = recipe_for("msrc9" if graphs else "maniac").with_overrides(**options)
     spec = vocabulary.input_spec(
+        window=1 if graphs else 4,
         temporal_edges=recipe.temporal_edges,
         position_features=recipe.position_features,
         relation_changes=recipe.relation_changes,
     )
     windows = {k: make_windows(splits[k], spec, classes, recipe.horizon) for k in splits}
     trained = train(
-        recipe, spec, classes, windows["training"], windows["validation"], seed, progress=False
-    )
-    return _with_robustness(
-        lambda demos: gnet_demo_answers(trained.model, demos, spec, classes),
-        splits["test"],
+        recipe,
         spec,
+        classes,
+        windows["training"],
+        windows["validation"],
         seed,
+        heads=1 if graphs else 2,
+        progress=False,
     )
+
+    def answer(demos: list[LabelledSequence]) -> list[DemoAnswers]:
+        return _both_heads(gnet_demo_answers(trained.model, demos, spec, classes))
+
+    return _with_robustness(answer, splits["test"], spec, seed)
 
 
 def run_wl(
@@ -124,7 +159,7 @@ def run_wl(
 ) -> Answers:
     vocabulary = vocabulary or maniac_vocabulary()
     classes = list(vocabulary.actions)
-    spec = vocabulary.input_spec()
+    spec = _graph_spec(vocabulary, single_graphs(splits))
     names = classes
     train_windows = make_windows(splits["training"] + splits["validation"], spec, classes)
     newest = [step_windows(d.sequence.keyframes, spec) for d in splits["test"]]

@@ -11,8 +11,7 @@ matplotlib.use("Agg")  # no display on servers and CI
 import matplotlib.pyplot as plt
 import numpy as np
 
-from training.cv import PERTURBATIONS
-from training.demo_answers import FRACTIONS, HEADS
+from training.demo_answers import FRACTIONS, HEADS, PERTURBATIONS
 from training.families import FAMILIES
 from training.report import _plot_confusion
 

@@ -28,6 +28,8 @@ from training.metrics import balanced_accuracy, confusion_matrix
 
 HEADS = ("recognition", "prediction")
 FRACTIONS = tuple(f"{0.1 * i:.1f}" for i in range(1, 11))
+PERTURBATIONS = ("repeated", "spurious", "no_positions", "rescaled")
+"""The conditions beside the clean test demos that a unit may answer (issue 10)."""
 
 
 def seen_after(fraction: float, num_keyframes: int) -> int:

@@ -12,14 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
 from training.data.dataset import Dataset, maniac_dataset
 from training.data.labelled import LabelledSequence
-from training.data.msrc9 import CLASSES, load_msrc9, msrc9_spec
+from training.data.msrc9 import CLASSES, load_msrc9, msrc9_spec, msrc9_split
 from training.data.windows import Window, make_windows
 from training.demo_answers import extra_figures
 from training.evaluate import Predictions, early_prediction, gnet_demo_answers, predict
@@ -69,21 +68,6 @@ def prepare_dataset(dataset: Dataset, recipe: Recipe) -> Prepared:
 
 def prepare_maniac(data_root: Path, recipe: Recipe) -> Prepared:
     return prepare_dataset(maniac_dataset(data_root), recipe)
-
-
-def msrc9_split(graphs: list[LabelledSequence], seed: int) -> dict[str, list[LabelledSequence]]:
-    """The paper's protocol: a random 8/1/1 split, stratified by class."""
-    labels = [g.label for g in graphs]
-    index = np.arange(len(graphs))
-    rest, test = train_test_split(index, test_size=0.1, stratify=labels, random_state=seed)
-    train_idx, val = train_test_split(
-        rest, test_size=1 / 9, stratify=[labels[i] for i in rest], random_state=seed
-    )
-    return {
-        "training": [graphs[i] for i in train_idx],
-        "validation": [graphs[i] for i in val],
-        "test": [graphs[i] for i in test],
-    }
 
 
 def msrc9_folds(

@@ -19,11 +19,10 @@ import numpy as np
 
 from training.baselines.wl import wl_svm
 from training.data.dataset import Dataset, maniac_dataset
-from training.data.msrc9 import load_msrc9
+from training.data.msrc9 import load_msrc9, msrc9_split
 from training.experiment import (
     Prepared,
     msrc9_folds,
-    msrc9_split,
     prepare_dataset,
     prepare_msrc9,
     run,

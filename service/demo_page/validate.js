@@ -49,7 +49,7 @@ export function validateSequence(text, spec) {
   const { source } = body;
   if (source !== undefined && source !== null) {
     if (!isObject(source)) throw new FieldError("source", `must be an object, got ${show(source)}`);
-    only(source, ["dataset", "demo", "split", "action", "keyframe_ids"], "source");
+    only(source, ["dataset", "demo", "split", "action", "group", "keyframe_ids"], "source");
     for (const k of ["dataset", "demo"]) {
       if (!isLabel(source[k])) throw new FieldError(`source.${k}`, `must be a name, got ${show(source[k])}`);
     }

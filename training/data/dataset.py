@@ -2,10 +2,11 @@
 
 A :class:`Dataset` is labelled sequences split three ways plus the vocabulary
 they are written in. MANIAC's GraphML loader and the folder of the API's own
-JSON (:mod:`training.data.folder`) are two converters into it, so ``gnet
-train``, ``gnet cv`` and ``gnet reproduce`` have one path through training
-whichever they read. :func:`open_dataset` turns a ``--dataset`` argument (a
-known name or a path) into one.
+JSON (:mod:`training.data.folder`) and MSRC-9's graphs (:mod:`training.data.msrc9`) are
+converters into it, so ``gnet train``, ``gnet cv`` and ``gnet reproduce`` have one path
+through training whichever they read. :func:`training.data.sources.open_dataset` turns a
+``--dataset`` argument (a known name or a path) into one; it lives apart so that this
+module, imported by every converter, imports none of them.
 """
 
 from __future__ import annotations
@@ -20,8 +21,6 @@ from scene_graph import InputSpec
 from training.data.labelled import LabelledSequence
 
 SPLITS = ("training", "validation", "test")
-SEQUENCE_DATASETS = ("maniac",)
-"""The built-in datasets of labelled sequences (MSRC-9 is one graph per label, GNet only)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +75,9 @@ class Dataset:
     root: Path = Path(".")
     folds: int | None = None
     """The fold count ``dataset.json`` declares for ``gnet cv`` (None: the command's own)."""
+    test_folds: tuple[tuple[str, ...], ...] | None = None
+    """The test folds ``gnet cv`` must use, by sequence name: ``dataset.json``'s ``folds``
+    as lists of names, or one fold per ``source.group`` (leave one group out)."""
 
     @property
     def classes(self) -> list[str]:
@@ -120,17 +122,3 @@ def maniac_dataset(data_root: Path) -> Dataset:
         files=tuple(sorted(folder.glob("**/GraphML.xml"))),
         root=data_root,
     )
-
-
-def is_path_argument(value: str) -> bool:
-    """A ``--dataset`` value that names a folder or file rather than a built-in dataset."""
-    return value not in (*SEQUENCE_DATASETS, "msrc9")
-
-
-def open_dataset(value: str, data_root: Path, quiet: bool = False) -> Dataset:
-    """``maniac`` (from ``data_root``) or a folder / ``.jsonl`` file of the API's JSON."""
-    if value == "maniac":
-        return maniac_dataset(data_root)
-    from training.data.folder import load_folder
-
-    return load_folder(Path(value), announce=None if quiet else print)

@@ -5,6 +5,10 @@
      "actions": ["pick", "place"], "hand_labels": ["Gripper"], "tool_labels": [],
      "split": {"training": [...], "validation": [...], "test": [...]}, "folds": 3}
 
+``folds`` is a count (stratified folds drawn by ``gnet cv``) or the test folds themselves,
+as lists of sequence names (``[["anna_1", "anna_2"], ["ben_1", …], …]``: leave one subject,
+or one day, out); every sequence in exactly one of them.
+
 A declared vocabulary is a contract: a sequence that steps outside it is
 refused (:mod:`training.data.folder`), where an inferred one would silently
 grow. ``hand_labels`` and ``tool_labels`` are read by the chain family only.
@@ -35,7 +39,7 @@ class Declaration:
     hand_labels: tuple[str, ...] | None = None
     tool_labels: tuple[str, ...] | None = None
     split: dict[str, list[str]] | None = None
-    folds: int | None = None
+    folds: int | tuple[tuple[str, ...], ...] | None = None
 
     @property
     def all_relations(self) -> tuple[str, ...] | None:
@@ -50,6 +54,32 @@ def _strings(path: Path, field: str, value: Any) -> tuple[str, ...]:
     if len(set(value)) != len(value):
         raise DatasetError(path, f"{field}: holds duplicates")
     return tuple(value)
+
+
+def _folds(path: Path, folds: Any) -> int | tuple[tuple[str, ...], ...]:
+    """A fold count, or test folds as lists of names (none in two folds)."""
+    if isinstance(folds, list):
+        if len(folds) < 2:
+            raise DatasetError(path, f"folds: expected at least 2 test folds, got {len(folds)}")
+        groups = tuple(_strings(path, f"folds[{k}]", fold) for k, fold in enumerate(folds))
+        seen: dict[str, int] = {}
+        for k, fold in enumerate(groups):
+            if not fold:
+                raise DatasetError(path, f"folds[{k}]: an empty test fold")
+            for name in fold:
+                if name in seen:
+                    raise DatasetError(
+                        path, f"folds[{k}]: {name!r} is in test fold {seen[name]} too"
+                    )
+                seen[name] = k
+        return groups
+    if not isinstance(folds, int) or isinstance(folds, bool) or folds < 2:
+        raise DatasetError(
+            path,
+            f"folds: expected an integer of at least 2 or a list of test folds (lists of "
+            f"sequence names), got {folds!r}",
+        )
+    return folds
 
 
 def read_declaration(path: Path) -> Declaration:
@@ -75,10 +105,7 @@ def read_declaration(path: Path) -> Declaration:
             raise DatasetError(path, "name: expected a non-empty string")
         fields["name"] = body["name"]
     if "folds" in body:
-        folds = body["folds"]
-        if not isinstance(folds, int) or isinstance(folds, bool) or folds < 2:
-            raise DatasetError(path, f"folds: expected an integer of at least 2, got {folds!r}")
-        fields["folds"] = folds
+        fields["folds"] = _folds(path, body["folds"])
     if "split" in body:
         split = body["split"]
         if not isinstance(split, dict) or set(split) - set(SPLITS):

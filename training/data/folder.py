@@ -2,9 +2,12 @@
 
 Every sequence is what ``POST /v1/models/{name}/predict`` takes (a
 :class:`scene_graph.Sequence`) with its true action in ``source.action``;
-``source.demo`` names it (else the file's path) and ``source.split`` may place
-it. An optional ``dataset.json`` beside the data (:mod:`training.data.declared`)
-declares the vocabulary and the split; what it leaves out is inferred from the
+``source.demo`` names it (else the file's name: ``source.dataset`` and ``source.demo``
+default to the dataset's and the file's name, so ``{"source": {"action": "pick"}}`` is
+enough), ``source.split`` may place it, and ``source.group`` (a subject, a day) folds
+``gnet cv`` leave-one-group-out when every sequence names one. An optional
+``dataset.json`` beside the data (:mod:`training.data.declared`) declares the vocabulary,
+the split and the folds; what it leaves out is inferred from the
 data and announced. Everything is checked here, before any training starts:
 each refusal is a :class:`DatasetError` naming the file and the field.
 """
@@ -46,6 +49,15 @@ def _parse(path: Path, text: str, where: str) -> object:
         raise DatasetError(path, f"{where + ': ' if where else ''}not JSON: {error}") from None
 
 
+def _with_source_defaults(body: object, dataset: str, demo: str | None) -> object:
+    """``source.dataset`` and ``source.demo`` filled where a dataset file leaves them out
+    (a line of a ``.jsonl`` file has no name of its own: its demo stays required)."""
+    if not isinstance(body, dict) or not isinstance(body.get("source"), dict):
+        return body
+    defaults = {"dataset": dataset, **({"demo": demo} if demo is not None else {})}
+    return {**body, "source": {**defaults, **body["source"]}}
+
+
 def _sequence(path: Path, where: str, body: object) -> Sequence:
     prefix = f"{where}: " if where else ""
     try:
@@ -83,8 +95,10 @@ def read_sequences(
     declared = declared or Declaration()
     out: list[tuple[Path, LabelledSequence]] = []
     seen: dict[str, Path] = {}
+    dataset = declared.name or path.stem
     for file, where, body in _records(path):
-        sequence = _sequence(file, where, body)
+        demo = None if path.is_file() else file.stem
+        sequence = _sequence(file, where, _with_source_defaults(body, dataset, demo))
         prefix = f"{where}: " if where else ""
         source = sequence.source
         if source is None or source.action is None:
@@ -216,6 +230,46 @@ def check_folds(dataset: Dataset, folds: int, where: Path | None = None) -> None
             )
 
 
+def _test_folds(
+    read: list[tuple[Path, LabelledSequence]], declared: Declaration
+) -> tuple[tuple[str, ...], ...] | None:
+    """``dataset.json``'s test folds, else one per ``source.group`` (groups in name order,
+    each fold's sequences in the dataset's order), else None (``gnet cv`` draws them)."""
+    if declared.folds is not None:
+        return declared.folds if isinstance(declared.folds, tuple) else None
+    group = {d.name: d.sequence.source.group if d.sequence.source else None for _, d in read}
+    if all(g is None for g in group.values()):
+        return None
+    for file, demo in read:
+        if group[demo.name] is None:
+            raise DatasetError(
+                file, "source.group: missing; name a group in every sequence or in none"
+            )
+    names = [d.name for _, d in read]
+    return tuple(
+        tuple(n for n in names if group[n] == g) for g in sorted({str(g) for g in group.values()})
+    )
+
+
+def check_test_folds(dataset: Dataset, where: Path) -> None:
+    """Declared test folds name every sequence once, and each fold leaves every action to
+    train on."""
+    assert dataset.test_folds is not None
+    named = {d.name: d for d in dataset.demos()}
+    placed: set[str] = set()
+    for k, fold in enumerate(dataset.test_folds):
+        if unknown := [n for n in fold if n not in named]:
+            raise DatasetError(where, f"folds[{k}]: no sequence named {unknown[0]!r}")
+        placed.update(fold)
+        trained = {d.label for n, d in named.items() if n not in fold}
+        if missing := [a for a in dataset.vocabulary.actions if a not in trained]:
+            raise DatasetError(
+                where, f"folds[{k}]: holding it out leaves no training sequence of {missing}"
+            )
+    if missing := [n for n in named if n not in placed]:
+        raise DatasetError(where, f"folds: sequences {missing[:3]} are in no test fold")
+
+
 def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> Dataset:
     """Read, check and split a folder (or ``.jsonl`` file) of labelled sequences."""
     if not path.exists():
@@ -235,11 +289,14 @@ def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> D
         splits=_assign_splits(ordered, declared, folder / DECLARATION),
         files=tuple(sorted(set(files))),
         root=folder,
-        folds=declared.folds,
+        folds=declared.folds if isinstance(declared.folds, int) else None,
+        test_folds=_test_folds(read, declared),
     )
     check_splits(dataset, path)
-    if declared.folds is not None:
+    if isinstance(declared.folds, int):
         check_folds(dataset, declared.folds, folder / DECLARATION)
+    if dataset.test_folds is not None:
+        check_test_folds(dataset, folder / DECLARATION)
     if announce is not None and inferred:
         announce(f"{path}: inferred (no {DECLARATION} declares them): " + "; ".join(inferred))
     if announce is not None:

@@ -5,7 +5,8 @@ listed), ``MSRC_9_graph_indicator.txt`` (graph of each node),
 ``MSRC_9_node_labels.txt`` and ``MSRC_9_graph_labels.txt``. The raw labels are
 integers without published names, so they become ``"1"`` … ``"10"`` (nodes) and
 ``"class_1"`` … ``"class_8"`` (graphs). Superpixel adjacency is the only
-relation, ``adjacent``.
+relation, ``adjacent``. :func:`msrc9_dataset` is the converter into the common
+:class:`~training.data.dataset.Dataset` (``gnet cv --dataset msrc9`` folds it as any other).
 """
 
 from __future__ import annotations
@@ -13,14 +14,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from sklearn.model_selection import train_test_split
 
 from scene_graph import Edge, InputSpec, Keyframe, Node, Sequence
+from training.data.dataset import Dataset, Vocabulary
 from training.data.errors import DatasetError
 from training.data.labelled import LabelledSequence
 
 NAME = "MSRC_9"
 NODE_LABELS = tuple(str(i) for i in range(1, 11))
 CLASSES = tuple(f"class_{i}" for i in range(1, 9))
+PARTS = ("A", "graph_indicator", "graph_labels", "node_labels")
 
 
 def msrc9_spec() -> InputSpec:
@@ -92,3 +96,43 @@ def load_msrc9(root: Path) -> list[LabelledSequence]:
             )
         )
     return graphs
+
+
+def msrc9_split(graphs: list[LabelledSequence], seed: int) -> dict[str, list[LabelledSequence]]:
+    """The paper's protocol: a random 8/1/1 split, stratified by class."""
+    labels = [g.label for g in graphs]
+    index = np.arange(len(graphs))
+    rest, test = train_test_split(index, test_size=0.1, stratify=labels, random_state=seed)
+    train_idx, val = train_test_split(
+        rest, test_size=1 / 9, stratify=[labels[i] for i in rest], random_state=seed
+    )
+    return {
+        "training": [graphs[i] for i in train_idx],
+        "validation": [graphs[i] for i in val],
+        "test": [graphs[i] for i in test],
+    }
+
+
+def msrc9_vocabulary() -> Vocabulary:
+    return Vocabulary(
+        object_labels=NODE_LABELS, relations=("adjacent",), null_relations=(), actions=CLASSES
+    )
+
+
+def msrc9_dataset(root: Path) -> Dataset:
+    """MSRC-9 as the common dataset: each graph a one-keyframe sequence, split as the paper's
+    protocol draws it for seed 0 (what ``gnet cv`` folds is every graph, whatever the split)."""
+    graphs = load_msrc9(root)
+    splits = {
+        name: [LabelledSequence(g.name, name, g.sequence, g.labels, g.keyframe_ids) for g in split]
+        for name, split in msrc9_split(graphs, 0).items()
+    }
+    folder = root / "msrc_9"
+    return Dataset(
+        name="msrc9",
+        vocabulary=msrc9_vocabulary(),
+        splits=splits,
+        # The four files read, not the rest of the folder (MSRC_9_map_id2im.txt: unread).
+        files=tuple(folder / f"{NAME}_{part}.txt" for part in PARTS),
+        root=root,
+    )
