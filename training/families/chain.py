@@ -200,17 +200,19 @@ def run_chain_cv(
 def train_chain(
     data_root: Path, recipe: ChainRecipe, seed: int, out: Path, dataset: Dataset | None = None
 ) -> tuple[TrainedChain, dict[str, list[LabelledSequence]], dict[str, Any]]:
-    """``gnet train --model chain``: fit on the training split of ``dataset`` (default MANIAC
-    under ``data_root``), report every split, write ``out``."""
+    """``gnet train --model chain``: fit on the training and validation splits of ``dataset``
+    (default MANIAC under ``data_root``), as each ``gnet cv`` unit does: the forests choose
+    nothing on validation, so holding it out would only waste demos. Report every split
+    (validation's figures are then on demos it was fit on; the report says so), write ``out``.
+    """
     from training.report import _plot_confusion
     from training.temporal_experiment import _markdown, plot_confusions, split_metrics
 
     dataset = dataset or maniac_dataset(data_root)
     sequences = dataset.splits
     classes = dataset.classes
-    trained = fit(
-        recipe, chain_spec_for(dataset.vocabulary, recipe), classes, sequences["training"], seed
-    )
+    fit_on = sequences["training"] + sequences["validation"]
+    trained = fit(recipe, chain_spec_for(dataset.vocabulary, recipe), classes, fit_on, seed)
     metrics = {
         "dataset": dataset.name,
         "family": "chain",
@@ -220,6 +222,7 @@ def train_chain(
         "spec": trained.spec.model_dump(),
         "best_epoch": 0,
         "seconds": trained.seconds,
+        "fit_on": {"splits": ["training", "validation"], "demos": [d.name for d in fit_on]},
         "splits": {
             s: split_metrics(answers(trained, d), len(classes)) for s, d in sequences.items()
         },
@@ -227,7 +230,13 @@ def train_chain(
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     report = _markdown(metrics).replace("Temporal GNet", "Event-chain model (ExtraTrees)")
-    (out / "report.md").write_text(report.replace(", best epoch 0", ""))
+    fitted = (
+        f"Fit on the training and validation demos ({len(fit_on)}: "
+        f"{', '.join(d.name for d in fit_on)}); nothing is chosen on validation, so its "
+        "figures below are on demos the model was fit on. Only test is held out.\n"
+    )
+    report = report.replace(", best epoch 0", "").replace("\n\n", f"\n\n{fitted}\n", 1)
+    (out / "report.md").write_text(report)
     plot_confusions(metrics, out, _plot_confusion)
     return trained, sequences, metrics
 

@@ -1,0 +1,36 @@
+"""``gnet train --model chain`` fits on every demo its choices do not need (issue 26)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gnet_cli import main
+from training.data.dataset import maniac_dataset
+from training.families.chain import CHAIN_DEFAULT, answers, chain_spec_for, fit
+from training.temporal_experiment import split_metrics
+
+pytestmark = pytest.mark.slow
+
+
+def test_gnet_train_chain_fits_on_training_and_validation(data_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["train", "--model", "chain", "--trees", "10", "--out", str(out), "--no-progress"]
+    assert main([*argv, "--data-dir", str(data_root)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    dataset = maniac_dataset(data_root)
+    fit_on = dataset.splits["training"] + dataset.splits["validation"]
+    assert len(fit_on) == 104  # MANIAC's 120 demos less its 16 test demos
+    assert metrics["fit_on"] == {
+        "splits": ["training", "validation"],
+        "demos": [d.name for d in fit_on],
+    }
+    report = (out / "report.md").read_text()
+    assert "Fit on the training and validation demos (104: Chopping_01" in report
+    # The forests are those of a fit on exactly these demos: the test figures agree.
+    recipe = CHAIN_DEFAULT.with_overrides(trees=10)
+    trained = fit(recipe, chain_spec_for(dataset.vocabulary, recipe), dataset.classes, fit_on, 0)
+    test = split_metrics(answers(trained, dataset.splits["test"]), len(dataset.classes))
+    assert json.loads(json.dumps(test)) == metrics["splits"]["test"]
