@@ -74,8 +74,10 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     logs = [open(folder / f"{name}.log", "w") for name in ("scheduler", "w0", "w1")]  # noqa: SIM115
     processes = [
         subprocess.Popen(
-            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0"]
-            + ["--no-dashboard", "--scheduler-file", str(address_file)],
+            [
+                *(str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0"),
+                *("--no-dashboard", "--scheduler-file", str(address_file)),
+            ],
             stdout=logs[0],
             stderr=subprocess.STDOUT,
             env=env,
@@ -92,8 +94,10 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         for log in logs[1:]:
             processes.append(
                 subprocess.Popen(
-                    [str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1"]
-                    + ["--host", "127.0.0.1", "--no-dashboard"],
+                    [
+                        *(str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1"),
+                        *("--host", "127.0.0.1", "--no-dashboard"),
+                    ],
                     stdout=log,
                     stderr=subprocess.STDOUT,
                     env=env,
