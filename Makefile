@@ -51,6 +51,8 @@ run: install
 lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	# the layering and no-cycle contracts of pyproject.toml ([tool.importlinter])
+	$(VENV)/bin/lint-imports --no-cache
 	$(VENV)/bin/hadolint docker/service.Dockerfile docker/train.Dockerfile \
 		docker/seaweedfs.Dockerfile docker/haproxy.Dockerfile
 

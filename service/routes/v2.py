@@ -6,7 +6,7 @@ client that featurizes itself — or any KServe v2 tooling — can use the
 service without the scene-graph JSON. ``/versions/{v}`` picks a version;
 without it the default version answers, exactly as ``/v1`` does. The
 protocol itself (metadata, infer, the sequence extension) lives in
-:mod:`service.dataplane.v2`, shared with gRPC; this router only reads the
+:mod:`service.v2`, shared with gRPC; this router only reads the
 HTTP body (inflating gzip or deflate) and writes the HTTP response.
 """
 
@@ -20,8 +20,8 @@ from fastapi.responses import Response
 from pydantic import BaseModel
 
 from service import oip
-from service.dataplane import v2
-from service.dataplane.v2 import ModelMetadata, ServerMetadata
+from service import v2
+from service.v2 import ModelMetadata, ServerMetadata
 from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
