@@ -28,8 +28,8 @@ import grpc
 from google.protobuf.message import DecodeError
 from grpc import aio
 
-from service.assembly import Service
 from service import v2
+from service.assembly import Service
 from service.dataplane.callers import KEY_HEADER
 from service.failures import InvalidInput, ServiceError
 from service.grpc import grpc_predict_v2_pb2 as pb

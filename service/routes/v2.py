@@ -19,13 +19,12 @@ from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
-from service import oip
-from service import v2
-from service.v2 import ModelMetadata, ServerMetadata
+from service import oip, v2
 from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
 from service.middleware import note_model
+from service.v2 import ModelMetadata, ServerMetadata
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
 
