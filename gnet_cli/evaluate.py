@@ -70,7 +70,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from training.data.declared import DECLARATION, read_declaration
     from training.data.folder import read_sequences
     from training.demo_answers import HEADS, sequence_answers
-    from training.report import _plot_confusion
+    from training.report import plot_confusion
     from training.temporal_experiment import plot_confusions, split_metrics
 
     folder = args.data if args.data.is_dir() else args.data.parent
@@ -128,7 +128,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out / "answers.json").write_text(json.dumps(listed, indent=2) + "\n")
-    plot_confusions(metrics, out, _plot_confusion)
+    plot_confusions(metrics, out, plot_confusion)
     for head, m in metrics["splits"]["data"].items():
         cells = ", ".join(
             f"{k} {100 * m[k]:.1f}" for k in ("window", "window_balanced", "demo", "demo_balanced")

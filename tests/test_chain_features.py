@@ -14,12 +14,14 @@ from scene_graph.chain_spec import ChainSpec
 from tests.chain_reference import reference_features
 from training.data.labelled import LabelledSequence
 from training.data.maniac import load_maniac
-from training.families.chain import chain_spec, rescaled, without_positions
+from training.families.chain import chain_spec
 from training.perturb import (
     add_spurious_object,
     renumber_tracks,
     repeat_every_keyframe,
+    rescaled,
     shuffle_lists,
+    without_positions,
 )
 
 

@@ -36,11 +36,10 @@ from training.families.chain import (
     chain_spec,
     fit,
     publish_chain,
-    rescaled,
-    without_positions,
 )
 from training.families.chain_export import check_prefixes, export_forests
 from training.parity import ParityError
+from training.perturb import rescaled, without_positions
 
 pytestmark = pytest.mark.slow
 CLASSES = list(ACTIONS)

@@ -13,11 +13,13 @@ import numpy as np
 
 from training.demo_answers import FRACTIONS, HEADS, PERTURBATIONS
 from training.families import FAMILIES
-from training.report import _plot_confusion
+from training.report import plot_confusion
 
-DEMO_RULE = {name: f.demo_rule for name, f in FAMILIES.items()}
-STEP = {name: f.step for name, f in FAMILIES.items()}
-HAS_PREDICTION_HEAD = {name: f.prediction_head for name, f in FAMILIES.items()}
+
+def _of(model: str, what: str, default: object) -> object:
+    """A family's class attribute, read from the table when the report is written."""
+    entry = FAMILIES.get(model)
+    return default if entry is None else getattr(entry, what)
 
 
 def _cell(figure: dict[str, float]) -> str:
@@ -45,13 +47,13 @@ def cv_markdown(results: dict[str, Any]) -> str:
         for head in HEADS:
             f = heads[head]
             name = head
-            if head == "prediction" and not HAS_PREDICTION_HEAD.get(model, True):
+            if head == "prediction" and not _of(model, "prediction_head", True):
                 name = "prediction (= recognition; no prediction head)"
             lines.append(
-                f"| {model} | {name} | {STEP.get(model, '?')} | {_cell(f['window'])} "
+                f"| {model} | {name} | {_of(model, 'step', '?')} | {_cell(f['window'])} "
                 f"| {_cell(f['window_balanced'])} | {_cell(f['demo'])} "
                 f"| {_cell(f['demo_balanced'])} | {_cell(f['early']['0.1'])} "
-                f"| {_cell(f['early']['0.5'])} | {DEMO_RULE.get(model, '?')} "
+                f"| {_cell(f['early']['0.5'])} | {_of(model, 'demo_rule', '?')} "
                 f"| {results['seconds'][model]:.0f} |"
             )
     lines += ["", "## Early curves (demo accuracy after a fraction of each demo, %)", ""]
@@ -121,7 +123,7 @@ def write_cv_report(
     _plot_early_curves(results, out / "early.png")
     for model, heads in confusion["models"].items():
         for head, matrix in heads.items():
-            _plot_confusion(
+            plot_confusion(
                 np.array(matrix),
                 confusion["classes"],
                 f"{model}, {head}: demos over folds × seeds",

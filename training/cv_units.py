@@ -58,12 +58,16 @@ Done = Callable[[Unit, Record], None]
 
 def execute(context: Context, unit: Unit) -> Record:
     """Train, choose and answer one unit: its record as ``DIR/units/…`` holds it."""
+    from training.data.dataset import maniac_vocabulary
     from training.families import FAMILIES
+    from training.families.protocol import single_graphs, unit_answers
 
     started = time.perf_counter()
-    answers = FAMILIES[unit.model].run_unit(
-        context.folds[unit.fold].as_splits(), unit.seed, unit.options, context.vocabulary
-    )
+    splits = context.folds[unit.fold].as_splits()
+    vocabulary = context.vocabulary or maniac_vocabulary()
+    family = FAMILIES[unit.model].build(vocabulary, unit.options, single_graphs(splits))
+    trained = family.fit(splits, unit.seed)
+    answers = unit_answers(family, trained, splits["test"], unit.seed)
     return {
         "model": unit.model,
         "fold": unit.fold,

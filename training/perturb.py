@@ -16,7 +16,7 @@ from scene_graph import Sequence as SceneSequence
 from training.data.labelled import LabelledSequence
 
 
-def _rebuild(
+def rebuild(
     demo: LabelledSequence, keyframes: list[Keyframe], labels: list[str]
 ) -> LabelledSequence:
     return LabelledSequence(
@@ -37,14 +37,14 @@ def resample_keyframes(
         labels += [label] * copies
     if not keyframes:
         return demo
-    return _rebuild(demo, keyframes, labels)
+    return rebuild(demo, keyframes, labels)
 
 
 def repeat_every_keyframe(demo: LabelledSequence) -> LabelledSequence:
     """Each keyframe sent twice."""
     keyframes = [k for k in demo.sequence.keyframes for _ in range(2)]
     labels = [label for label in demo.labels for _ in range(2)]
-    return _rebuild(demo, keyframes, labels)
+    return rebuild(demo, keyframes, labels)
 
 
 def add_spurious_object(
@@ -67,7 +67,7 @@ def add_spurious_object(
                 edges=[*keyframe.edges, Edge(source=host.id, target=track, relation=relation)],
             )
         )
-    return _rebuild(demo, keyframes, list(demo.labels))
+    return rebuild(demo, keyframes, list(demo.labels))
 
 
 def renumber_tracks(demo: LabelledSequence, rng: np.random.Generator) -> LabelledSequence:
@@ -84,7 +84,7 @@ def renumber_tracks(demo: LabelledSequence, rng: np.random.Generator) -> Labelle
         )
         for k in demo.sequence.keyframes
     ]
-    return _rebuild(demo, keyframes, list(demo.labels))
+    return rebuild(demo, keyframes, list(demo.labels))
 
 
 def shuffle_lists(demo: LabelledSequence, rng: np.random.Generator) -> LabelledSequence:
@@ -96,4 +96,32 @@ def shuffle_lists(demo: LabelledSequence, rng: np.random.Generator) -> LabelledS
         )
         for k in demo.sequence.keyframes
     ]
-    return _rebuild(demo, keyframes, list(demo.labels))
+    return rebuild(demo, keyframes, list(demo.labels))
+
+
+def without_positions(demo: LabelledSequence) -> LabelledSequence:
+    """The demo as a perception pipeline without depth or tracking boxes would send it."""
+    keyframes = [
+        Keyframe(nodes=[n.model_copy(update={"position": None}) for n in k.nodes], edges=k.edges)
+        for k in demo.sequence.keyframes
+    ]
+    return rebuild(demo, keyframes, list(demo.labels))
+
+
+def rescaled(demo: LabelledSequence, factor: float, shift: float = 0.0) -> LabelledSequence:
+    """Every coordinate multiplied by ``factor`` and shifted (another unit, another origin)."""
+    keyframes = [
+        Keyframe(
+            nodes=[
+                n.model_copy(
+                    update={"position": tuple(factor * c + shift for c in n.position)}
+                    if n.position is not None
+                    else {}
+                )
+                for n in k.nodes
+            ],
+            edges=k.edges,
+        )
+        for k in demo.sequence.keyframes
+    ]
+    return rebuild(demo, keyframes, list(demo.labels))

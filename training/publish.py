@@ -41,6 +41,7 @@ from training.export import (
     gnet_contracts,
     head_classes,
 )
+from training.model.gnet import GNet
 from training.model.temporal import TemporalGNet
 from training.parity import ParityError, ParityReport, check_graphs, check_steps
 from training.provenance import data_fingerprint, git_commit
@@ -156,26 +157,7 @@ def publish_run(
 ) -> tuple[Manifest, dict[str, ParityReport]]:
     """Export, gate and publish one trained GNet (family ``gnet``)."""
     model = result.trained.model
-    test_graphs = [w.graph for w in data.windows["test"]]
-    # A two-graph example: the gate then checks other graph counts and sizes.
-    example = batch_graphs(test_graphs[:2])
-    model_c, encoder_c = gnet_contracts(model, data.spec, data.classes)
-    exports = [
-        Export(
-            "model",
-            ProbabilitiesGraph(model),
-            example,
-            model_c,
-            lambda path: check_graphs(ProbabilitiesGraph(model), path, model_c, test_graphs),
-        ),
-        Export(
-            "encoder",
-            EncoderGraph(model),
-            example,
-            encoder_c,
-            lambda path: check_graphs(EncoderGraph(model), path, encoder_c, test_graphs),
-        ),
-    ]
+    exports = gnet_exports(model, data.spec, data.classes, [w.graph for w in data.windows["test"]])
     return publish_exported(
         store,
         name,
@@ -201,6 +183,32 @@ def publish_run(
         alias=alias,
         exporter=exporter,
     )
+
+
+def gnet_exports(
+    model: GNet, spec: InputSpec, classes: list[str], graphs: list[GraphArrays]
+) -> list[Export]:
+    """A GNet's probabilities (``model.onnx``) and encoder (``encoder.onnx``), each gated on
+    ``graphs`` (the test split's windows)."""
+    # A two-graph example: the gate then checks other graph counts and sizes.
+    example = batch_graphs(graphs[:2])
+    model_c, encoder_c = gnet_contracts(model, spec, classes)
+    return [
+        Export(
+            "model",
+            ProbabilitiesGraph(model),
+            example,
+            model_c,
+            lambda path: check_graphs(ProbabilitiesGraph(model), path, model_c, graphs),
+        ),
+        Export(
+            "encoder",
+            EncoderGraph(model),
+            example,
+            encoder_c,
+            lambda path: check_graphs(EncoderGraph(model), path, encoder_c, graphs),
+        ),
+    ]
 
 
 def temporal_exports(

@@ -17,7 +17,7 @@ from training.paper import PAPER
 from training.train import TrainedModel
 
 
-def _plot_learning_curves(history: list[dict[str, Any]], path: Path) -> None:
+def plot_learning_curves(history: list[dict[str, Any]], path: Path) -> None:
     epochs = [h["epoch"] for h in history]
     fig, (loss_ax, acc_ax) = plt.subplots(1, 2, figsize=(11, 4))
     loss_ax.plot(epochs, [h["train_loss"] for h in history], label="train")
@@ -34,7 +34,7 @@ def _plot_learning_curves(history: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def _plot_confusion(matrix: np.ndarray, classes: list[str], title: str, path: Path) -> None:
+def plot_confusion(matrix: np.ndarray, classes: list[str], title: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     rows = matrix.sum(axis=1, keepdims=True)
     ax.imshow(matrix / np.maximum(rows, 1), cmap="Blues", vmin=0, vmax=1)
@@ -141,10 +141,10 @@ def write_report(
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out / "report.md").write_text(_markdown(dataset, metrics))
-    _plot_learning_curves(trained.history, out / "learning_curves.png")
+    plot_learning_curves(trained.history, out / "learning_curves.png")
     for split, heads in splits.items():
         for head, m in heads.items():
-            _plot_confusion(
+            plot_confusion(
                 np.array(m["confusion"]),
                 classes,
                 f"{head}, {split}",

@@ -73,11 +73,14 @@ def split_metrics(answers: list[DemoAnswers], classes: int = len(CLASSES)) -> di
     return out
 
 
-def _markdown(metrics: dict[str, Any]) -> str:
+def sequence_report(metrics: dict[str, Any], title: str = "Temporal GNet", note: str = "") -> str:
+    """``report.md`` of a family answering at every keyframe (temporal, chain): ``title``,
+    the best epoch where ``metrics`` has one, ``note`` (e.g. which demos it was fit on)."""
+    epoch = f", best epoch {metrics['best_epoch']}" if "best_epoch" in metrics else ""
     lines = [
-        f"# Temporal GNet on {metrics['dataset']}: seed {metrics['seed']}, "
-        f"best epoch {metrics['best_epoch']}",
+        f"# {title} on {metrics['dataset']}: seed {metrics['seed']}{epoch}",
         "",
+        *([note, ""] if note else []),
         f"Trained in {metrics['seconds']:.1f} s. `window`: every keyframe's answer; `demo`: the "
         "answer after the last keyframe; `early f`: demos right after a fraction f.",
         "",
@@ -103,7 +106,7 @@ def run_temporal_training(
     dataset: Dataset | None = None,
 ) -> TemporalRun:
     """Train on ``dataset`` (default MANIAC under ``data_root``) and write ``out``."""
-    from training.report import _plot_confusion, _plot_learning_curves
+    from training.report import plot_confusion, plot_learning_curves
 
     dataset = dataset or maniac_dataset(data_root)
     classes = dataset.classes
@@ -132,13 +135,13 @@ def run_temporal_training(
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    (out / "report.md").write_text(_markdown(metrics))
+    (out / "report.md").write_text(sequence_report(metrics))
     history = [
         {**h, **{k.replace("_window_balanced", "_balanced"): v for k, v in h.items()}}
         for h in trained.history
     ]
-    _plot_learning_curves(history, out / "learning_curves.png")
-    plot_confusions(metrics, out, _plot_confusion)
+    plot_learning_curves(history, out / "learning_curves.png")
+    plot_confusions(metrics, out, plot_confusion)
     save_checkpoint(
         out / "checkpoint",
         trained.model,

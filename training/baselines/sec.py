@@ -92,12 +92,14 @@ def prefix_length(fraction: float, num_keyframes: int) -> int:
 
 
 class SECClassifier:
-    """1-nearest-neighbour over training demos' event chains."""
+    """1-nearest-neighbour over training demos' event chains (scikit-learn's shape: it has
+    no parameters, :meth:`fit` keeps the reference demos, :meth:`predict` answers)."""
 
-    def __init__(self, keyframes: Sequence[Sequence[Keyframe]], labels: Sequence[int]) -> None:
+    def fit(self, keyframes: Sequence[Sequence[Keyframe]], labels: Sequence[int]) -> SECClassifier:
         self.demos = [list(k) for k in keyframes]
         self.labels = np.asarray(labels)
         self._cache: dict[tuple[int, int], np.ndarray] = {}
+        return self
 
     def _chain(self, demo: int, seen: int) -> np.ndarray:
         key = (demo, seen)

@@ -5,7 +5,8 @@ the argmax of its one-hot class row, and the edges, already symmetric, are read
 as an undirected adjacency. Edge types are dropped: the vertex-histogram WL
 kernel only relabels nodes, so spatial and temporal edges count alike.
 
-:func:`wl_svm` chooses the WL iteration count ``h`` and the SVM's ``C`` by
+:class:`WLClassifier` (``fit``, then ``predict``; :func:`wl_svm` both in one call)
+chooses the WL iteration count ``h`` and the SVM's ``C`` by
 stratified cross-validation on the training graphs alone, refits on all of them
 and predicts the test graphs. The kernel is fitted once per ``h`` on the
 training graphs and the test graphs are transformed against it; the inner folds
@@ -94,6 +95,79 @@ def _inner_splits(y: np.ndarray, folds: int, seed: int) -> list[tuple[np.ndarray
     return list(splitter.split(np.zeros(len(y)), y))
 
 
+@dataclass
+class WLClassifier:
+    """The WL subtree kernel + SVM in scikit-learn's shape: the grids are its parameters,
+    :meth:`fit` chooses ``h`` and ``C`` by inner CV on the training graphs and refits on all
+    of them, :meth:`predict` answers other graphs. Nothing is fitted before :meth:`fit`.
+
+    Inner accuracy is pooled over the folds; ties go to the smaller ``h``, then the smaller
+    ``C`` (the grids are sorted first), so a fit is deterministic for a given ``seed``, which
+    also seeds the inner folds.
+    """
+
+    seed: int = 0
+    iterations_grid: Sequence[int] = DEFAULT_ITERATIONS
+    C_grid: Sequence[float] = DEFAULT_C
+    inner_folds: int = 5
+
+    def fit(self, train: Sequence[GraphArrays], train_y: np.ndarray) -> WLClassifier:
+        y = np.asarray(train_y)
+        if y.ndim != 1 or len(y) != len(train):
+            raise ValueError(f"train_y must be 1-D with one label per graph, got shape {y.shape}")
+        if len(train) < 2:
+            raise ValueError("need at least two training graphs")
+        if not self.iterations_grid or not self.C_grid:
+            raise ValueError("the iteration and C grids must not be empty")
+        if self.inner_folds < 2:
+            raise ValueError(f"inner_folds must be ≥ 2, got {self.inner_folds}")
+        iterations_grid = sorted(set(self.iterations_grid))
+        c_grid = sorted(set(self.C_grid))
+        graphs = [to_grakel(g) for g in train]
+        search = len(iterations_grid) * len(c_grid) > 1
+        splits = _inner_splits(y, self.inner_folds, self.seed) if search else []
+        best: tuple[float, int, float] | None = None  # (inner accuracy, h, C)
+        for h in iterations_grid:
+            k_train, _ = wl_kernels(graphs, [], h)
+            for c in c_grid:
+                accuracy = 0.0
+                if search:
+                    correct = 0
+                    for fit_idx, held_idx in splits:
+                        predicted = _fit_predict(
+                            k_train[np.ix_(fit_idx, fit_idx)],
+                            y[fit_idx],
+                            k_train[np.ix_(held_idx, fit_idx)],
+                            c,
+                            self.seed,
+                        )
+                        correct += int(np.sum(predicted == y[held_idx]))
+                    accuracy = correct / len(y)
+                if best is None or accuracy > best[0]:
+                    best = (accuracy, h, c)
+        assert best is not None
+        self.iterations_, self.C_ = best[1], float(best[2])
+        # The chosen kernel, fitted on every training graph: what test graphs are read by.
+        self.kernel_ = WeisfeilerLehman(
+            n_iter=self.iterations_, base_graph_kernel=VertexHistogram, normalize=True
+        )
+        k_train = np.asarray(self.kernel_.fit_transform(graphs), dtype=np.float64)
+        self.y_ = y
+        self.svm_: SVC | None = None
+        if len(np.unique(y)) > 1:  # SVC needs two classes; one class predicts itself
+            self.svm_ = SVC(kernel="precomputed", C=self.C_, random_state=self.seed)
+            self.svm_.fit(k_train, y)
+        return self
+
+    def predict(self, graphs: Sequence[GraphArrays]) -> np.ndarray:
+        if not graphs:
+            return self.y_[:0].copy()
+        if self.svm_ is None:
+            return np.full(len(graphs), self.y_[0], dtype=self.y_.dtype)
+        k = np.asarray(self.kernel_.transform([to_grakel(g) for g in graphs]), dtype=np.float64)
+        return np.asarray(self.svm_.predict(k))
+
+
 def wl_svm(
     train: Sequence[GraphArrays],
     train_y: np.ndarray,
@@ -103,52 +177,6 @@ def wl_svm(
     C_grid: Sequence[float] = DEFAULT_C,
     inner_folds: int = 5,
 ) -> WLResult:
-    """Choose ``h`` and ``C`` by inner CV on ``train``, refit on all of it, predict ``test``.
-
-    Inner accuracy is pooled over the folds; ties go to the smaller ``h``, then
-    the smaller ``C`` (the grids are sorted first), so the result is
-    deterministic for a given ``seed``, which also seeds the inner folds.
-    """
-    y = np.asarray(train_y)
-    if y.ndim != 1 or len(y) != len(train):
-        raise ValueError(f"train_y must be 1-D with one label per graph, got shape {y.shape}")
-    if len(train) < 2:
-        raise ValueError("need at least two training graphs")
-    if not iterations_grid or not C_grid:
-        raise ValueError("the iteration and C grids must not be empty")
-    if inner_folds < 2:
-        raise ValueError(f"inner_folds must be ≥ 2, got {inner_folds}")
-    iterations_grid = sorted(set(iterations_grid))
-    C_grid = sorted(set(C_grid))
-
-    train_graphs = [to_grakel(g) for g in train]
-    test_graphs = [to_grakel(g) for g in test]
-    search = len(iterations_grid) * len(C_grid) > 1
-    splits = _inner_splits(y, inner_folds, seed) if search else []
-
-    best: tuple[float, int, float] | None = None  # (inner accuracy, h, C)
-    best_train = best_test = np.zeros((0, 0))
-    for h in iterations_grid:
-        k_train, k_test = wl_kernels(train_graphs, test_graphs, h)
-        for c in C_grid:
-            if search:
-                correct = 0
-                for fit_idx, held_idx in splits:
-                    predicted = _fit_predict(
-                        k_train[np.ix_(fit_idx, fit_idx)],
-                        y[fit_idx],
-                        k_train[np.ix_(held_idx, fit_idx)],
-                        c,
-                        seed,
-                    )
-                    correct += int(np.sum(predicted == y[held_idx]))
-                accuracy = correct / len(y)
-            else:
-                accuracy = 0.0
-            if best is None or accuracy > best[0]:
-                best = (accuracy, h, c)
-                best_train, best_test = k_train, k_test
-    assert best is not None
-    _, h, c = best
-    predicted = _fit_predict(best_train, y, best_test, c, seed)
-    return WLResult(predicted=predicted, iterations=h, C=float(c))
+    """Fit a :class:`WLClassifier` on ``train`` and predict ``test``, in one call."""
+    model = WLClassifier(seed, iterations_grid, C_grid, inner_folds).fit(train, train_y)
+    return WLResult(predicted=model.predict(test), iterations=model.iterations_, C=model.C_)

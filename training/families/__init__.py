@@ -1,57 +1,59 @@
-"""The model families ``gnet cv`` (and ``gnet train --model``) choose from, in one table.
+"""The model families every command chooses from, in one table.
 
-Each :class:`Family` names its cross-validation runner (fit on a fold's
-training demos, answer its test demos, perturbed ones too), whether it has a
-prediction head of its own, and the rule that makes its answer for a whole
-demo. The runners live beside their models: the graph families and the
-baselines in :mod:`training.cv_models`, the event-chain model in
-:mod:`training.families.chain`.
+Each family is one module here with one class of the shape of
+:class:`~training.families.protocol.Family` (its recipe as its parameters, ``fit``
+returning the fitted model, ``answers``, ``exports``, ``describe``). The table maps a
+``--models`` name to that class and the options a variant fixes (``chain-roles``: the
+chain model without object classes). Adding a family is its module and one line here.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from training.cv_models import run_gnet, run_sec, run_temporal, run_wl
 from training.data.dataset import Vocabulary
-from training.data.labelled import LabelledSequence
-from training.demo_answers import DemoAnswers
-from training.families.chain import run_chain_cv
-
-Splits = dict[str, list[LabelledSequence]]
-Runner = Callable[[Splits, int, dict[str, Any], Vocabulary | None], dict[str, list[DemoAnswers]]]
+from training.families.chain import ChainFamily
+from training.families.gnet import GNetFamily
+from training.families.protocol import Family
+from training.families.sec import SECFamily
+from training.families.temporal import TemporalFamily
+from training.families.wl import WLFamily
 
 
 @dataclass(frozen=True)
-class Family:
-    run: Runner
-    prediction_head: bool
-    demo_rule: str
-    step: str
+class Entry:
+    family: Any  # a class of the Family shape, with a ``build`` class method
     options: dict[str, Any] = field(default_factory=dict)
-    """Fixed options of a variant (``chain-roles``: no object classes)."""
+    """Fixed options of a variant, under the command line's own."""
 
-    def run_unit(
-        self,
-        splits: Splits,
-        seed: int,
-        options: dict[str, Any],
-        vocabulary: Vocabulary | None = None,
-    ) -> Any:
-        """``vocabulary``: the dataset's (None: MANIAC's, as every unit before folder datasets)."""
-        return self.run(splits, seed, {**self.options, **options}, vocabulary)
+    @property
+    def prediction_head(self) -> bool:
+        return bool(self.family.prediction_head)
+
+    @property
+    def demo_rule(self) -> str:
+        return str(self.family.demo_rule)
+
+    @property
+    def step(self) -> str:
+        return str(self.family.step)
+
+    def build(
+        self, vocabulary: Vocabulary, options: dict[str, Any], graphs: bool = False
+    ) -> Family:
+        """The family over ``vocabulary`` with ``options`` on its recipe; ``graphs``: every
+        sequence is a single graph (MSRC-9)."""
+        built: Family = self.family.build(vocabulary, {**self.options, **options}, graphs)
+        return built
 
 
-FAMILIES: dict[str, Family] = {
-    "chain": Family(run_chain_cv, True, "last keyframe", "keyframe"),
-    "chain-roles": Family(
-        run_chain_cv, True, "last keyframe", "keyframe", {"object_classes": False}
-    ),
-    "temporal": Family(run_temporal, True, "last step", "keyframe"),
-    "gnet": Family(run_gnet, True, "majority vote of windows", "window"),
-    "wl": Family(run_wl, False, "majority vote of windows", "window"),
-    "sec": Family(run_sec, False, "last prefix", "keyframe"),
+FAMILIES: dict[str, Entry] = {
+    "chain": Entry(ChainFamily),
+    "chain-roles": Entry(ChainFamily, {"object_classes": False}),
+    "temporal": Entry(TemporalFamily),
+    "gnet": Entry(GNetFamily),
+    "wl": Entry(WLFamily),
+    "sec": Entry(SECFamily),
 }
 MODELS = tuple(FAMILIES)

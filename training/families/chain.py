@@ -16,20 +16,19 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from scene_graph import Keyframe
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
-from training.data.dataset import Dataset, Vocabulary, maniac_dataset
+from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vocabulary
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, OBJECT_LABELS
-from training.demo_answers import HEADS, DemoAnswers, sequence_answers
+from training.data.maniac import OBJECT_LABELS
+from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
-from training.perturb import _rebuild, add_spurious_object
+from training.perturb import add_spurious_object, without_positions
 
 CHAIN_DEFAULT = ChainRecipe()
 MANIAC_HANDS = ("Hand", "Arm", "Body")
@@ -61,34 +60,6 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         object_classes=recipe.object_classes,
         positions=recipe.positions,
     )
-
-
-def without_positions(demo: LabelledSequence) -> LabelledSequence:
-    """The demo as a perception pipeline without depth or tracking boxes would send it."""
-    keyframes = [
-        Keyframe(nodes=[n.model_copy(update={"position": None}) for n in k.nodes], edges=k.edges)
-        for k in demo.sequence.keyframes
-    ]
-    return _rebuild(demo, keyframes, list(demo.labels))
-
-
-def rescaled(demo: LabelledSequence, factor: float, shift: float = 0.0) -> LabelledSequence:
-    """Every coordinate multiplied by ``factor`` and shifted (another unit, another origin)."""
-    keyframes = [
-        Keyframe(
-            nodes=[
-                n.model_copy(
-                    update={"position": tuple(factor * c + shift for c in n.position)}
-                    if n.position is not None
-                    else {}
-                )
-                for n in k.nodes
-            ],
-            edges=k.edges,
-        )
-        for k in demo.sequence.keyframes
-    ]
-    return _rebuild(demo, keyframes, list(demo.labels))
 
 
 def featurize(featurizer: ChainFeaturizer, demos: Sequence[LabelledSequence]) -> list[np.ndarray]:
@@ -160,41 +131,58 @@ def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[De
     return out
 
 
-def robustness(
-    trained: TrainedChain, demos: list[LabelledSequence], seed: int
-) -> dict[str, list[DemoAnswers]]:
-    """The test demos as recorded and under each perturbation ``gnet cv`` reports."""
-    from training.perturb import repeat_every_keyframe
+@dataclass(frozen=True)
+class ChainFamily:
+    """The family table's face of this module (:class:`~training.families.protocol.Family`):
+    it chooses nothing on validation, so it fits on training and validation together."""
 
-    rng = np.random.default_rng(seed)
-    spec = trained.spec
-    return {
-        "clean": answers(trained, demos),
-        "repeated": answers(trained, [repeat_every_keyframe(d) for d in demos]),
-        "spurious": answers(
-            trained,
-            [add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in demos],
-        ),
-        "no_positions": answers(trained, [without_positions(d) for d in demos]),
-        "rescaled": answers(trained, [rescaled(d, 1000.0, 7.0) for d in demos]),
-    }
+    name: ClassVar[str] = "chain"
+    reads: ClassVar[str] = "role events and relations of every keyframe so far (no window)"
+    prediction_head: ClassVar[bool] = True
+    demo_rule: ClassVar[str] = "last keyframe"
+    step: ClassVar[str] = "keyframe"
+    perturbations: ClassVar[tuple[str, ...]] = PERTURBATIONS
 
+    vocabulary: Vocabulary
+    recipe: ChainRecipe = CHAIN_DEFAULT
 
-def run_chain_cv(
-    splits: dict[str, list[LabelledSequence]],
-    seed: int,
-    options: dict[str, Any],
-    vocabulary: Vocabulary | None = None,
-) -> dict[str, list[DemoAnswers]]:
-    """One ``gnet cv`` unit: fit on the fold's training and validation demos, answer its test.
+    @classmethod
+    def build(cls, vocabulary: Vocabulary, options: dict[str, Any], graphs: bool) -> ChainFamily:
+        return cls(vocabulary, CHAIN_DEFAULT.with_overrides(**options))
 
-    Without a ``vocabulary`` it is MANIAC's model, exactly as before datasets were folders.
-    """
-    recipe = CHAIN_DEFAULT.with_overrides(**options)
-    spec = chain_spec(recipe) if vocabulary is None else chain_spec_for(vocabulary, recipe)
-    classes = list(ACTIONS) if vocabulary is None else list(vocabulary.actions)
-    trained = fit(recipe, spec, classes, splits["training"] + splits["validation"], seed)
-    return robustness(trained, splits["test"], seed)
+    def fit(self, splits: dict[str, list[LabelledSequence]], seed: int) -> TrainedChain:
+        spec = chain_spec_for(self.vocabulary, self.recipe)
+        demos = splits["training"] + splits["validation"]
+        return fit(self.recipe, spec, list(self.vocabulary.actions), demos, seed)
+
+    def answers(
+        self, trained: TrainedChain, sequences: Sequence[LabelledSequence]
+    ) -> list[DemoAnswers]:
+        return answers(trained, sequences)
+
+    def exports(self, trained: TrainedChain, reference: Sequence[LabelledSequence]) -> list[Any]:
+        from training.families.chain_export import check_prefixes
+        from training.publish import Export
+
+        featurizer = trained.featurizer
+        contract = chain_contract(featurizer.num_features, self._classes(trained))
+        rows = featurize(featurizer, reference)
+        # The forests need no example input.
+        check = lambda path: check_prefixes(trained.forests, path, contract, rows)  # noqa: E731
+        return [Export("model", trained.forests, {}, contract, check)]
+
+    def describe(self, trained: TrainedChain) -> dict[str, Any]:
+        return {
+            "family": "chain",
+            "reads": self.reads,
+            "spec": trained.spec.model_dump(),
+            "classes": self._classes(trained),
+            "recipe": trained.recipe.to_dict(),
+        }
+
+    @staticmethod
+    def _classes(trained: TrainedChain) -> dict[str, list[str]]:
+        return {"recognition": trained.classes, "prediction": trained.classes}
 
 
 def train_chain(
@@ -205,8 +193,8 @@ def train_chain(
     nothing on validation, so holding it out would only waste demos. Report every split
     (validation's figures are then on demos it was fit on; the report says so), write ``out``.
     """
-    from training.report import _plot_confusion
-    from training.temporal_experiment import _markdown, plot_confusions, split_metrics
+    from training.report import plot_confusion
+    from training.temporal_experiment import plot_confusions, sequence_report, split_metrics
 
     dataset = dataset or maniac_dataset(data_root)
     sequences = dataset.splits
@@ -220,7 +208,6 @@ def train_chain(
         "classes": classes,
         "recipe": recipe.to_dict(),
         "spec": trained.spec.model_dump(),
-        "best_epoch": 0,
         "seconds": trained.seconds,
         "fit_on": {"splits": ["training", "validation"], "demos": [d.name for d in fit_on]},
         "splits": {
@@ -229,15 +216,13 @@ def train_chain(
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    report = _markdown(metrics).replace("Temporal GNet", "Event-chain model (ExtraTrees)")
-    fitted = (
+    note = (
         f"Fit on the training and validation demos ({len(fit_on)}: "
         f"{', '.join(d.name for d in fit_on)}); nothing is chosen on validation, so its "
-        "figures below are on demos the model was fit on. Only test is held out.\n"
+        "figures below are on demos the model was fit on. Only test is held out."
     )
-    report = report.replace(", best epoch 0", "").replace("\n\n", f"\n\n{fitted}\n", 1)
-    (out / "report.md").write_text(report)
-    plot_confusions(metrics, out, _plot_confusion)
+    (out / "report.md").write_text(sequence_report(metrics, "Event-chain model (ExtraTrees)", note))
+    plot_confusions(metrics, out, plot_confusion)
     return trained, sequences, metrics
 
 
@@ -254,38 +239,24 @@ def publish_chain(
 ) -> tuple[Any, dict[str, Any]]:
     """Export the forests, gate them on every prefix of every test demo, publish."""
     source = dataset or maniac_dataset(data_root)
-    from training.families.chain_export import check_prefixes, export_forests
-    from training.publish import Export, headline_metrics, publish_exported
+    from training.families.chain_export import export_forests
+    from training.publish import headline_metrics, publish_exported
 
+    family = ChainFamily(dataset.vocabulary if dataset else maniac_vocabulary(), trained.recipe)
     featurizer = trained.featurizer
-    classes = {"recognition": trained.classes, "prediction": trained.classes}
-    contract = chain_contract(featurizer.num_features, classes)
-    rows = featurize(featurizer, sequences["test"])
+    description = {**family.describe(trained), "dataset": source.name}
+    description.pop("reads")
 
     def describe(folder: Path) -> None:
-        description = {
-            "family": "chain",
-            "spec": trained.spec.model_dump(),
-            "classes": classes,
-            "recipe": trained.recipe.to_dict(),
-            "dataset": source.name,
-        }
         (folder / "model.json").write_text(json.dumps(description, indent=2) + "\n")
 
-    export = Export(
-        "model",
-        trained.forests,
-        {},  # the forests need no example input
-        contract,
-        lambda path: check_prefixes(trained.forests, path, contract, rows),
-    )
     return publish_exported(
         store,
         name,
         family="chain",
         spec=trained.spec,
-        classes=classes,
-        exports=[export],
+        classes=description["classes"],
+        exports=family.exports(trained, sequences["test"]),
         write_checkpoint=describe,
         training={
             "dataset": source.name,
