@@ -65,116 +65,58 @@ def _recipe(args: argparse.Namespace) -> Any:
     )
 
 
+def _family_recipe(args: argparse.Namespace) -> Any:
+    """The recipe of ``--model``, the command line's overrides applied."""
+    if args.model == "temporal":
+        from training.train_temporal import TEMPORAL_DEFAULT
+
+        return TEMPORAL_DEFAULT.with_overrides(
+            epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
+        )
+    if args.model == "chain":
+        from training.families.chain import CHAIN_DEFAULT
+
+        return CHAIN_DEFAULT.with_overrides(trees=args.trees)
+    return _recipe(args)
+
+
 def _train(args: argparse.Namespace) -> int:
+    """``gnet train``: one path for every family (:mod:`training.train_family`)."""
+    from training.data.errors import DatasetError
+    from training.train_family import SEQUENCES_ONLY, TrainRequest, train_family
+
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
         return 2
-    if args.model in ("temporal", "chain") and args.dataset == "msrc9":
+    if args.model in SEQUENCES_ONLY and args.dataset == "msrc9":
         print(
             f"--model {args.model} trains on sequences (--dataset maniac or a folder), "
             "not on MSRC-9's single graphs",
             file=sys.stderr,
         )
         return 2
-    source = _sequences(args)
-    if args.model == "temporal":
-        return _train_temporal(args, source)
-    if args.model == "chain":
-        return _train_chain(args, source)
-    from training.experiment import prepare, run
-
-    recipe = _recipe(args)
-    root = args.data_dir or data_dir()
-    data = prepare(source or args.dataset, root, recipe, args.seed)
-    out = args.out or Path("runs") / f"{data.dataset}-{args.preset}-seed{args.seed}"
-    result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
-    print((out / "report.md").read_text())
-    print(f"report and checkpoint: {out}")
-    if args.publish:
-        from model_store import open_store
-        from training.publish import publish_run
-
-        store = open_store(args.store)
-        manifest, parity = publish_run(
-            store,
-            args.publish,
-            data,
-            result,
-            recipe,
-            args.seed,
-            root,
-            report_dir=out,
-            alias=args.alias,
-        )
-        where = f" as {args.alias}" if args.alias else ""
-        gates = ", ".join(
-            f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
-            f"argmax agreement {100 * r.argmax_agreement:.1f} %"
-            for key, r in parity.items()
-        )
-        print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
-    return 0
-
-
-def _train_temporal(args: argparse.Namespace, source: Any) -> int:
-    from training.data.errors import DatasetError
-    from training.temporal_experiment import publish_temporal, run_temporal_training
-    from training.train_temporal import TEMPORAL_DEFAULT
-
-    recipe = TEMPORAL_DEFAULT.with_overrides(
-        epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
+    request = TrainRequest(
+        dataset=args.dataset,
+        source=_sequences(args),
+        data_root=args.data_dir or data_dir(),
+        seed=args.seed,
+        out=args.out,
+        progress=not args.no_progress,
+        recipe=_family_recipe(args),
+        preset=args.preset,
     )
-    root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"{source.name}-temporal-seed{args.seed}"
     try:
-        run = run_temporal_training(
-            root, recipe, args.seed, out, progress=not args.no_progress, dataset=source
-        )
+        run = train_family(args.model, request)
     except DatasetError as error:
         print(f"gnet train: {error}", file=sys.stderr)
         return 2
-    print((out / "report.md").read_text())
-    print(f"report and checkpoint: {out}")
+    print((run.out / "report.md").read_text())
+    print(f"report: {run.out}")
     if args.publish:
         from model_store import open_store
 
         store = open_store(args.store)
-        manifest, parity = publish_temporal(
-            store, args.publish, run, root, report_dir=out, alias=args.alias
-        )
-        _print_published(manifest, store, args.alias, parity)
-    return 0
-
-
-def _train_chain(args: argparse.Namespace, source: Any) -> int:
-    from training.data.errors import DatasetError
-    from training.families.chain import CHAIN_DEFAULT, publish_chain, train_chain
-
-    root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"{source.name}-chain-seed{args.seed}"
-    recipe = CHAIN_DEFAULT.with_overrides(trees=args.trees)
-    try:
-        trained, sequences, metrics = train_chain(root, recipe, args.seed, out, source)
-    except DatasetError as error:
-        print(f"gnet train: {error}", file=sys.stderr)
-        return 2
-    print((out / "report.md").read_text())
-    print(f"report: {out}")
-    if args.publish:
-        from model_store import open_store
-
-        store = open_store(args.store)
-        manifest, parity = publish_chain(
-            store,
-            args.publish,
-            trained,
-            sequences,
-            metrics,
-            root,
-            out,
-            alias=args.alias,
-            dataset=source,
-        )
+        manifest, parity = run.publish(store, args.publish, args.alias)
         _print_published(manifest, store, args.alias, parity)
     return 0
 
@@ -182,7 +124,9 @@ def _train_chain(args: argparse.Namespace, source: Any) -> int:
 def _print_published(manifest: Any, store: Any, alias: str | None, parity: dict[str, Any]) -> None:
     where = f" as {alias}" if alias else ""
     gates = ", ".join(
-        f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
+        f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
+        f"argmax agreement {100 * r.argmax_agreement:.1f} %"
+        for key, r in parity.items()
     )
     print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
 
