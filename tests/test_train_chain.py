@@ -34,3 +34,26 @@ def test_gnet_train_chain_fits_on_training_and_validation(data_root: Path, tmp_p
     trained = fit(recipe, chain_spec_for(dataset.vocabulary, recipe), dataset.classes, fit_on, 0)
     test = split_metrics(answers(trained, dataset.splits["test"]), len(dataset.classes))
     assert json.loads(json.dumps(test)) == metrics["splits"]["test"]
+
+
+@pytest.mark.parametrize("family", ["sec", "wl"])
+def test_the_baselines_train_through_the_protocol_on_training_and_validation(
+    family: str, tmp_path: Path
+) -> None:
+    kitchen = Path(__file__).resolve().parents[1] / "examples" / "kitchen"
+    out = tmp_path / family
+    argv = ["train", "--dataset", str(kitchen), "--model", family, "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["family"] == family and metrics["fit_on"]["splits"] == ["training", "validation"]
+    assert len(metrics["fit_on"]["demos"]) == 12  # the kitchen's 9 + 3
+    assert set(metrics["splits"]) == {"training", "validation", "test"}
+    assert metrics["model"]["family"] == family
+    assert "Fit on the training and validation demos (12)" in (out / "report.md").read_text()
+
+
+def test_a_baseline_cannot_be_published(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["train", "--model", "wl", "--publish", "x", "--store", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--model wl cannot be served" in err and err.count("\n") == 1

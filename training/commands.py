@@ -83,10 +83,13 @@ def _family_recipe(args: argparse.Namespace) -> Any:
 def _train(args: argparse.Namespace) -> int:
     """``gnet train``: one path for every family (:mod:`training.train_family`)."""
     from training.data.errors import DatasetError
-    from training.train_family import SEQUENCES_ONLY, TrainRequest, train_family
+    from training.train_family import SEQUENCES_ONLY, SERVABLE, TrainRequest, train_family
 
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
+        return 2
+    if args.publish and args.model not in SERVABLE:
+        print(f"--publish: --model {args.model} cannot be served (no ONNX graph)", file=sys.stderr)
         return 2
     if args.model in SEQUENCES_ONLY and args.dataset == "msrc9":
         print(
@@ -241,10 +244,11 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     _add_recipe_options(train)
     train.add_argument(
         "--model",
-        choices=("gnet", "temporal", "chain"),
+        choices=("gnet", "temporal", "chain", "wl", "sec"),
         default="gnet",
         help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
-        "chain: the event-chain model (trees over role events)",
+        "chain: the event-chain model (trees over role events); wl, sec: the baselines "
+        "(fit on training + validation, not servable)",
     )
     train.add_argument("--trees", type=POSITIVE, help="trees per head of a chain model")
     train.add_argument("--seed", type=SEED, default=0)

@@ -4,8 +4,9 @@ publish it through one call.
 Each family trains as it always did (its report and checkpoint writers are its own:
 :func:`training.experiment.run` for gnet, :func:`training.temporal_experiment.run_temporal_training`
 for temporal, :func:`training.families.chain.train_chain` for chain); what comes back is
-one :class:`TrainedRun`, whose :meth:`TrainedRun.publish` exports, gates and publishes it
-whichever family it is. A family that cannot be served (wl, sec) has no entry here.
+one :class:`TrainedRun`, whose ``publish`` exports, gates and publishes it whichever family
+it is. The families that choose nothing and cannot be served (wl, sec) train through the
+:class:`~training.families.protocol.Family` protocol alone (fit, answers, describe).
 """
 
 from __future__ import annotations
@@ -118,13 +119,73 @@ def _chain(request: TrainRequest) -> TrainedRun:
     return TrainedRun("chain", out, publish)
 
 
+def _through_protocol(name: str) -> Callable[[TrainRequest], TrainedRun]:
+    """A family that chooses nothing on validation (wl, sec), trained through the
+    :class:`~training.families.protocol.Family` protocol alone: fit on training and
+    validation, answers on every split, the report of a sequence family. It has no
+    ``exports``: publishing it is refused."""
+
+    def trainer(request: TrainRequest) -> TrainedRun:
+        import json
+        import time
+
+        from training.families import FAMILIES
+        from training.families.protocol import single_graphs
+        from training.report import plot_confusion
+        from training.temporal_experiment import plot_confusions, sequence_report, split_metrics
+
+        assert request.source is not None
+        source = request.source
+        splits = source.splits
+        family = FAMILIES[name].build(source.vocabulary, {}, single_graphs(splits))
+        started = time.perf_counter()
+        trained = family.fit(splits, request.seed)
+        seconds = time.perf_counter() - started
+        fit_on = splits["training"] + splits["validation"]
+        classes = source.classes
+        metrics = {
+            "dataset": source.name,
+            "family": name,
+            "seed": request.seed,
+            "classes": classes,
+            "model": family.describe(trained),
+            "seconds": seconds,
+            "fit_on": {"splits": ["training", "validation"], "demos": [d.name for d in fit_on]},
+            "splits": {
+                s: split_metrics(family.answers(trained, d), len(classes))
+                for s, d in splits.items()
+            },
+        }
+        out = request.out or Path("runs") / f"{source.name}-{name}-seed{request.seed}"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        note = (
+            f"Fit on the training and validation demos ({len(fit_on)}); it chooses nothing "
+            "on validation, so its figures below are on demos it was fit on. Recognition "
+            "only: the prediction rows repeat it."
+        )
+        (out / "report.md").write_text(sequence_report(metrics, f"{name} ({family.reads})", note))
+        plot_confusions(metrics, out, plot_confusion)
+
+        def publish(store: Any, name_: str, alias: str | None) -> tuple[Any, dict[str, Any]]:
+            raise ValueError(f"--model {name} cannot be published (no ONNX graph)")
+
+        return TrainedRun(name, out, publish)
+
+    return trainer
+
+
 TRAINERS: dict[str, Callable[[TrainRequest], TrainedRun]] = {
     "gnet": _gnet,
     "temporal": _temporal,
     "chain": _chain,
+    "wl": _through_protocol("wl"),
+    "sec": _through_protocol("sec"),
 }
-SEQUENCES_ONLY = ("temporal", "chain")
-"""Families that read sequences of keyframes, not MSRC-9's single graphs."""
+SERVABLE = ("gnet", "temporal", "chain")
+SEQUENCES_ONLY = ("temporal", "chain", "wl", "sec")
+"""Families ``gnet train`` trains on sequence datasets only (MSRC-9: ``gnet cv`` or
+``gnet reproduce``)."""
 
 
 def train_family(family: str, request: TrainRequest) -> TrainedRun:
