@@ -4,6 +4,7 @@ and they break on a planted cycle or a planted upward import (a copy of the pack
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -75,3 +76,60 @@ def test_a_planted_import_breaks_a_contract(
     done = _lint(tmp_path)
     assert done.returncode != 0
     assert broken in " ".join(done.stdout.split()), done.stdout
+
+
+PAGE = REPO / "service" / "demo_page"
+
+
+def _page_imports(folder: Path) -> dict[str, set[str]]:
+    """Each page module's ``import … from "./x.js"`` targets."""
+    found = re.compile(r'^\s*import\b[^;]*?from\s+"\./([\w.]+\.js)"', re.MULTILINE | re.DOTALL)
+    return {p.name: set(found.findall(p.read_text())) for p in sorted(folder.glob("*.js"))}
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph``, or None."""
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for child in sorted(graph.get(node, ())):
+            if state.get(child) == 1:
+                return [*path[path.index(child) :], child]
+            if child not in state and (cycle := visit(child)):
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_the_pages_modules_import_one_another_without_a_cycle() -> None:
+    graph = _page_imports(PAGE)
+    assert {"demo.js", "controls.js", "sources.js"} <= set(graph)
+    assert graph["controls.js"] and graph["sources.js"]  # the parser reads their imports
+    assert _cycle(graph) is None, _cycle(graph)
+
+
+def test_a_planted_page_cycle_is_found(tmp_path: Path) -> None:
+    for file in PAGE.glob("*.js"):
+        shutil.copy(file, tmp_path)
+    with (tmp_path / "page.js").open("a") as file:
+        file.write('\nimport { wire } from "./controls.js";\n')
+    cycle = _cycle(_page_imports(tmp_path))
+    assert cycle is not None and set(cycle) == {"controls.js", "page.js"}
+
+
+def test_the_cycle_issue_26_removed_would_be_found(tmp_path: Path) -> None:
+    for file in PAGE.glob("*.js"):
+        shutil.copy(file, tmp_path)
+    with (tmp_path / "sources.js").open("a") as file:
+        file.write('\nimport { restartStream, relayout, pause } from "./demo.js";\n')
+    cycle = _cycle(_page_imports(tmp_path))
+    assert cycle is not None and {"demo.js", "sources.js"} <= set(cycle)

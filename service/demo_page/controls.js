@@ -1,11 +1,12 @@
 // The page's controls and keys: every button, selector, drop zone and shortcut
 // wired to what it does.
 
-import { goTo, onResize, pause, play, relayout, restartStream, setSpeed } from "./demo.js";
 import { $, S } from "./page.js";
 import { chooseModel, openExample, openFile } from "./sources.js";
 
-export function wire() {
+// The player's own actions come in as arguments (demo.js calls wire with them), so this
+// module imports nothing back from demo.js: no import cycle between the page's modules.
+export function wire({ goTo, onResize, pause, play, relayout, restartStream, setSpeed }) {
   let resizeTimer = null;
   window.addEventListener("resize", () => {
     clearTimeout(resizeTimer);

@@ -16,7 +16,7 @@ import { addMark, highlightMark, renderHeads, showImage } from "./answers.js";
 import { drawKeyframe, layoutSequence } from "./graph.js";
 import { wire } from "./controls.js";
 import { $, BASE_DELAY_MS, ICON_PAUSE, ICON_PLAY, S, setConn, showMessage, spec } from "./page.js";
-import { loadExamples, loadModels } from "./sources.js";
+import { bindPlayer, loadExamples, loadModels } from "./sources.js";
 import { refreshStore } from "./store_view.js";
 
 // The layout fills the drawing's current box: recomputed when its shape changes.
@@ -301,7 +301,8 @@ window.gnetDemo = {
   dropConnection: () => S.ws?.close(4000, "dropped by hand"),
 };
 
-wire();
+bindPlayer({ restartStream, relayout, pause });
+wire({ goTo, onResize, pause, play, relayout, restartStream, setSpeed });
 setInterval(refreshStore, 15000);
 await loadModels();
 await loadExamples();

@@ -1,11 +1,17 @@
 // Choosing what plays: the served models and their versions, the examples,
 // a file of one's own (checked field by field before it plays).
 
-import { restartStream, relayout, pause } from "./demo.js";
 import { renderTimelineLegend } from "./answers.js";
 import { $, S, MAX_FILE_BYTES, getJSON, showMessage, spec } from "./page.js";
 import { renderStore } from "./store_view.js";
 import { validateSequence } from "./validate.js";
+
+// The player's actions, handed in by demo.js (bindPlayer) rather than imported from it, so
+// the page's modules import one another without a cycle.
+let player = { restartStream() {}, relayout() {}, pause() {} };
+export function bindPlayer(actions) {
+  player = actions;
+}
 
 export async function loadModels() {
   const select = $("model");
@@ -49,7 +55,7 @@ export function chooseModel(name) {
   select.disabled = false;
   S.selector = "";
   renderStore();
-  restartStream();
+  player.restartStream();
 }
 
 // ---------------------------------------------------------------- sequences
@@ -131,9 +137,9 @@ export function useSequence(text, what, name) {
   }
   delete document.body.dataset.fileError;
   showMessage("");
-  pause();
+  player.pause();
   S.seq = { name, keyframes: seq.keyframes, source: seq.source ?? null };
-  relayout();
+  player.relayout();
   const src = S.seq.source;
   const truth = src?.action;
   $("truth").textContent = truth
@@ -143,5 +149,5 @@ export function useSequence(text, what, name) {
   const scrub = $("scrubber");
   scrub.max = String(seq.keyframes.length - 1);
   scrub.disabled = false;
-  restartStream();
+  player.restartStream();
 }
