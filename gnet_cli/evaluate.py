@@ -71,7 +71,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from training.data.folder import read_sequences
     from training.demo_answers import HEADS, sequence_answers
     from training.report import plot_confusion
-    from training.temporal_experiment import plot_confusions, split_metrics
+    from training.sequence_report import plot_confusions, split_metrics
 
     folder = args.data if args.data.is_dir() else args.data.parent
     # The declaration is read for its checks only; the vocabulary that matters is the model's.

@@ -118,18 +118,18 @@ def test_the_pages_modules_import_one_another_without_a_cycle() -> None:
 
 
 def test_a_planted_page_cycle_is_found(tmp_path: Path) -> None:
-    for file in PAGE.glob("*.js"):
-        shutil.copy(file, tmp_path)
-    with (tmp_path / "page.js").open("a") as file:
-        file.write('\nimport { wire } from "./controls.js";\n')
+    for js in PAGE.glob("*.js"):
+        shutil.copy(js, tmp_path)
+    with (tmp_path / "page.js").open("a") as planted:
+        planted.write('\nimport { wire } from "./controls.js";\n')
     cycle = _cycle(_page_imports(tmp_path))
     assert cycle is not None and set(cycle) == {"controls.js", "page.js"}
 
 
 def test_the_cycle_issue_26_removed_would_be_found(tmp_path: Path) -> None:
-    for file in PAGE.glob("*.js"):
-        shutil.copy(file, tmp_path)
-    with (tmp_path / "sources.js").open("a") as file:
-        file.write('\nimport { restartStream, relayout, pause } from "./demo.js";\n')
+    for js in PAGE.glob("*.js"):
+        shutil.copy(js, tmp_path)
+    with (tmp_path / "sources.js").open("a") as planted:
+        planted.write('\nimport { restartStream, relayout, pause } from "./demo.js";\n')
     cycle = _cycle(_page_imports(tmp_path))
     assert cycle is not None and {"demo.js", "sources.js"} <= set(cycle)

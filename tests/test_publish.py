@@ -18,8 +18,8 @@ from training.batching import to_tensors
 from training.experiment import Prepared, RunResult, prepare_maniac, run
 from training.export import EncoderGraph, ProbabilitiesGraph, export_onnx, gnet_contracts
 from training.parity import ParityError, check_graphs
-from training.publish import publish_run
 from training.recipe import Recipe, recipe_for
+from training.train_family import publish_run
 
 pytestmark = pytest.mark.slow
 

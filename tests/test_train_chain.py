@@ -10,7 +10,7 @@ import pytest
 from gnet_cli import main
 from training.data.dataset import maniac_dataset
 from training.families.chain import CHAIN_DEFAULT, answers, chain_spec_for, fit
-from training.temporal_experiment import split_metrics
+from training.sequence_report import split_metrics
 
 pytestmark = pytest.mark.slow
 

@@ -27,10 +27,8 @@ from pydantic import BaseModel
 from model_store import Manifest, Store
 from scene_graph import GraphArrays, InputSpec, Sequence, batch_graphs
 from scene_graph.contract import STATE_INPUT, GraphContract, encoder_contract, model_contract
-from training.checkpoint import save_checkpoint
 from training.data.dataset import Dataset
 from training.data.step_windows import step_windows
-from training.experiment import Prepared, RunResult
 from training.export import (
     OPSET,
     EncoderGraph,
@@ -39,13 +37,11 @@ from training.export import (
     WindowEncoderGraph,
     export_onnx,
     gnet_contracts,
-    head_classes,
 )
 from training.model.gnet import GNet
 from training.model.temporal import TemporalGNet
 from training.parity import ParityError, ParityReport, check_graphs, check_steps
 from training.provenance import data_fingerprint, git_commit
-from training.recipe import Recipe
 
 REPORT_FILES = ("metrics.json", "report.md", "*.png")
 Exporter = Callable[[Any, Any, Path, GraphContract], dict[str, Any]]
@@ -143,45 +139,52 @@ def publish_exported(
     return manifest, parity
 
 
-def publish_run(
+@dataclass(frozen=True)
+class Publication:
+    """What a family's ``exports(trained, reference)`` gives: everything a version holds
+    beyond the report (the one publish adapter, :func:`publish_family`, needs nothing else)."""
+
+    family: str
+    spec: BaseModel
+    classes: dict[str, list[str]]
+    exports: list[Export]
+    record: dict[str, Any]
+    """The manifest's ``training`` record, less the dataset's name (added here)."""
+    checkpoint: Callable[[Path, str], None]
+    """Writes the checkpoint files into a folder, given the dataset's name."""
+    exporter: Exporter = export_onnx
+
+
+def publish_family(
     store: Store,
     name: str,
-    data: Prepared,
-    result: RunResult,
-    recipe: Recipe,
-    seed: int,
+    publication: Publication,
+    *,
+    dataset: str | Dataset,
+    metrics: Mapping[str, Any],
     data_root: Path,
     report_dir: Path | None = None,
     alias: str | None = None,
-    exporter: Exporter = export_onnx,
+    exporter: Exporter | None = None,
 ) -> tuple[Manifest, dict[str, ParityReport]]:
-    """Export, gate and publish one trained GNet (family ``gnet``)."""
-    model = result.trained.model
-    exports = gnet_exports(model, data.spec, data.classes, [w.graph for w in data.windows["test"]])
+    """Publish any family's model from its :class:`Publication` (``exporter`` replaces the
+    family's own: tests plant a wrong one to see the gate refuse)."""
+    dataset_name = dataset.name if isinstance(dataset, Dataset) else dataset
     return publish_exported(
         store,
         name,
-        family="gnet",
-        spec=data.spec,
-        classes=head_classes(model, data.classes),
-        exports=exports,
-        write_checkpoint=lambda folder: save_checkpoint(
-            folder, model, data.spec, data.classes, {"dataset": data.dataset}
-        ),
-        training={
-            "dataset": data.dataset,
-            "seed": seed,
-            "recipe": recipe.to_dict(),
-            "model": model.config.to_dict(),
-            "best_epoch": result.trained.best_epoch,
-            "seconds": result.trained.seconds,
-        },
-        metrics=headline_metrics(result.metrics),
-        dataset=data.source or data.dataset,
+        family=publication.family,
+        spec=publication.spec,
+        classes=publication.classes,
+        exports=publication.exports,
+        write_checkpoint=lambda folder: publication.checkpoint(folder, dataset_name),
+        training={"dataset": dataset_name, **publication.record},
+        metrics=headline_metrics(metrics),
+        dataset=dataset,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,
-        exporter=exporter,
+        exporter=exporter or publication.exporter,
     )
 
 

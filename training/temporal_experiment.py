@@ -13,17 +13,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
 from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vocabulary
 from training.data.labelled import LabelledSequence
 from training.data.maniac import ACTIONS
 from training.data.step_windows import StepSequence, make_step_sequences
-from training.demo_answers import HEADS, DemoAnswers, demo_confusion, head_figures, sequence_answers
+from training.demo_answers import HEADS, DemoAnswers, sequence_answers
 from training.experiment import SPLITS
-from training.metrics import confusion_matrix
+from training.sequence_report import plot_confusions, sequence_report, split_metrics
 from training.train_temporal import TemporalRecipe, TrainedTemporal, predict_steps, train_temporal
 
 CLASSES = list(ACTIONS)
@@ -55,46 +53,6 @@ def answers_of(
         sequence_answers(d.name, classes.index(d.label), {h: p[h].argmax(axis=1) for h in HEADS})
         for d, p in zip(demos, probabilities, strict=True)
     ]
-
-
-def split_metrics(answers: list[DemoAnswers], classes: int = len(CLASSES)) -> dict[str, Any]:
-    """``{head: {window, window_balanced, balanced, demo, demo_balanced, early, confusion,
-    demo_confusion}}`` over ``classes`` actions; ``confusion`` counts steps (as GNet's counts
-    windows)."""
-    out = {}
-    for head in HEADS:
-        figures = head_figures(answers, head, classes)
-        figures["balanced"] = figures["window_balanced"]  # the name metrics.json had
-        truth = np.concatenate([np.full(len(a.steps[head]), a.label) for a in answers])
-        steps = np.concatenate([np.asarray(a.steps[head]) for a in answers])
-        figures["confusion"] = confusion_matrix(truth, steps, classes).tolist()
-        figures["demo_confusion"] = demo_confusion(answers, head, classes).tolist()
-        out[head] = figures
-    return out
-
-
-def sequence_report(metrics: dict[str, Any], title: str = "Temporal GNet", note: str = "") -> str:
-    """``report.md`` of a family answering at every keyframe (temporal, chain): ``title``,
-    the best epoch where ``metrics`` has one, ``note`` (e.g. which demos it was fit on)."""
-    epoch = f", best epoch {metrics['best_epoch']}" if "best_epoch" in metrics else ""
-    lines = [
-        f"# {title} on {metrics['dataset']}: seed {metrics['seed']}{epoch}",
-        "",
-        *([note, ""] if note else []),
-        f"Trained in {metrics['seconds']:.1f} s. `window`: every keyframe's answer; `demo`: the "
-        "answer after the last keyframe; `early f`: demos right after a fraction f.",
-        "",
-        "| head | split | window | window_bal. | demo | demo_bal. | early 0.1 | early 0.5 |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for split, heads in metrics["splits"].items():
-        for head, m in heads.items():
-            cells = [m["window"], m["window_balanced"], m["demo"], m["demo_balanced"]]
-            cells += [m["early"]["0.1"], m["early"]["0.5"]]
-            lines.append(
-                f"| {head} | {split} | " + " | ".join(f"{100 * c:.1f}" for c in cells) + " |"
-            )
-    return "\n".join(lines) + "\n"
 
 
 def run_temporal_training(
@@ -152,15 +110,6 @@ def run_temporal_training(
     return TemporalRun(trained, sequences, answers, metrics, dataset)
 
 
-def plot_confusions(metrics: dict[str, Any], out: Path, plot: Any) -> None:
-    """One PNG per split and head of the demo-level confusion, as GNet's report has."""
-    for split, heads in metrics["splits"].items():
-        for head, m in heads.items():
-            matrix = np.array(m["demo_confusion"])
-            path = out / f"confusion_{split}_{head}.png"
-            plot(matrix, metrics["classes"], f"{head}, {split} (demos)", path)
-
-
 def publish_temporal(
     store: Any,
     name: str,
@@ -170,32 +119,18 @@ def publish_temporal(
     alias: str | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Export the step and encoder, gate them on every test demo, publish (family temporal)."""
-    from training.publish import headline_metrics, publish_exported, temporal_exports
+    from training.families.temporal import TemporalFamily
+    from training.publish import publish_family
 
     trained = run.trained
-    classes = trained.classes
     source = run.dataset or maniac_dataset(data_root)
-    demos = [d.sequence for d in run.sequences["test"]]
-    return publish_exported(
+    family = TemporalFamily(source.vocabulary, trained.recipe)
+    return publish_family(
         store,
         name,
-        family="temporal",
-        spec=trained.spec,
-        classes={"recognition": classes, "prediction": classes},
-        exports=temporal_exports(trained.model, trained.spec, classes, demos),
-        write_checkpoint=lambda folder: save_checkpoint(
-            folder, trained.model, trained.spec, classes, {"dataset": source.name}
-        ),
-        training={
-            "dataset": source.name,
-            "seed": trained.seed,
-            "recipe": trained.recipe.to_dict(),
-            "model": trained.config.to_dict(),
-            "best_epoch": trained.best_epoch,
-            "seconds": trained.seconds,
-        },
-        metrics=headline_metrics(run.metrics),
+        family.exports(trained, run.sequences["test"]),
         dataset=source,
+        metrics=run.metrics,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from model_store import Manifest, Store
 from training.data.dataset import Dataset
+from training.experiment import Prepared, RunResult
+from training.export import export_onnx
+from training.parity import ParityReport
+from training.publish import Exporter
+from training.recipe import Recipe
 
 Publish = Callable[[Any, str, str | None], tuple[Any, dict[str, Any]]]
 """(store, name, alias) -> (manifest, parity reports by graph)."""
@@ -50,7 +56,6 @@ class TrainRequest:
 
 def _gnet(request: TrainRequest) -> TrainedRun:
     from training.experiment import prepare, run
-    from training.publish import publish_run
 
     data = prepare(
         request.source or request.dataset, request.data_root, request.recipe, request.seed
@@ -132,7 +137,7 @@ def _through_protocol(name: str) -> Callable[[TrainRequest], TrainedRun]:
         from training.families import FAMILIES
         from training.families.protocol import single_graphs
         from training.report import plot_confusion
-        from training.temporal_experiment import plot_confusions, sequence_report, split_metrics
+        from training.sequence_report import plot_confusions, sequence_report, split_metrics
 
         assert request.source is not None
         source = request.source
@@ -173,6 +178,43 @@ def _through_protocol(name: str) -> Callable[[TrainRequest], TrainedRun]:
         return TrainedRun(name, out, publish)
 
     return trainer
+
+
+def publish_run(
+    store: Store,
+    name: str,
+    data: Prepared,
+    result: RunResult,
+    recipe: Recipe,
+    seed: int,
+    data_root: Path,
+    report_dir: Path | None = None,
+    alias: str | None = None,
+    exporter: Exporter = export_onnx,
+) -> tuple[Manifest, dict[str, ParityReport]]:
+    """Export, gate and publish one trained GNet (family ``gnet``) through its family's
+    :meth:`~training.families.gnet.GNetFamily.exports` (``seed``: the run's, kept in the
+    signature the tests call; the record reads it off the trained model)."""
+    from training.data.msrc9 import msrc9_vocabulary
+    from training.families.gnet import GNetFamily
+    from training.publish import publish_family
+
+    # MSRC-9's graphs come without a Dataset here (its split is drawn per seed).
+    vocabulary = data.source.vocabulary if data.source is not None else msrc9_vocabulary()
+    publication = GNetFamily(vocabulary, recipe, graphs=data.heads == 1).publication(
+        result.trained, [w.graph for w in data.windows["test"]]
+    )
+    return publish_family(
+        store,
+        name,
+        publication,
+        dataset=data.source or data.dataset,
+        metrics=result.metrics,
+        data_root=data_root,
+        report_dir=report_dir,
+        alias=alias,
+        exporter=exporter,
+    )
 
 
 TRAINERS: dict[str, Callable[[TrainRequest], TrainedRun]] = {

@@ -23,7 +23,7 @@ import numpy as np
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
-from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vocabulary
+from training.data.dataset import Dataset, Vocabulary, maniac_dataset
 from training.data.labelled import LabelledSequence
 from training.data.maniac import OBJECT_LABELS
 from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
@@ -160,16 +160,45 @@ class ChainFamily:
     ) -> list[DemoAnswers]:
         return answers(trained, sequences)
 
-    def exports(self, trained: TrainedChain, reference: Sequence[LabelledSequence]) -> list[Any]:
-        from training.families.chain_export import check_prefixes
-        from training.publish import Export
+    def exports(self, trained: TrainedChain, reference: Sequence[LabelledSequence]) -> Any:
+        """The forests as one ONNX graph, gated on every prefix of every ``reference`` demo."""
+        from training.families.chain_export import check_prefixes, export_forests
+        from training.publish import Export, Publication
 
         featurizer = trained.featurizer
-        contract = chain_contract(featurizer.num_features, self._classes(trained))
+        classes = self._classes(trained)
+        contract = chain_contract(featurizer.num_features, classes)
         rows = featurize(featurizer, reference)
-        # The forests need no example input.
-        check = lambda path: check_prefixes(trained.forests, path, contract, rows)  # noqa: E731
-        return [Export("model", trained.forests, {}, contract, check)]
+        description = {k: v for k, v in self.describe(trained).items() if k != "reads"}
+
+        def checkpoint(folder: Path, dataset: str) -> None:
+            body = {**description, "dataset": dataset}
+            (folder / "model.json").write_text(json.dumps(body, indent=2) + "\n")
+
+        return Publication(
+            family=self.name,
+            spec=trained.spec,
+            classes=classes,
+            # The forests need no example input.
+            exports=[
+                Export(
+                    "model",
+                    trained.forests,
+                    {},
+                    contract,
+                    lambda path: check_prefixes(trained.forests, path, contract, rows),
+                )
+            ],
+            record={
+                "seed": trained.seed,
+                "recipe": trained.recipe.to_dict(),
+                "seconds": trained.seconds,
+                "features": featurizer.num_features,
+                "state_size": featurizer.state_size,
+            },
+            checkpoint=checkpoint,
+            exporter=lambda forests, _example, path, c: export_forests(forests, path, c),
+        )
 
     def describe(self, trained: TrainedChain) -> dict[str, Any]:
         return {
@@ -194,7 +223,7 @@ def train_chain(
     (validation's figures are then on demos it was fit on; the report says so), write ``out``.
     """
     from training.report import plot_confusion
-    from training.temporal_experiment import plot_confusions, sequence_report, split_metrics
+    from training.sequence_report import plot_confusions, sequence_report, split_metrics
 
     dataset = dataset or maniac_dataset(data_root)
     sequences = dataset.splits
@@ -238,38 +267,17 @@ def publish_chain(
     dataset: Dataset | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Export the forests, gate them on every prefix of every test demo, publish."""
+    from training.publish import publish_family
+
     source = dataset or maniac_dataset(data_root)
-    from training.families.chain_export import export_forests
-    from training.publish import headline_metrics, publish_exported
-
-    family = ChainFamily(dataset.vocabulary if dataset else maniac_vocabulary(), trained.recipe)
-    featurizer = trained.featurizer
-    description = {**family.describe(trained), "dataset": source.name}
-    description.pop("reads")
-
-    def describe(folder: Path) -> None:
-        (folder / "model.json").write_text(json.dumps(description, indent=2) + "\n")
-
-    return publish_exported(
+    family = ChainFamily(source.vocabulary, trained.recipe)
+    return publish_family(
         store,
         name,
-        family="chain",
-        spec=trained.spec,
-        classes=description["classes"],
-        exports=family.exports(trained, sequences["test"]),
-        write_checkpoint=describe,
-        training={
-            "dataset": source.name,
-            "seed": trained.seed,
-            "recipe": trained.recipe.to_dict(),
-            "seconds": trained.seconds,
-            "features": featurizer.num_features,
-            "state_size": featurizer.state_size,
-        },
-        metrics=headline_metrics(metrics),
+        family.exports(trained, sequences["test"]),
         dataset=source,
+        metrics=metrics,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,
-        exporter=lambda forests, _example, path, c: export_forests(forests, path, c),
     )

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from scene_graph import InputSpec
+from scene_graph import GraphArrays, InputSpec
 from training.data.dataset import Vocabulary
 from training.data.labelled import LabelledSequence
 from training.data.windows import make_windows
@@ -76,12 +76,33 @@ class GNetFamily:
             gnet_demo_answers(trained.model, sequences, trained.spec, trained.classes)
         )
 
-    def exports(self, trained: TrainedModel, reference: Sequence[LabelledSequence]) -> list[Any]:
-        from training.publish import gnet_exports
-
+    def exports(self, trained: TrainedModel, reference: Sequence[LabelledSequence]) -> Any:
+        """Its probabilities and encoder graphs, gated on ``reference``'s windows."""
         windows = make_windows(reference, trained.spec, trained.classes, self.recipe.horizon)
-        return gnet_exports(
-            trained.model, trained.spec, trained.classes, [w.graph for w in windows]
+        return self.publication(trained, [w.graph for w in windows])
+
+    def publication(self, trained: TrainedModel, graphs: list[GraphArrays]) -> Any:
+        """:meth:`exports` gated on ``graphs`` themselves (``gnet train`` has its windows)."""
+        from training.checkpoint import save_checkpoint
+        from training.export import head_classes
+        from training.publish import Publication, gnet_exports
+
+        model, spec, classes = trained.model, trained.spec, trained.classes
+        return Publication(
+            family=self.name,
+            spec=spec,
+            classes=head_classes(model, classes),
+            exports=gnet_exports(model, spec, classes, graphs),
+            record={
+                "seed": trained.seed,
+                "recipe": trained.recipe.to_dict(),
+                "model": trained.config.to_dict(),
+                "best_epoch": trained.best_epoch,
+                "seconds": trained.seconds,
+            },
+            checkpoint=lambda folder, dataset: save_checkpoint(
+                folder, model, spec, classes, {"dataset": dataset}
+            ),
         )
 
     def describe(self, trained: TrainedModel) -> dict[str, Any]:

@@ -73,11 +73,28 @@ class TemporalFamily:
             for d, p in zip(sequences, predict_steps(trained.model, steps), strict=True)
         ]
 
-    def exports(self, trained: TrainedTemporal, reference: Sequence[LabelledSequence]) -> list[Any]:
-        from training.publish import temporal_exports
+    def exports(self, trained: TrainedTemporal, reference: Sequence[LabelledSequence]) -> Any:
+        """Its step and window encoder, gated on every step of ``reference``."""
+        from training.checkpoint import save_checkpoint
+        from training.publish import Publication, temporal_exports
 
-        demos = [d.sequence for d in reference]
-        return temporal_exports(trained.model, trained.spec, trained.classes, demos)
+        model, spec, classes = trained.model, trained.spec, trained.classes
+        return Publication(
+            family=self.name,
+            spec=spec,
+            classes={"recognition": classes, "prediction": classes},
+            exports=temporal_exports(model, spec, classes, [d.sequence for d in reference]),
+            record={
+                "seed": trained.seed,
+                "recipe": trained.recipe.to_dict(),
+                "model": trained.config.to_dict(),
+                "best_epoch": trained.best_epoch,
+                "seconds": trained.seconds,
+            },
+            checkpoint=lambda folder, dataset: save_checkpoint(
+                folder, model, spec, classes, {"dataset": dataset}
+            ),
+        )
 
     def describe(self, trained: TrainedTemporal) -> dict[str, Any]:
         return {
