@@ -170,3 +170,24 @@ def test_the_command_reports_each_failed_unit_on_one_line(
     ]
     assert len(list((tmp_path / "units" / "sec").iterdir())) == 3
     shutil.rmtree(tmp_path / "units")
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Port 9 (discard) on 127.0.0.1: nothing listens there.
+    argv = ["cv", "--dataset", str(KITCHEN), "--models", "sec", "--seeds", "1"]
+    argv += ["--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gnet cv: --scheduler tcp://127.0.0.1:9: ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:8786", "tcp://127.0.0.1", "http://h:1"])
+def test_a_malformed_scheduler_address_is_a_usage_error(
+    address: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["cv", "--scheduler", address, "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert "expected tcp://HOST:PORT" in capsys.readouterr().err

@@ -210,6 +210,12 @@ def _cv(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             scheduler=args.scheduler,
         )
+    except OSError as error:
+        if args.scheduler is None:
+            raise
+        # Dask's Client: no scheduler there (a timeout is an OSError too).
+        print(f"gnet cv: --scheduler {args.scheduler}: {error}", file=sys.stderr)
+        return 2
     except UnitsFailed as failed:
         # The other units are on disk: a rerun resumes with the failed ones only.
         for unit, why in failed.failures:

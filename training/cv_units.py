@@ -157,7 +157,7 @@ def _on_dask(context: Context, units: Sequence[Unit], scheduler: str) -> Iterato
     from distributed import as_completed as dask_completed
 
     run = uuid.uuid4().hex[:8]  # two runs on one cluster never share a task's key
-    with Client(scheduler, timeout="30s") as client:
+    with Client(scheduler, timeout="10s") as client:
         shared = client.scatter(context, broadcast=True)
         futures = {
             client.submit(

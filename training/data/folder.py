@@ -26,6 +26,7 @@ from training.data.dataset import SPLITS, Dataset, Vocabulary
 from training.data.declared import DECLARATION, Declaration, read_declaration
 from training.data.errors import DatasetError
 from training.data.labelled import LabelledSequence
+from training.data.test_folds import check_test_folds, declared_test_folds
 
 
 def _records(path: Path) -> Iterator[tuple[Path, str, object]]:
@@ -230,46 +231,6 @@ def check_folds(dataset: Dataset, folds: int, where: Path | None = None) -> None
             )
 
 
-def _test_folds(
-    read: list[tuple[Path, LabelledSequence]], declared: Declaration
-) -> tuple[tuple[str, ...], ...] | None:
-    """``dataset.json``'s test folds, else one per ``source.group`` (groups in name order,
-    each fold's sequences in the dataset's order), else None (``gnet cv`` draws them)."""
-    if declared.folds is not None:
-        return declared.folds if isinstance(declared.folds, tuple) else None
-    group = {d.name: d.sequence.source.group if d.sequence.source else None for _, d in read}
-    if all(g is None for g in group.values()):
-        return None
-    for file, demo in read:
-        if group[demo.name] is None:
-            raise DatasetError(
-                file, "source.group: missing; name a group in every sequence or in none"
-            )
-    names = [d.name for _, d in read]
-    return tuple(
-        tuple(n for n in names if group[n] == g) for g in sorted({str(g) for g in group.values()})
-    )
-
-
-def check_test_folds(dataset: Dataset, where: Path) -> None:
-    """Declared test folds name every sequence once, and each fold leaves every action to
-    train on."""
-    assert dataset.test_folds is not None
-    named = {d.name: d for d in dataset.demos()}
-    placed: set[str] = set()
-    for k, fold in enumerate(dataset.test_folds):
-        if unknown := [n for n in fold if n not in named]:
-            raise DatasetError(where, f"folds[{k}]: no sequence named {unknown[0]!r}")
-        placed.update(fold)
-        trained = {d.label for n, d in named.items() if n not in fold}
-        if missing := [a for a in dataset.vocabulary.actions if a not in trained]:
-            raise DatasetError(
-                where, f"folds[{k}]: holding it out leaves no training sequence of {missing}"
-            )
-    if missing := [n for n in named if n not in placed]:
-        raise DatasetError(where, f"folds: sequences {missing[:3]} are in no test fold")
-
-
 def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> Dataset:
     """Read, check and split a folder (or ``.jsonl`` file) of labelled sequences."""
     if not path.exists():
@@ -290,7 +251,7 @@ def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> D
         files=tuple(sorted(set(files))),
         root=folder,
         folds=declared.folds if isinstance(declared.folds, int) else None,
-        test_folds=_test_folds(read, declared),
+        test_folds=declared_test_folds(read, declared),
     )
     check_splits(dataset, path)
     if isinstance(declared.folds, int):
