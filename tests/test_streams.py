@@ -16,9 +16,9 @@ from scene_graph.chain_layout import COLUMN
 from tests.test_chain_features import _assert_same_reading
 from training.data.labelled import LabelledSequence
 from training.data.maniac import load_maniac
-from training.families.chain import CHAIN_DEFAULT, chain_spec, rescaled
+from training.families.chain import CHAIN_DEFAULT, chain_spec
 from training.families.stream import STREAM_OPTIONS
-from training.perturb import repeat_every_keyframe
+from training.perturb import repeat_every_keyframe, rescaled
 from training.streams.chained import chain_demos, demo_spread, make_streams, unit_streams
 from training.streams.segmentation import (
     boundary_delays,

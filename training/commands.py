@@ -11,7 +11,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from training.cli_args import FOLDS, POSITIVE, RATE, SEED, WEIGHT, dataset, integer
+from training.cli_args import (
+    FOLDS,
+    POSITIVE,
+    RATE,
+    SEED,
+    WEIGHT,
+    dataset,
+    integer,
+    scheduler_address,
+)
 from training.export_demo import register as register_export_demo
 from training.paths import data_dir
 from training.recipe import PRESETS
@@ -26,15 +35,17 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _sequences(args: argparse.Namespace) -> Any:
-    """The sequence dataset ``--dataset`` names, read and checked (None for MSRC-9's graphs).
+def _sequences(args: argparse.Namespace, graphs: bool = False) -> Any:
+    """The dataset ``--dataset`` names, read and checked. MSRC-9 is None unless ``graphs``
+    (``gnet cv`` folds it as a dataset of one-keyframe sequences; ``gnet train`` and
+    ``gnet reproduce`` keep the paper's random split of it).
 
     A folder's refusal is a ``DatasetError`` naming the file and field: ``gnet`` prints it on
     one line and exits 2, before anything is trained.
     """
-    from training.data.dataset import open_dataset
+    from training.data.sources import open_dataset
 
-    if args.dataset == "msrc9":
+    if args.dataset == "msrc9" and not graphs:
         return None
     return open_dataset(args.dataset, args.data_dir or data_dir())
 
@@ -54,119 +65,64 @@ def _recipe(args: argparse.Namespace) -> Any:
     )
 
 
+def _family_recipe(args: argparse.Namespace) -> Any:
+    """The recipe of ``--model``, the command line's overrides applied."""
+    if args.model == "temporal":
+        from training.train_temporal import TEMPORAL_DEFAULT
+
+        return TEMPORAL_DEFAULT.with_overrides(
+            epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
+        )
+    if args.model in ("chain", "stream"):
+        from training.families.chain import CHAIN_DEFAULT
+        from training.families.stream import STREAM_OPTIONS
+
+        # The stream model is a chain model that lets go (training/families/stream.py).
+        options = STREAM_OPTIONS if args.model == "stream" else {}
+        return CHAIN_DEFAULT.with_overrides(**options).with_overrides(trees=args.trees)
+    return _recipe(args)
+
+
 def _train(args: argparse.Namespace) -> int:
+    """``gnet train``: one path for every family (:mod:`training.train_family`)."""
+    from training.data.errors import DatasetError
+    from training.train_family import SEQUENCES_ONLY, SERVABLE, TrainRequest, train_family
+
     if args.alias and not args.publish:
         print("--alias needs --publish NAME", file=sys.stderr)
         return 2
-    if args.model in ("temporal", "chain", "stream") and args.dataset == "msrc9":
+    if args.publish and args.model not in SERVABLE:
+        print(f"--publish: --model {args.model} cannot be served (no ONNX graph)", file=sys.stderr)
+        return 2
+    if args.model in SEQUENCES_ONLY and args.dataset == "msrc9":
         print(
             f"--model {args.model} trains on sequences (--dataset maniac or a folder), "
             "not on MSRC-9's single graphs",
             file=sys.stderr,
         )
         return 2
-    source = _sequences(args)
-    if args.model == "temporal":
-        return _train_temporal(args, source)
-    if args.model in ("chain", "stream"):
-        return _train_chain(args, source)
-    from training.experiment import prepare, run
-
-    recipe = _recipe(args)
-    root = args.data_dir or data_dir()
-    data = prepare(source or args.dataset, root, recipe, args.seed)
-    out = args.out or Path("runs") / f"{data.dataset}-{args.preset}-seed{args.seed}"
-    result = run(data, recipe, args.seed, out=out, progress=not args.no_progress)
-    print((out / "report.md").read_text())
-    print(f"report and checkpoint: {out}")
-    if args.publish:
-        from model_store import open_store
-        from training.publish import publish_run
-
-        store = open_store(args.store)
-        manifest, parity = publish_run(
-            store,
-            args.publish,
-            data,
-            result,
-            recipe,
-            args.seed,
-            root,
-            report_dir=out,
-            alias=args.alias,
-        )
-        where = f" as {args.alias}" if args.alias else ""
-        gates = ", ".join(
-            f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
-            f"argmax agreement {100 * r.argmax_agreement:.1f} %"
-            for key, r in parity.items()
-        )
-        print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
-    return 0
-
-
-def _train_temporal(args: argparse.Namespace, source: Any) -> int:
-    from training.data.errors import DatasetError
-    from training.temporal_experiment import publish_temporal, run_temporal_training
-    from training.train_temporal import TEMPORAL_DEFAULT
-
-    recipe = TEMPORAL_DEFAULT.with_overrides(
-        epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
+    request = TrainRequest(
+        dataset=args.dataset,
+        source=_sequences(args),
+        data_root=args.data_dir or data_dir(),
+        seed=args.seed,
+        out=args.out,
+        progress=not args.no_progress,
+        recipe=_family_recipe(args),
+        preset=args.preset,
     )
-    root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"{source.name}-temporal-seed{args.seed}"
     try:
-        run = run_temporal_training(
-            root, recipe, args.seed, out, progress=not args.no_progress, dataset=source
-        )
+        run = train_family(args.model, request)
     except DatasetError as error:
         print(f"gnet train: {error}", file=sys.stderr)
         return 2
-    print((out / "report.md").read_text())
-    print(f"report and checkpoint: {out}")
+    print((run.out / "report.md").read_text())
+    print(f"report: {run.out}")
     if args.publish:
         from model_store import open_store
 
         store = open_store(args.store)
-        manifest, parity = publish_temporal(
-            store, args.publish, run, root, report_dir=out, alias=args.alias
-        )
-        _print_published(manifest, store, args.alias, parity)
-    return 0
-
-
-def _train_chain(args: argparse.Namespace, source: Any) -> int:
-    from training.data.errors import DatasetError
-    from training.families.chain import CHAIN_DEFAULT, publish_chain, train_chain
-    from training.families.stream import STREAM_OPTIONS
-
-    root = args.data_dir or data_dir()
-    out = args.out or Path("runs") / f"{source.name}-{args.model}-seed{args.seed}"
-    # The stream model is a chain model that lets go (training/families/stream.py).
-    options = STREAM_OPTIONS if args.model == "stream" else {}
-    recipe = CHAIN_DEFAULT.with_overrides(**options).with_overrides(trees=args.trees)
-    try:
-        trained, sequences, metrics = train_chain(root, recipe, args.seed, out, source)
-    except DatasetError as error:
-        print(f"gnet train: {error}", file=sys.stderr)
-        return 2
-    print((out / "report.md").read_text())
-    print(f"report: {out}")
-    if args.publish:
-        from model_store import open_store
-
-        store = open_store(args.store)
-        manifest, parity = publish_chain(
-            store,
-            args.publish,
-            trained,
-            sequences,
-            metrics,
-            root,
-            out,
-            alias=args.alias,
-            dataset=source,
-        )
+        manifest, parity = run.publish(store, args.publish, args.alias)
         _print_published(manifest, store, args.alias, parity)
     return 0
 
@@ -174,7 +130,9 @@ def _train_chain(args: argparse.Namespace, source: Any) -> int:
 def _print_published(manifest: Any, store: Any, alias: str | None, parity: dict[str, Any]) -> None:
     where = f" as {alias}" if alias else ""
     gates = ", ".join(
-        f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}" for key, r in parity.items()
+        f"{key} on {r.windows} rows: max |Δ| {r.max_abs_diff:.1e}, "
+        f"argmax agreement {100 * r.argmax_agreement:.1f} %"
+        for key, r in parity.items()
     )
     print(f"published {manifest.name}:{manifest.version}{where} to {store.url} ({gates})")
 
@@ -199,6 +157,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _cv(args: argparse.Namespace) -> int:
     from training.cv import cross_validate
+    from training.cv_units import UnitsFailed
     from training.data.errors import DatasetError
     from training.data.folder import check_folds
     from training.families import MODELS
@@ -225,9 +184,20 @@ def _cv(args: argparse.Namespace) -> int:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
     if args.trees is not None:
         options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles", "stream")})
-    source = _sequences(args)
-    folds = args.folds or source.folds or 5
-    check_folds(source, folds)  # refused before any unit is trained
+    source = _sequences(args, graphs=True)
+    if source.test_folds is not None:
+        declared = len(source.test_folds)
+        if args.folds not in (None, declared):
+            print(
+                f"--folds: {source.name} declares its {declared} test folds (dataset.json "
+                "folds, or source.group); leave --folds out",
+                file=sys.stderr,
+            )
+            return 2
+        folds = declared
+    else:
+        folds = args.folds or source.folds or 5
+        check_folds(source, folds)  # refused before any unit is trained
     try:
         cross_validate(
             models,
@@ -240,7 +210,20 @@ def _cv(args: argparse.Namespace) -> int:
             model_seeds=model_seeds,
             # MANIAC by name runs exactly as before; a folder (MANIAC exported too) its own way.
             dataset=None if args.dataset == "maniac" else source,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
         )
+    except OSError as error:
+        if args.scheduler is None:
+            raise
+        # Dask's Client: no scheduler there (a timeout is an OSError too).
+        print(f"gnet cv: --scheduler {args.scheduler}: {error}", file=sys.stderr)
+        return 2
+    except UnitsFailed as failed:
+        # The other units are on disk: a rerun resumes with the failed ones only.
+        for unit, why in failed.failures:
+            print(f"gnet cv: unit {unit.name} failed: {why}", file=sys.stderr)
+        return 1
     except (DatasetError, ValueError) as error:
         print(f"gnet cv: {error}", file=sys.stderr)
         return 2
@@ -270,11 +253,11 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     _add_recipe_options(train)
     train.add_argument(
         "--model",
-        choices=("gnet", "temporal", "chain", "stream"),
+        choices=("gnet", "temporal", "chain", "stream", "wl", "sec"),
         default="gnet",
         help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
-        "chain: the event-chain model (trees over role events); stream: the chain model "
-        "that lets go of finished actions, for continuous streams",
+        "chain: the event-chain model (trees over role events); wl, sec: the baselines "
+        "(fit on training + validation, not servable)",
     )
     train.add_argument("--trees", type=POSITIVE, help="trees per head of a chain model")
     train.add_argument("--seed", type=SEED, default=0)
@@ -317,9 +300,10 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     cv.add_argument(
         "--dataset",
-        type=dataset(("maniac",)),
+        type=dataset(),
         default="maniac",
-        help="maniac, or a folder (or .jsonl file) of sequence JSON with source.action",
+        help="maniac, msrc9 (each graph a one-keyframe sequence), or a folder (or .jsonl "
+        "file) of sequence JSON with source.action",
     )
     cv.add_argument("--models", default="chain,temporal,gnet,wl,sec", help="comma-separated")
     cv.add_argument("--trees", type=POSITIVE, help="override the trees of chain models")
@@ -334,6 +318,16 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
         nargs="*",
         metavar="MODEL=N",
         help="fewer seeds for some models, e.g. gnet=1 (a slow baseline)",
+    )
+    where = cv.add_mutually_exclusive_group()
+    where.add_argument(
+        "--jobs", type=POSITIVE, default=1, help="units run in N local processes (default 1)"
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        type=scheduler_address,
+        help="run the units on this Dask distributed scheduler's workers",
     )
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_data_dir(cv)

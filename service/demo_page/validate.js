@@ -49,7 +49,7 @@ export function validateSequence(text, spec) {
   const { source } = body;
   if (source !== undefined && source !== null) {
     if (!isObject(source)) throw new FieldError("source", `must be an object, got ${show(source)}`);
-    only(source, ["dataset", "demo", "split", "action", "keyframe_ids", "segments"], "source");
+    only(source, ["dataset", "demo", "split", "action", "group", "keyframe_ids", "segments"], "source");
     if (source.segments != null) checkSegments(source.segments, keyframes.length);
     for (const k of ["dataset", "demo"]) {
       if (!isLabel(source[k])) throw new FieldError(`source.${k}`, `must be a name, got ${show(source[k])}`);

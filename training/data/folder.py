@@ -2,9 +2,12 @@
 
 Every sequence is what ``POST /v1/models/{name}/predict`` takes (a
 :class:`scene_graph.Sequence`) with its true action in ``source.action``;
-``source.demo`` names it (else the file's path) and ``source.split`` may place
-it. An optional ``dataset.json`` beside the data (:mod:`training.data.declared`)
-declares the vocabulary and the split; what it leaves out is inferred from the
+``source.demo`` names it (else the file's name: ``source.dataset`` and ``source.demo``
+default to the dataset's and the file's name, so ``{"source": {"action": "pick"}}`` is
+enough), ``source.split`` may place it, and ``source.group`` (a subject, a day) folds
+``gnet cv`` leave-one-group-out when every sequence names one. An optional
+``dataset.json`` beside the data (:mod:`training.data.declared`) declares the vocabulary,
+the split and the folds; what it leaves out is inferred from the
 data and announced. Everything is checked here, before any training starts:
 each refusal is a :class:`DatasetError` naming the file and the field.
 """
@@ -23,6 +26,7 @@ from training.data.dataset import SPLITS, Dataset, Vocabulary
 from training.data.declared import DECLARATION, Declaration, read_declaration
 from training.data.errors import DatasetError
 from training.data.labelled import LabelledSequence
+from training.data.test_folds import check_test_folds, declared_test_folds
 
 
 def _records(path: Path) -> Iterator[tuple[Path, str, object]]:
@@ -44,6 +48,15 @@ def _parse(path: Path, text: str, where: str) -> object:
         return json.loads(text)
     except json.JSONDecodeError as error:
         raise DatasetError(path, f"{where + ': ' if where else ''}not JSON: {error}") from None
+
+
+def _with_source_defaults(body: object, dataset: str, demo: str | None) -> object:
+    """``source.dataset`` and ``source.demo`` filled where a dataset file leaves them out
+    (a line of a ``.jsonl`` file has no name of its own: its demo stays required)."""
+    if not isinstance(body, dict) or not isinstance(body.get("source"), dict):
+        return body
+    defaults = {"dataset": dataset, **({"demo": demo} if demo is not None else {})}
+    return {**body, "source": {**defaults, **body["source"]}}
 
 
 def _sequence(path: Path, where: str, body: object) -> Sequence:
@@ -99,8 +112,10 @@ def read_sequences(
     declared = declared or Declaration()
     out: list[tuple[Path, LabelledSequence]] = []
     seen: dict[str, Path] = {}
+    dataset = declared.name or path.stem
     for file, where, body in _records(path):
-        sequence = _sequence(file, where, body)
+        demo = None if path.is_file() else file.stem
+        sequence = _sequence(file, where, _with_source_defaults(body, dataset, demo))
         prefix = f"{where}: " if where else ""
         source = sequence.source
         actions = source.keyframe_actions(len(sequence.keyframes)) if source else None
@@ -253,11 +268,14 @@ def load_folder(path: Path, announce: Callable[[str], None] | None = print) -> D
         splits=_assign_splits(ordered, declared, folder / DECLARATION),
         files=tuple(sorted(set(files))),
         root=folder,
-        folds=declared.folds,
+        folds=declared.folds if isinstance(declared.folds, int) else None,
+        test_folds=declared_test_folds(read, declared),
     )
     check_splits(dataset, path)
-    if declared.folds is not None:
+    if isinstance(declared.folds, int):
         check_folds(dataset, declared.folds, folder / DECLARATION)
+    if dataset.test_folds is not None:
+        check_test_folds(dataset, folder / DECLARATION)
     if announce is not None and inferred:
         announce(f"{path}: inferred (no {DECLARATION} declares them): " + "; ".join(inferred))
     if announce is not None:

@@ -16,21 +16,20 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from scene_graph import Keyframe
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
 from training.data.dataset import Dataset, Vocabulary, maniac_dataset
 from training.data.labelled import LabelledSequence
-from training.data.maniac import ACTIONS, OBJECT_LABELS
-from training.demo_answers import HEADS, DemoAnswers, sequence_answers
+from training.data.maniac import OBJECT_LABELS
+from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
-from training.perturb import _rebuild, add_spurious_object, flicker_contacts, miss_detections
-from training.streams.chained import BOUNDARIES, STREAM_SPLITS, make_streams
+from training.perturb import add_spurious_object, without_positions
+from training.streams.chained import BOUNDARIES, make_streams
 
 CHAIN_DEFAULT = ChainRecipe()
 MANIAC_HANDS = ("Hand", "Arm", "Body")
@@ -68,34 +67,6 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
     )
-
-
-def without_positions(demo: LabelledSequence) -> LabelledSequence:
-    """The demo as a perception pipeline without depth or tracking boxes would send it."""
-    keyframes = [
-        Keyframe(nodes=[n.model_copy(update={"position": None}) for n in k.nodes], edges=k.edges)
-        for k in demo.sequence.keyframes
-    ]
-    return _rebuild(demo, keyframes, list(demo.labels))
-
-
-def rescaled(demo: LabelledSequence, factor: float, shift: float = 0.0) -> LabelledSequence:
-    """Every coordinate multiplied by ``factor`` and shifted (another unit, another origin)."""
-    keyframes = [
-        Keyframe(
-            nodes=[
-                n.model_copy(
-                    update={"position": tuple(factor * c + shift for c in n.position)}
-                    if n.position is not None
-                    else {}
-                )
-                for n in k.nodes
-            ],
-            edges=k.edges,
-        )
-        for k in demo.sequence.keyframes
-    ]
-    return _rebuild(demo, keyframes, list(demo.labels))
 
 
 def featurize(featurizer: ChainFeaturizer, demos: Sequence[LabelledSequence]) -> list[np.ndarray]:
@@ -173,61 +144,105 @@ def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[De
     return out
 
 
-def robustness(
-    trained: TrainedChain, demos: list[LabelledSequence], seed: int
-) -> dict[str, list[DemoAnswers]]:
-    """The test demos as recorded and under each perturbation ``gnet cv`` reports."""
-    from training.perturb import repeat_every_keyframe
+@dataclass(frozen=True)
+class ChainFamily:
+    """The family table's face of this module (:class:`~training.families.protocol.Family`):
+    it chooses nothing on validation, so it fits on training and validation together."""
 
-    rng = np.random.default_rng(seed)
-    spec = trained.spec
-    return {
-        "clean": answers(trained, demos),
-        "repeated": answers(trained, [repeat_every_keyframe(d) for d in demos]),
-        "spurious": answers(
-            trained,
-            [add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in demos],
-        ),
-        "no_positions": answers(trained, [without_positions(d) for d in demos]),
-        "rescaled": answers(trained, [rescaled(d, 1000.0, 7.0) for d in demos]),
-        "flicker": answers(trained, [flicker_contacts(d, rng, spec.relations[0]) for d in demos]),
-        "missed": answers(trained, [miss_detections(d, rng) for d in demos]),
-    }
+    name: ClassVar[str] = "chain"
+    reads: ClassVar[str] = "role events and relations of every keyframe so far (no window)"
+    prediction_head: ClassVar[bool] = True
+    demo_rule: ClassVar[str] = "last keyframe"
+    step: ClassVar[str] = "keyframe"
+    perturbations: ClassVar[tuple[str, ...]] = PERTURBATIONS
 
+    vocabulary: Vocabulary
+    recipe: ChainRecipe = CHAIN_DEFAULT
 
-def run_chain_cv(
-    splits: dict[str, list[LabelledSequence]],
-    seed: int,
-    options: dict[str, Any],
-    vocabulary: Vocabulary | None = None,
-) -> dict[str, list[DemoAnswers]]:
-    """One ``gnet cv`` unit: fit on the fold's training and validation demos, answer its test.
+    @classmethod
+    def build(cls, vocabulary: Vocabulary, options: dict[str, Any], graphs: bool) -> ChainFamily:
+        return cls(vocabulary, CHAIN_DEFAULT.with_overrides(**options))
 
-    Without a ``vocabulary`` it is MANIAC's model, exactly as before datasets were folders.
-    """
-    recipe = CHAIN_DEFAULT.with_overrides(**options)
-    spec = chain_spec(recipe) if vocabulary is None else chain_spec_for(vocabulary, recipe)
-    classes = list(ACTIONS) if vocabulary is None else list(vocabulary.actions)
-    trained = fit(recipe, spec, classes, splits["training"] + splits["validation"], seed)
-    out = robustness(trained, splits["test"], seed)
-    out.update({k: answers(trained, v) for k, v in splits.items() if k in STREAM_SPLITS})
-    return out
+    def fit(self, splits: dict[str, list[LabelledSequence]], seed: int) -> TrainedChain:
+        spec = chain_spec_for(self.vocabulary, self.recipe)
+        demos = splits["training"] + splits["validation"]
+        return fit(self.recipe, spec, list(self.vocabulary.actions), demos, seed)
+
+    def answers(
+        self, trained: TrainedChain, sequences: Sequence[LabelledSequence]
+    ) -> list[DemoAnswers]:
+        return answers(trained, sequences)
+
+    def exports(self, trained: TrainedChain, reference: Sequence[LabelledSequence]) -> Any:
+        """The forests as one ONNX graph, gated on every prefix of every ``reference`` demo."""
+        from training.families.chain_export import check_prefixes, export_forests
+        from training.publish import Export, Publication
+
+        featurizer = trained.featurizer
+        classes = self._classes(trained)
+        contract = chain_contract(featurizer.num_features, classes)
+        rows = featurize(featurizer, reference)
+        description = {k: v for k, v in self.describe(trained).items() if k != "reads"}
+
+        def checkpoint(folder: Path, dataset: str) -> None:
+            body = {**description, "dataset": dataset}
+            (folder / "model.json").write_text(json.dumps(body, indent=2) + "\n")
+
+        return Publication(
+            family=self.name,
+            spec=trained.spec,
+            classes=classes,
+            # The forests need no example input.
+            exports=[
+                Export(
+                    "model",
+                    trained.forests,
+                    {},
+                    contract,
+                    lambda path: check_prefixes(trained.forests, path, contract, rows),
+                )
+            ],
+            record={
+                "seed": trained.seed,
+                "recipe": trained.recipe.to_dict(),
+                "seconds": trained.seconds,
+                "features": featurizer.num_features,
+                "state_size": featurizer.state_size,
+            },
+            checkpoint=checkpoint,
+            exporter=lambda forests, _example, path, c: export_forests(forests, path, c),
+        )
+
+    def describe(self, trained: TrainedChain) -> dict[str, Any]:
+        return {
+            "family": "chain",
+            "reads": self.reads,
+            "spec": trained.spec.model_dump(),
+            "classes": self._classes(trained),
+            "recipe": trained.recipe.to_dict(),
+        }
+
+    @staticmethod
+    def _classes(trained: TrainedChain) -> dict[str, list[str]]:
+        return {"recognition": trained.classes, "prediction": trained.classes}
 
 
 def train_chain(
     data_root: Path, recipe: ChainRecipe, seed: int, out: Path, dataset: Dataset | None = None
 ) -> tuple[TrainedChain, dict[str, list[LabelledSequence]], dict[str, Any]]:
-    """``gnet train --model chain``: fit on the training split of ``dataset`` (default MANIAC
-    under ``data_root``), report every split, write ``out``."""
-    from training.report import _plot_confusion
-    from training.temporal_experiment import _markdown, plot_confusions, split_metrics
+    """``gnet train --model chain``: fit on the training and validation splits of ``dataset``
+    (default MANIAC under ``data_root``), as each ``gnet cv`` unit does: the forests choose
+    nothing on validation, so holding it out would only waste demos. Report every split
+    (validation's figures are then on demos it was fit on; the report says so), write ``out``.
+    """
+    from training.report import plot_confusion
+    from training.sequence_report import plot_confusions, sequence_report, split_metrics
 
     dataset = dataset or maniac_dataset(data_root)
     sequences = dataset.splits
     classes = dataset.classes
-    trained = fit(
-        recipe, chain_spec_for(dataset.vocabulary, recipe), classes, sequences["training"], seed
-    )
+    fit_on = sequences["training"] + sequences["validation"]
+    trained = fit(recipe, chain_spec_for(dataset.vocabulary, recipe), classes, fit_on, seed)
     metrics = {
         "dataset": dataset.name,
         "family": "chain",
@@ -235,17 +250,21 @@ def train_chain(
         "classes": classes,
         "recipe": recipe.to_dict(),
         "spec": trained.spec.model_dump(),
-        "best_epoch": 0,
         "seconds": trained.seconds,
+        "fit_on": {"splits": ["training", "validation"], "demos": [d.name for d in fit_on]},
         "splits": {
             s: split_metrics(answers(trained, d), len(classes)) for s, d in sequences.items()
         },
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    report = _markdown(metrics).replace("Temporal GNet", "Event-chain model (ExtraTrees)")
-    (out / "report.md").write_text(report.replace(", best epoch 0", ""))
-    plot_confusions(metrics, out, _plot_confusion)
+    note = (
+        f"Fit on the training and validation demos ({len(fit_on)}: "
+        f"{', '.join(d.name for d in fit_on)}); nothing is chosen on validation, so its "
+        "figures below are on demos the model was fit on. Only test is held out."
+    )
+    (out / "report.md").write_text(sequence_report(metrics, "Event-chain model (ExtraTrees)", note))
+    plot_confusions(metrics, out, plot_confusion)
     return trained, sequences, metrics
 
 
@@ -261,52 +280,17 @@ def publish_chain(
     dataset: Dataset | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Export the forests, gate them on every prefix of every test demo, publish."""
+    from training.publish import publish_family
+
     source = dataset or maniac_dataset(data_root)
-    from training.families.chain_export import check_prefixes, export_forests
-    from training.publish import Export, headline_metrics, publish_exported
-
-    featurizer = trained.featurizer
-    classes = {"recognition": trained.classes, "prediction": trained.classes}
-    contract = chain_contract(featurizer.num_features, classes)
-    rows = featurize(featurizer, sequences["test"])
-
-    def describe(folder: Path) -> None:
-        description = {
-            "family": "chain",
-            "spec": trained.spec.model_dump(),
-            "classes": classes,
-            "recipe": trained.recipe.to_dict(),
-            "dataset": source.name,
-        }
-        (folder / "model.json").write_text(json.dumps(description, indent=2) + "\n")
-
-    export = Export(
-        "model",
-        trained.forests,
-        {},  # the forests need no example input
-        contract,
-        lambda path: check_prefixes(trained.forests, path, contract, rows),
-    )
-    return publish_exported(
+    family = ChainFamily(source.vocabulary, trained.recipe)
+    return publish_family(
         store,
         name,
-        family="chain",
-        spec=trained.spec,
-        classes=classes,
-        exports=[export],
-        write_checkpoint=describe,
-        training={
-            "dataset": source.name,
-            "seed": trained.seed,
-            "recipe": trained.recipe.to_dict(),
-            "seconds": trained.seconds,
-            "features": featurizer.num_features,
-            "state_size": featurizer.state_size,
-        },
-        metrics=headline_metrics(metrics),
+        family.exports(trained, sequences["test"]),
         dataset=source,
+        metrics=metrics,
         data_root=data_root,
         report_dir=report_dir,
         alias=alias,
-        exporter=lambda forests, _example, path, c: export_forests(forests, path, c),
     )
