@@ -73,10 +73,10 @@ def create_app(settings: Settings | None = None, service: Service | None = None)
     app.state.demo_files = DemoFiles(settings.demo_examples, settings.demo_images)
     if settings.bench_echo:
         app.include_router(bench.router)
-    # Added innermost first: the request context wraps admission and the body limit, so a
-    # 413, 431 or 503 has an id; admission comes before the body is read.
-    app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
+    # Added innermost first: the request context wraps the body limit and admission, so a
+    # 401, 413, 431 or 503 has an id; admission reads the body through the body limit.
     app.add_middleware(AdmissionMiddleware, max_header_bytes=settings.max_header_bytes)
+    app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 
     def openapi() -> dict[str, Any]:

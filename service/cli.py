@@ -37,6 +37,7 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
+    from service.connection_guard import ConnectionLimits, guarded_protocol
     from service.logs import configure_logging
     from service.settings import Settings
 
@@ -76,10 +77,19 @@ def _serve(args: argparse.Namespace) -> int:
         timeout_graceful_shutdown=10,
         ws_max_size=settings.max_body_bytes,
         ws_max_queue=settings.ws_max_queue,
-        # Connections at once (503 past it); h11's incomplete-event cap bounds a header
-        # block while it is still arriving (httptools has no such cap: the app's 431).
-        limit_concurrency=settings.max_connections,
-        h11_max_incomplete_event_size=settings.max_header_bytes,
+        # httptools with deadlines and caps of our own (service/connection_guard.py): the
+        # header deadline and byte cap, the body's minimum rate, and a connection cap that
+        # still answers the health probes (uvicorn's limit_concurrency answers them 503).
+        http=guarded_protocol(
+            ConnectionLimits(
+                header_timeout_s=settings.header_timeout_s,
+                max_header_bytes=settings.max_header_bytes,
+                body_timeout_s=settings.body_timeout_s,
+                body_min_bytes_per_s=settings.body_min_bytes_per_s,
+                max_connections=settings.max_connections,
+            )
+        ),
+        timeout_keep_alive=settings.keep_alive_s,
     )
     try:
         with asyncio.Runner(loop_factory=config.get_loop_factory()) as runner:
@@ -96,7 +106,11 @@ async def _run(settings: Any, config: Any, sock: socket.socket) -> int:
     from service.assembly import Service
     from service.grpc.server import grpc_server
 
-    service = Service(settings)
+    try:
+        service = Service(settings)
+    except ValueError as error:  # e.g. the API keys file is missing or malformed
+        print(f"gnet serve: error: {error}", file=sys.stderr)
+        return 2
     try:
         grpc, grpc_port = grpc_server(service, settings.host, settings.grpc_port)
     except OSError as error:

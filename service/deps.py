@@ -50,26 +50,31 @@ AliasQuery = Annotated[
 ]
 
 
+async def caller_of(request: Request, state: StateDep) -> str:
+    """The caller's name (its API key's client, else its peer address): 401 when keys are
+    on and none or a bad one came. Declared before the body, so that 401 comes first."""
+    peer = request.client.host if request.client else None
+    return state.callers.identify(request.headers.getlist(KEY_HEADER), peer)
+
+
+CallerDep = Annotated[str, Depends(caller_of)]
+
+
 async def selected_model(
-    state: StateDep, name: ModelName, version: VersionQuery = None, alias: AliasQuery = None
+    state: StateDep,
+    name: ModelName,
+    _: CallerDep,
+    version: VersionQuery = None,
+    alias: AliasQuery = None,
 ) -> LoadedModel:
-    """Resolve ``?version=`` / ``?alias=`` to a loaded version, held for the request."""
+    """Resolve ``?version=`` / ``?alias=`` to a loaded version, held for the request —
+    only once the caller is known: an unauthenticated request loads and looks up nothing."""
     model = await state.registry.get(name, version, alias)
     note_model(model.name, model.version)
     return model
 
 
 ModelDep = Annotated[LoadedModel, Depends(selected_model)]
-
-
-async def caller_of(request: Request, state: StateDep) -> str:
-    """The caller's name (its API key's client, else its peer address): 401 when keys are
-    on and none or a bad one came. Declared before the body, so that 401 comes first."""
-    peer = request.client.host if request.client else None
-    return state.callers.identify(request.headers.get(KEY_HEADER), peer)
-
-
-CallerDep = Annotated[str, Depends(caller_of)]
 
 _bearer = HTTPBearer(
     auto_error=False, description="The admin token (GNET_ADMIN_TOKEN) as a bearer token."

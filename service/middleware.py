@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.dataplane.admission import Admission
-from service.dataplane.callers import KEY_HEADER
+from service.dataplane.callers import KEY_HEADER, Callers
 from service.errors import ApiError, BodyTooLarge, as_api_error, error_response
 from service.failures import Overloaded, QuotaExceeded, ServiceError
 from service.logs import request_id_from, reset_request_id, set_request_id
@@ -215,8 +215,8 @@ class BodyLimitMiddleware:
         await response(scope, receive, send)
 
 
-# The POST routes that run a model: admitted against GNET_MAX_INFLIGHT before their body
-# is read, so that a shed request costs neither its parsing nor its memory.
+# The POST routes that run a model: refused from their headers when they cannot be
+# admitted, and admitted against GNET_MAX_INFLIGHT only once their body is complete.
 MODEL_WORK = re.compile(
     r"^/(v1/models/[^/]+/(predict(/batch)?|embed|echo|sequences/[^/]+)"
     r"|v2/models/[^/]+(/versions/[^/]+)?/infer)$"
@@ -227,8 +227,13 @@ KEY_HEADER_BYTES = KEY_HEADER.encode()
 
 
 class AdmissionMiddleware:
-    """503 with Retry-After for model work past the in-flight limits (all callers, and
-    this caller: :mod:`service.dataplane.admission`); 431 for headers past
+    """Model work in this order: the caller identified from its headers (401 before
+    anything else, so an unauthenticated request resolves no model), refused from its
+    headers when its caller or the server is at its in-flight limit or its declared
+    length is over its byte rate; then its body read whole (a chunked body charged to
+    the byte rate as it arrives), and only then an in-flight place taken
+    (:mod:`service.dataplane.admission`). A slow body so holds a connection (which
+    ``service/connection_guard.py`` times out), never a place. 431 for headers past
     ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
 
     def __init__(self, app: ASGIApp, max_header_bytes: int) -> None:
@@ -261,23 +266,33 @@ class AdmissionMiddleware:
             return
         service = scope["app"].state.gnet  # Starlette puts the app in the scope
         client = scope.get("client")
-        try:
-            caller = service.callers.identify(
-                _header(scope, KEY_HEADER_BYTES), client and client[0]
-            )
-        except ServiceError:
-            caller = "unauthenticated"  # the route answers 401, before reading the body
         admission: Admission = service.admission
         declared = _header(scope, b"content-length")
+        try:
+            caller = service.callers.identify(
+                header_values(scope, KEY_HEADER_BYTES), client and client[0]
+            )
+            admission.check(caller)  # refused from the headers: its body is never read
+            if declared is not None and declared.isdigit():  # charged before it is read
+                service.callers.charge_bytes(caller, int(declared))
+        except ServiceError as error:
+            await self._refuse_unread(scope, receive, send, as_api_error(error))
+            return
+        chunked = declared is None or not declared.isdigit()
+        try:
+            body = await _read_body(receive, service.callers, caller if chunked else None)
+        except QuotaExceeded as error:
+            await self._refuse_unread(scope, receive, send, as_api_error(error))
+            return
+        if body is None:
+            return  # the client went away before its body was complete
         with contextlib.ExitStack() as held:
             try:
-                if declared is not None and declared.isdigit():  # charged before it is read
-                    service.callers.charge_bytes(caller, int(declared))
                 held.enter_context(admission.admit(caller))
-            except (Overloaded, QuotaExceeded) as error:
-                await self._refuse_unread(scope, receive, send, as_api_error(error))
+            except Overloaded as error:
+                await error_response(as_api_error(error))(scope, receive, send)
                 return
-            await self.app(scope, receive, send)
+            await self.app(scope, _replay(body, receive), send)
 
     @staticmethod
     async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:
@@ -287,3 +302,43 @@ class AdmissionMiddleware:
         their bytes even when every one is refused."""
         error.headers["Connection"] = "close"
         await error_response(error)(scope, receive, send)
+
+
+def header_values(scope: Scope, name: bytes) -> list[str]:
+    """Every value of one header, in the order sent."""
+    return [
+        value.decode("latin-1") for key, value in scope.get("headers", []) if key.lower() == name
+    ]
+
+
+async def _read_body(
+    receive: Receive, callers: Callers, chunked_caller: str | None
+) -> bytes | None:
+    """The whole body (None if the client disconnected first); each chunk of a body of
+    no declared length charged to ``chunked_caller``'s byte rate as it arrives."""
+    chunks: list[bytes] = []
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            return None
+        chunk = message.get("body", b"")
+        if chunk:
+            if chunked_caller is not None:
+                callers.charge_bytes(chunked_caller, len(chunk))
+            chunks.append(chunk)
+        if not message.get("more_body", False):
+            return b"".join(chunks)
+
+
+def _replay(body: bytes, receive: Receive) -> Receive:
+    """A ``receive`` that hands the app the body already read, then waits as before."""
+    sent = False
+
+    async def replay() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay

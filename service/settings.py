@@ -19,6 +19,14 @@ from model_store import Tag, default_store_url
 
 LogLevel = Literal["debug", "info", "warning", "error"]
 
+# Sequence keys printed in this repository's documents and examples: never a real secret.
+EXAMPLE_KEYS = frozenset(
+    {
+        "replace-me-with-a-key-of-at-least-32-bytes",
+        "change-me-change-me-change-me-change-me",
+    }
+)
+
 
 class Settings(BaseSettings):
     """Configuration of one service process (see the module docstring)."""
@@ -77,10 +85,33 @@ class Settings(BaseSettings):
     max_connections: int = Field(
         default=512,
         ge=1,
-        description="Open HTTP and WebSocket connections (uvicorn's limit_concurrency: 503).",
+        description="Open HTTP and WebSocket connections; past it a request is a 503, "
+        "except /healthz, /readyz and the v2 health probes, answered on every connection.",
     )
     max_header_bytes: int = Field(
-        default=16_384, ge=1024, description="All request headers together (431)."
+        default=16_384,
+        ge=1024,
+        description="All request headers together, counted while they arrive (431 and the "
+        "connection closed).",
+    )
+    header_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="A request's line and headers must be complete this long after its "
+        "connection opened (or its first byte on a kept-alive connection); else closed.",
+    )
+    body_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="Grace a request body has before GNET_BODY_MIN_BYTES_PER_S applies (408).",
+    )
+    body_min_bytes_per_s: float = Field(
+        default=1024.0,
+        ge=0,
+        description="Average rate a request body must keep after its grace (408 and closed).",
+    )
+    keep_alive_s: int = Field(
+        default=5, ge=1, description="An idle kept-alive connection is closed after this."
     )
     max_json_depth: int = Field(
         default=32,
@@ -172,6 +203,11 @@ class Settings(BaseSettings):
     caller_max_websockets: int = Field(
         default=16, ge=1, description="Open WebSocket streams per caller (close 1008)."
     )
+    caller_max_grpc_streams: int = Field(
+        default=16,
+        ge=1,
+        description="Open gRPC ModelStreamInfer streams per caller (RESOURCE_EXHAUSTED).",
+    )
     ws_max_queue: int = Field(
         default=4,
         ge=1,
@@ -256,9 +292,16 @@ class Settings(BaseSettings):
     @classmethod
     def _long_keys(cls, value: list[SecretStr]) -> list[SecretStr]:
         for i, key in enumerate(value):
-            size = len(key.get_secret_value().encode())
+            secret = key.get_secret_value()
+            size = len(secret.encode())
             if size < 32:
                 raise ValueError(f"key {i + 1} is {size} bytes: a key needs at least 32")
+            if secret in EXAMPLE_KEYS or secret.lower().startswith(("replace-me", "changeme")):
+                raise ValueError(
+                    f"key {i + 1} is a published example key (deploy/sequence.env.example): "
+                    "anyone could forge state tokens with it; make a fresh one "
+                    "(python -c 'import secrets; print(secrets.token_urlsafe(32))')"
+                )
         return value
 
     @property

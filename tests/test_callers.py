@@ -42,20 +42,26 @@ def _keys(tmp_path: Path, *clients: dict[str, object]) -> Path:
 
 def test_without_keys_the_caller_is_the_peer_address(tmp_path: Path) -> None:
     callers = Callers(Settings(store=tmp_path))
-    assert callers.identify(None, "10.0.0.7") == "peer:10.0.0.7"
-    assert callers.identify("anything", "10.0.0.7") == "peer:10.0.0.7"  # keys are off
+    assert callers.identify([], "10.0.0.7") == "peer:10.0.0.7"
+    assert callers.identify(["anything"], "10.0.0.7") == "peer:10.0.0.7"  # keys are off
     assert callers.quotas("peer:10.0.0.7").max_sequences == 1000
 
 
 def test_with_keys_every_caller_needs_a_valid_one(tmp_path: Path) -> None:
     path = _keys(tmp_path, {"client": "robot-7", "key": KEY, "max_sequences": 3})
     callers = Callers(Settings(store=tmp_path, api_keys_file=path))
-    assert callers.identify(KEY, "10.0.0.7") == "key:robot-7"
+    assert callers.identify([KEY], "10.0.0.7") == "key:robot-7"
     assert callers.quotas("key:robot-7").max_sequences == 3
     assert callers.quotas("key:robot-7").starts_per_s == 50  # the default, not overridden
-    for key, message in ((None, "required"), ("", "required"), (KEY + "x", "invalid")):
+    for sent, message in (
+        ([], "required"),
+        ([""], "required"),
+        ([KEY + "x"], "invalid"),
+        ([KEY, KEY], "sent 2 times"),  # one rule on every transport: never first or last
+        ([KEY, "wrong-key-0123456789abcdefgh"], "sent 2 times"),
+    ):
         with pytest.raises(Unauthenticated, match=message) as caught:
-            callers.identify(key, "10.0.0.7")
+            callers.identify(sent, "10.0.0.7")
         assert caught.value.field == "x-api-key"
 
 

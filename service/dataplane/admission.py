@@ -29,25 +29,18 @@ class Admission:
         self.inflight = 0
         self._by_caller: dict[str, int] = {}
 
+    def check(self, caller: str) -> None:
+        """:class:`Overloaded` if ``caller`` could not be admitted now (a request refused
+        from its headers, before its body is read); takes nothing."""
+        self._refusal(caller)
+
     @contextmanager
     def admit(self, caller: str) -> Iterator[None]:
         """Hold one place for the block; :class:`Overloaded` if none is free.
 
         Counted on the event loop (no lock needed: no await between test and increment).
         """
-        mine = self._by_caller.get(caller, 0)
-        if mine >= self.per_caller:
-            raise Overloaded(
-                f"caller {caller} has {mine} requests in progress: its limit "
-                f"GNET_CALLER_MAX_INFLIGHT = {self.per_caller} is reached; retry shortly",
-                retry_after_s=RETRY_AFTER_S,
-            )
-        if self.inflight >= self.limit:
-            raise Overloaded(
-                f"{self.inflight} requests in progress: the limit GNET_MAX_INFLIGHT = "
-                f"{self.limit} is reached; retry shortly",
-                retry_after_s=RETRY_AFTER_S,
-            )
+        mine = self._refusal(caller)
         self.inflight += 1
         self._by_caller[caller] = mine + 1
         try:
@@ -59,3 +52,20 @@ class Admission:
                 self._by_caller[caller] = left
             else:
                 del self._by_caller[caller]
+
+    def _refusal(self, caller: str) -> int:
+        """The caller's requests in progress; :class:`Overloaded` if no place is free."""
+        mine = self._by_caller.get(caller, 0)
+        if mine >= self.per_caller:
+            raise Overloaded(
+                f"caller {caller} has {mine} requests in progress: its limit "
+                f"GNET_CALLER_MAX_INFLIGHT = {self.per_caller} is reached; retry shortly",
+                retry_after_s=RETRY_AFTER_S,
+            )
+        if self.inflight >= self.limit:
+            raise Overloaded(
+                f"the server is at its limit of model requests in progress, GNET_MAX_INFLIGHT "
+                f"= {self.limit}; retry shortly",
+                retry_after_s=RETRY_AFTER_S,
+            )
+        return mine

@@ -14,7 +14,8 @@ live sequences (``GNET_CALLER_MAX_SEQUENCES``) and the bytes they hold
 second (``GNET_CALLER_STARTS_PER_S``, a token bucket here), the bytes of model
 requests per second (``GNET_CALLER_BYTES_PER_S``: what parsing and featurizing
 cost grows with, and they share one event loop) and open WebSocket streams
-(``GNET_CALLER_MAX_WEBSOCKETS``). A key's entry in the file may
+(``GNET_CALLER_MAX_WEBSOCKETS``) and gRPC streams (``GNET_CALLER_MAX_GRPC_STREAMS``). A
+key's entry in the file may
 override each one. The file::
 
     {"clients": [{"client": "robot-7", "key": "<at least 24 characters>",
@@ -27,8 +28,8 @@ from __future__ import annotations
 import hashlib
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +49,7 @@ class Quotas:
     max_websockets: int
     sequence_memory_mb: float
     bytes_per_s: float
+    max_grpc_streams: int
 
 
 class _Client(BaseModel):
@@ -60,6 +62,7 @@ class _Client(BaseModel):
     max_websockets: int | None = Field(default=None, ge=1)
     sequence_memory_mb: float | None = Field(default=None, gt=0)
     bytes_per_s: float | None = Field(default=None, ge=0)
+    max_grpc_streams: int | None = Field(default=None, ge=1)
 
 
 class _KeysFile(BaseModel):
@@ -95,6 +98,7 @@ def load_keys(path: Path, defaults: Quotas) -> dict[bytes, tuple[str, Quotas]]:
             entry.max_websockets or defaults.max_websockets,
             entry.sequence_memory_mb or defaults.sequence_memory_mb,
             defaults.bytes_per_s if entry.bytes_per_s is None else entry.bytes_per_s,
+            entry.max_grpc_streams or defaults.max_grpc_streams,
         )
         keys[_digest(entry.key)] = (f"key:{entry.client}", quotas)
     return keys
@@ -110,6 +114,7 @@ class Callers:
             settings.caller_max_websockets,
             settings.caller_sequence_memory_mb,
             settings.caller_bytes_per_s,
+            settings.caller_max_grpc_streams,
         )
         # One request of the largest body is always possible, however low the rate.
         self.max_body_bytes = settings.max_body_bytes
@@ -119,12 +124,20 @@ class Callers:
         self.clock = clock
         self._buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
         self._byte_buckets: OrderedDict[str, tuple[float, float]] = OrderedDict()
-        self._websockets: dict[str, int] = {}
+        self._streams: dict[tuple[str, str], int] = {}
 
-    def identify(self, key: str | None, peer: str | None) -> str:
-        """The caller's name; :class:`Unauthenticated` when keys are on and this one is not."""
+    def identify(self, sent: Sequence[str], peer: str | None) -> str:
+        """The caller's name, from every value of the key header (or metadata) that came;
+        :class:`Unauthenticated` when keys are on and they are not one valid key. The one
+        rule of every transport: a key sent twice is refused, never read first or last."""
         if self.keys is None:
             return f"peer:{peer or 'unknown'}"
+        if len(sent) > 1:
+            raise Unauthenticated(
+                f"{KEY_HEADER.title()} was sent {len(sent)} times: send one API key",
+                field=KEY_HEADER,
+            )
+        key = sent[0] if sent else None
         if not key:
             raise Unauthenticated(
                 f"an API key is required: send it as {KEY_HEADER.title()} (GNET_API_KEYS_FILE)",
@@ -169,26 +182,35 @@ class Callers:
                 retry_after_s=wait,
             )
 
-    @contextmanager
-    def websocket(self, caller: str) -> Iterator[None]:
+    def websocket(self, caller: str) -> AbstractContextManager[None]:
         """Hold one of the caller's WebSocket places while the connection is open."""
         limit = self.quotas(caller).max_websockets
-        open_now = self._websockets.get(caller, 0)
+        return self._stream(caller, "WebSocket", limit, "GNET_CALLER_MAX_WEBSOCKETS")
+
+    def grpc_stream(self, caller: str) -> AbstractContextManager[None]:
+        """Hold one of the caller's gRPC ``ModelStreamInfer`` places while the stream is open."""
+        limit = self.quotas(caller).max_grpc_streams
+        return self._stream(caller, "gRPC", limit, "GNET_CALLER_MAX_GRPC_STREAMS")
+
+    @contextmanager
+    def _stream(self, caller: str, kind: str, limit: int, setting: str) -> Iterator[None]:
+        key = (caller, kind)
+        open_now = self._streams.get(key, 0)
         if open_now >= limit:
             raise QuotaExceeded(
-                f"caller {caller} has {open_now} WebSocket streams open: the quota "
-                f"GNET_CALLER_MAX_WEBSOCKETS = {limit} is reached",
-                code="too_many_websockets",
+                f"caller {caller} has {open_now} {kind} streams open: the quota "
+                f"{setting} = {limit} is reached",
+                code="too_many_websockets" if kind == "WebSocket" else "too_many_streams",
             )
-        self._websockets[caller] = open_now + 1
+        self._streams[key] = open_now + 1
         try:
             yield
         finally:
-            left = self._websockets[caller] - 1
+            left = self._streams[key] - 1
             if left:
-                self._websockets[caller] = left
+                self._streams[key] = left
             else:
-                del self._websockets[caller]
+                del self._streams[key]
 
 
 def _take(

@@ -19,6 +19,7 @@ stays open, as Triton does.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -52,10 +53,12 @@ def peer_host(peer: str | None) -> str | None:
 
 def caller_of(service: Service, context: aio.ServicerContext) -> str:
     """The caller, from the ``x-api-key`` metadata or the peer address (as over REST)."""
-    sent = dict(context.invocation_metadata() or ()).get(KEY_HEADER)
-    return service.callers.identify(
-        sent if isinstance(sent, str) else None, peer_host(context.peer())
-    )
+    sent = [
+        value
+        for key, value in context.invocation_metadata() or ()
+        if key == KEY_HEADER and isinstance(value, str)
+    ]
+    return service.callers.identify(sent, peer_host(context.peer()))
 
 
 def _version(text: str) -> int | None:
@@ -78,7 +81,11 @@ class InferenceServicer:
     async def server_ready(self, request: pb.ServerReadyRequest) -> pb.ServerReadyResponse:
         return pb.ServerReadyResponse(ready=self.service.registry.ready)
 
-    async def model_ready(self, request: pb.ModelReadyRequest) -> pb.ModelReadyResponse:
+    async def model_ready(
+        self, request: pb.ModelReadyRequest, context: aio.ServicerContext
+    ) -> pb.ModelReadyResponse:
+        if request.version:  # naming a version may load it: only for a known caller
+            caller_of(self.service, context)
         await self.service.registry.get(request.name, _version(request.version))
         return pb.ModelReadyResponse(ready=True)
 
@@ -88,7 +95,11 @@ class InferenceServicer:
             name=meta.name, version=meta.version, extensions=meta.extensions
         )
 
-    async def model_metadata(self, request: pb.ModelMetadataRequest) -> pb.ModelMetadataResponse:
+    async def model_metadata(
+        self, request: pb.ModelMetadataRequest, context: aio.ServicerContext
+    ) -> pb.ModelMetadataResponse:
+        if request.version:
+            caller_of(self.service, context)
         registry = self.service.registry
         model = await registry.get(request.name, _version(request.version))
         versions = registry.served(request.name).versions if not request.version else []
@@ -202,6 +213,8 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
                 request = parse(request_type, raw)
                 if method == "ModelInfer":
                     return await function(request, call.note, caller_of(service, context))
+                if method in ("ModelReady", "ModelMetadata"):
+                    return await function(request, context)
                 return await function(request)
 
             result, failure = await call.run(work)
@@ -222,18 +235,20 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
         await context.send_initial_metadata(
             (("x-request-id", _Call(service, "ModelStreamInfer", context).request_id),)
         )
-        try:
-            caller = caller_of(service, context)
-        except ServiceError as error:
-            code, message, _ = status_of(error)
-            await context.abort(code, message)
-        async for raw in requests:
-            call = _Call(service, "ModelStreamInfer", context)
-            result, failure = await call.run(_infer_with(servicer, raw, call, caller))
-            if failure is not None:
-                yield pb.ModelStreamInferResponse(error_message=status_of(failure)[1])
-            else:
-                yield pb.ModelStreamInferResponse(infer_response=result)
+        with contextlib.ExitStack() as held:
+            try:
+                caller = caller_of(service, context)
+                held.enter_context(service.callers.grpc_stream(caller))  # one of its places
+            except ServiceError as error:
+                code, message, _ = status_of(error)
+                await context.abort(code, message)
+            async for raw in requests:
+                call = _Call(service, "ModelStreamInfer", context)
+                result, failure = await call.run(_infer_with(servicer, raw, call, caller))
+                if failure is not None:
+                    yield pb.ModelStreamInferResponse(error_message=status_of(failure)[1])
+                else:
+                    yield pb.ModelStreamInferResponse(infer_response=result)
 
     methods = {
         "ServerLive": unary(

@@ -248,7 +248,7 @@ async def stream(
     peer = ws.client.host if ws.client else None
     with contextlib.ExitStack() as held:
         try:
-            caller = service.callers.identify(ws.headers.get(KEY_HEADER), peer)
+            caller = service.callers.identify(ws.headers.getlist(KEY_HEADER), peer)
             held.enter_context(service.callers.websocket(caller))  # one of its places
         except ServiceError as error:
             await _refuse(ws, error.message)

@@ -71,9 +71,13 @@ async def model_metadata(name: ModelName, state: StateDep) -> ModelMetadata:
 
 
 @router.get(
-    "/models/{name}/versions/{version}", summary="Model metadata (one version)", responses=ERRORS
+    "/models/{name}/versions/{version}",
+    summary="Model metadata (one version; with API keys, a key needed)",
+    responses=responses(401, 404, 422, 503),
 )
-async def version_metadata(name: ModelName, version: VersionPath, state: StateDep) -> ModelMetadata:
+async def version_metadata(
+    name: ModelName, version: VersionPath, state: StateDep, _: CallerDep
+) -> ModelMetadata:
     served = state.registry.served(name)
     manifest = served.manifests.get(version)
     if manifest is None:
@@ -89,10 +93,12 @@ async def model_ready(name: ModelName, state: StateDep) -> ModelReady:
 
 @router.get(
     "/models/{name}/versions/{version}/ready",
-    summary="Model readiness (one version; loads it if needed)",
-    responses=ERRORS,
+    summary="Model readiness (one version; loads it if needed: with API keys, a key needed)",
+    responses=responses(401, 404, 422, 503),
 )
-async def version_ready(name: ModelName, version: VersionPath, state: StateDep) -> ModelReady:
+async def version_ready(
+    name: ModelName, version: VersionPath, state: StateDep, _: CallerDep
+) -> ModelReady:
     model = await state.registry.get(name, version)
     return ModelReady(name=name, version=str(model.version), ready=True)
 

@@ -51,6 +51,7 @@ from service.predictors import PreparedStep, SequenceState
 from service.registry import ModelRegistry
 from service.runtime import LoadedModel
 from service.sequences.holdings import Holdings
+from service.sequences.state_checks import check_state
 from service.sequences.steps import StepAnswer, check_sequence_id, compact, ended, keyframe_error
 from service.sequences.table import Key, SequenceTable
 from service.sequences.tokens import StateTokens
@@ -127,6 +128,8 @@ class SequenceEngine:
                 f"state token is of a {content.family} model; {name}:{model.version} is {family}",
                 field="state",
             )
+        kept = max(getattr(model.spec, "window", 1) - 1, 0)
+        check_state(content.state, model.predictor.initial_state(), kept)
         return model, content.state
 
     # -- steps -------------------------------------------------------------------

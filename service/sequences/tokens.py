@@ -32,6 +32,7 @@ import base64
 import binascii
 import hashlib
 import json
+import math
 import secrets
 import time
 import zlib
@@ -241,14 +242,22 @@ class StateTokens:
             raise ValueError(f"keyframes: {error.errors()[0]['msg']}") from error
         tensor = None
         if document["tensor"] is not None:
-            tensor = np.frombuffer(_unb64(document["tensor"]), dtype="<f4").astype(np.float32)
-        state = SequenceState(keyframes=keyframes, tensor=tensor, steps=int(document["steps"]))
+            raw = _unb64(str(document["tensor"]))
+            if len(raw) % 4:
+                raise ValueError(f"tensor: {len(raw)} bytes are not float32 values")
+            tensor = np.frombuffer(raw, dtype="<f4").astype(np.float32)
+        steps, version, issued = document["steps"], document["version"], document["iat"]
+        if type(steps) is not int or type(version) is not int or version < 1:
+            raise ValueError("steps and version must be whole numbers")
+        if type(issued) not in (int, float) or not math.isfinite(issued):
+            raise ValueError(f"iat {issued!r} is not a time")
+        state = SequenceState(keyframes=keyframes, tensor=tensor, steps=steps)
         return TokenContent(
             model=str(document["model"]),
-            version=int(document["version"]),
+            version=version,
             family=str(document["family"]),
             sequence_id=str(document["sequence_id"]),
             caller=str(document["caller"]),
-            issued_at=float(document["iat"]),
+            issued_at=float(issued),
             state=state,
         )
