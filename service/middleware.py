@@ -279,13 +279,12 @@ class AdmissionMiddleware:
             await self._refuse_unread(scope, receive, send, as_api_error(error))
             return
         chunked = declared is None or not declared.isdigit()
-        try:
-            body = await _read_body(receive, service.callers, caller if chunked else None)
-        except QuotaExceeded as error:
-            await self._refuse_unread(scope, receive, send, as_api_error(error))
-            return
+        body, over_quota = await _read_body(receive, service.callers, caller if chunked else None)
         if body is None:
             return  # the client went away before its body was complete
+        if over_quota is not None:  # read to its end (bounded by the body limit), not parsed
+            await error_response(as_api_error(over_quota))(scope, receive, send)
+            return
         with contextlib.ExitStack() as held:
             try:
                 held.enter_context(admission.admit(caller))
@@ -313,21 +312,27 @@ def header_values(scope: Scope, name: bytes) -> list[str]:
 
 async def _read_body(
     receive: Receive, callers: Callers, chunked_caller: str | None
-) -> bytes | None:
+) -> tuple[bytes | None, QuotaExceeded | None]:
     """The whole body (None if the client disconnected first); each chunk of a body of
-    no declared length charged to ``chunked_caller``'s byte rate as it arrives."""
+    no declared length charged to ``chunked_caller``'s byte rate as it arrives — past
+    the rate the rest is read and dropped, and the refusal returned beside it (a client
+    still sending would otherwise see its connection reset, not the 429)."""
     chunks: list[bytes] = []
+    refusal: QuotaExceeded | None = None
     while True:
         message = await receive()
         if message["type"] == "http.disconnect":
-            return None
+            return None, None
         chunk = message.get("body", b"")
-        if chunk:
-            if chunked_caller is not None:
-                callers.charge_bytes(chunked_caller, len(chunk))
-            chunks.append(chunk)
+        if chunk and refusal is None:
+            try:
+                if chunked_caller is not None:
+                    callers.charge_bytes(chunked_caller, len(chunk))
+                chunks.append(chunk)
+            except QuotaExceeded as error:
+                refusal, chunks = error, []
         if not message.get("more_body", False):
-            return b"".join(chunks)
+            return b"".join(chunks), refusal
 
 
 def _replay(body: bytes, receive: Receive) -> Receive:
