@@ -18,12 +18,16 @@ from __future__ import annotations
 from email.message import Message
 from typing import Annotated, Any, TypeVar
 
+import anyio.to_thread
 from fastapi import Depends, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Sequence
+from service.dataplane.scan import check_objects, object_bound
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
+
+OFF_LOOP_BYTES = 64 << 10  # a body this large is parsed in a worker thread
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -64,16 +68,33 @@ def parse_body(raw: bytes, content_type: str | None, model: type[T]) -> T:
     return parsed
 
 
+async def _counted_then_parsed(request: Request, model: type[T]) -> T:
+    """A model request's body: its objects counted from the bytes first (a body that can
+    only be refused is never parsed), then parsed — off the event loop when large, so
+    that health and other requests are answered meanwhile. Counted in
+    ``gnet_bodies_parsed_total``."""
+    service = request.app.state.gnet
+    settings = service.settings
+    raw = await request.body()
+    bound = object_bound(settings.max_request_work, settings.max_batch)
+    check_objects(raw, bound, settings.max_request_work)
+    service.metrics.bodies_parsed.labels(model.__name__).inc()
+    content_type = request.headers.get("content-type")
+    if len(raw) < OFF_LOOP_BYTES:
+        return parse_body(raw, content_type, model)
+    return await anyio.to_thread.run_sync(parse_body, raw, content_type, model)
+
+
 async def sequence_body(request: Request) -> Sequence:
-    return parse_body(await request.body(), request.headers.get("content-type"), Sequence)
+    return await _counted_then_parsed(request, Sequence)
 
 
 async def batch_body(request: Request) -> BatchRequest:
-    return parse_body(await request.body(), request.headers.get("content-type"), BatchRequest)
+    return await _counted_then_parsed(request, BatchRequest)
 
 
 async def step_body(request: Request) -> StepRequest:
-    return parse_body(await request.body(), request.headers.get("content-type"), StepRequest)
+    return await _counted_then_parsed(request, StepRequest)
 
 
 async def alias_body(request: Request) -> AliasUpdate:

@@ -101,6 +101,13 @@ class Metrics:
             buckets=LATENCY_BUCKETS,
             registry=self.registry,
         )
+        self.bodies_parsed = Counter(
+            "gnet_bodies_parsed_total",
+            "/v1 model request bodies parsed in full, by schema (a body refused from its "
+            "object count is not).",
+            ["body"],
+            registry=self.registry,
+        )
         self.ready = Gauge(
             "gnet_ready", "1 once every default model is loaded and warm.", registry=self.registry
         )

@@ -15,6 +15,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -233,6 +234,107 @@ def test_9_chunked_bodies_are_charged_to_the_byte_rate(
         assert statuses[0] == 200, statuses
         assert statuses[1] == 429, statuses
         assert "GNET_CALLER_BYTES_PER_S" in error_of(response)["message"]
+    finally:
+        server.stop()
+
+
+# -- 5: count before parsing ----------------------------------------------------------------
+
+
+def _parsed(server: Server) -> float:
+    metrics = httpx.get(f"{server.url}/metrics", timeout=10).text
+    return sum(
+        float(line.rsplit(" ", 1)[1])
+        for line in metrics.splitlines()
+        if line.startswith("gnet_bodies_parsed_total{")
+    )
+
+
+def test_5_a_body_of_empty_keyframes_is_refused_before_it_is_parsed(
+    trained_store: Path, frames: list[dict[str, Any]]
+) -> None:
+    """1 MiB of empty keyframes (~350,000 objects), from four clients at once, eight times
+    each: every one a 422 naming GNET_MAX_REQUEST_WORK, the full parse never ran
+    (``gnet_bodies_parsed_total`` does not move), the server grows by under 20 MB, and
+    /healthz answers within 1 s meanwhile."""
+    server = Server(trained_store, models="maniac")
+    try:
+        one = b"{},"
+        count = ((1 << 20) - 20) // len(one)
+        body = b'{"keyframes":[' + one * (count - 1) + b"{}]}"
+        assert len(body) <= 1 << 20
+        calm = httpx.post(
+            f"{server.url}/v1/models/maniac/predict", json={"keyframes": frames[:3]}, timeout=30
+        )
+        assert calm.status_code == 200, calm.text
+        parsed, before = _parsed(server), rss_mb(server)
+
+        def attack(_: int) -> list[httpx.Response]:
+            with httpx.Client(timeout=60) as client:
+                return [
+                    client.post(
+                        f"{server.url}/v1/models/maniac/predict",
+                        content=body,
+                        headers={"content-type": "application/json"},
+                    )
+                    for _ in range(8)
+                ]
+
+        with ThreadPoolExecutor(4) as pool:
+            running = [pool.submit(attack, i) for i in range(4)]
+            while not all(job.done() for job in running):
+                _probes_answer(server)
+            responses = [r for job in running for r in job.result()]
+        assert len(responses) == 32
+        for response in responses:
+            assert response.status_code == 422, response.text[:300]
+            detail = error_of(response)
+            assert detail["code"] == "limit_exceeded" and detail["field"] == "body", detail
+            assert "GNET_MAX_REQUEST_WORK" in detail["message"]
+        assert _parsed(server) == parsed, "a refused body was parsed"
+        grown = rss_mb(server) - before
+        assert grown < 20, f"RSS grew {grown:.0f} MB"
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def chain_store(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
+    from training.data.maniac import ACTIONS, load_maniac
+    from training.families.chain import CHAIN_DEFAULT, chain_spec, fit, publish_chain
+
+    sequences = load_maniac(data_root)
+    recipe = CHAIN_DEFAULT.with_overrides(trees=10)
+    trained = fit(recipe, chain_spec(recipe), list(ACTIONS), sequences["training"], seed=0)
+    store = ModelStore(tmp_path_factory.mktemp("chain-store"))
+    report = tmp_path_factory.mktemp("chain-report")
+    publish_chain(
+        store, "chainm", trained, sequences, {"splits": {}}, data_root, report, alias="production"
+    )
+    return store.root
+
+
+def test_5_a_chain_keyframe_costs_work_whatever_its_nodes(chain_store: Path) -> None:
+    """A chain ``/predict/batch`` of 64 × 256 keyframes alternating ``{}`` and one node
+    (8,192 nodes: a quarter of the old budget, ~3 s of steps) is a 422 naming
+    GNET_MAX_REQUEST_WORK: each chain keyframe costs its step's work."""
+    server = Server(chain_store, models="chainm")
+    try:
+        node = {"nodes": [{"id": 1, "label": "Hand"}]}
+        instance = {"keyframes": [{} if k % 2 else node for k in range(256)]}
+        response = httpx.post(
+            f"{server.url}/v1/models/chainm/predict/batch",
+            json={"instances": [instance] * 64},
+            timeout=60,
+        )
+        assert response.status_code == 422, response.text[:300]
+        detail = error_of(response)
+        assert detail["code"] == "limit_exceeded" and detail["field"] == "instances", detail
+        assert "GNET_MAX_REQUEST_WORK = 32768" in detail["message"]
+        one = httpx.post(
+            f"{server.url}/v1/models/chainm/predict", json={"keyframes": [node, {}]}, timeout=60
+        )
+        assert one.status_code == 200, one.text  # a small chain request is still served
     finally:
         server.stop()
 

@@ -4,9 +4,13 @@ What a request costs grows with what it carries: pydantic objects for every
 node and edge (~0.5 KB each), featurization and validation linear in nodes +
 edges. So each request is held to keyframes (``GNET_MAX_KEYFRAMES``), nodes
 and edges per keyframe (``GNET_MAX_NODES``, ``GNET_MAX_EDGES``), edges of the
-whole request (``GNET_MAX_REQUEST_EDGES``) and a work budget, nodes + edges of
-every keyframe it carries (``GNET_MAX_REQUEST_WORK``; v2: N + E of its
-tensors). Every refusal is a :class:`~service.failures.LimitExceeded` whose
+whole request (``GNET_MAX_REQUEST_EDGES``) and a work budget
+(``GNET_MAX_REQUEST_WORK``; v2: N + E of its tensors): nodes + edges of every
+keyframe it carries, plus each keyframe's own cost in its model's family —
+one unit for a windowed or temporal model, :data:`CHAIN_KEYFRAME_WORK` for a
+chain model, whose step costs the same with 0 or 32 nodes (a batch of 16,384
+nearly empty chain keyframes took 3 s on a quarter of the old budget).
+Every refusal is a :class:`~service.failures.LimitExceeded` whose
 message names the setting and whose field points at what is too big.
 """
 
@@ -18,6 +22,14 @@ from dataclasses import dataclass
 from scene_graph import Keyframe
 from service.failures import LimitExceeded
 from service.settings import Settings
+
+KEYFRAME_WORK = 1  # what reading one keyframe costs beyond its nodes and edges
+CHAIN_KEYFRAME_WORK = 8  # a chain step: featurization and one tree row, whatever its nodes
+
+
+def keyframe_work(family: str) -> int:
+    """The work units one keyframe costs a model of ``family``."""
+    return CHAIN_KEYFRAME_WORK if family == "chain" else KEYFRAME_WORK
 
 
 @dataclass(frozen=True)
@@ -51,8 +63,11 @@ class RequestLimits:
                 len(keyframe.edges), "edges", "GNET_MAX_EDGES", self.max_edges, f"{field}.edges"
             )
 
-    def keyframes(self, keyframes: Sequence[Keyframe], prefix: str = "") -> None:
-        """One sequence's keyframes (a ``/predict`` body, a step's new keyframes)."""
+    def keyframes(
+        self, keyframes: Sequence[Keyframe], prefix: str = "", per_keyframe: int = KEYFRAME_WORK
+    ) -> None:
+        """One sequence's keyframes (a ``/predict`` body, a step's new keyframes), each
+        costing ``per_keyframe`` work units beside its nodes and edges."""
         if len(keyframes) > self.max_keyframes:
             raise _exceeded(
                 len(keyframes),
@@ -63,27 +78,32 @@ class RequestLimits:
             )
         for k, keyframe in enumerate(keyframes):
             self.keyframe(keyframe, f"{prefix}keyframes[{k}]")
-        self.request(keyframes, f"{prefix}keyframes")
+        self.request(keyframes, f"{prefix}keyframes", per_keyframe)
 
-    def batch(self, instances: Sequence[Sequence[Keyframe]]) -> None:
+    def batch(
+        self, instances: Sequence[Sequence[Keyframe]], per_keyframe: int = KEYFRAME_WORK
+    ) -> None:
         """A ``/predict/batch`` body: each instance as a sequence, and all of them together."""
         if len(instances) > self.max_batch:
             raise _exceeded(
                 len(instances), "instances", "GNET_MAX_BATCH", self.max_batch, "instances"
             )
         for i, keyframes in enumerate(instances):
-            self.keyframes(keyframes, prefix=f"instances[{i}].")
-        self.request([k for keyframes in instances for k in keyframes], "instances")
+            self.keyframes(keyframes, f"instances[{i}].", per_keyframe)
+        self.request([k for keyframes in instances for k in keyframes], "instances", per_keyframe)
 
-    def request(self, keyframes: Iterable[Keyframe], field: str) -> None:
+    def request(
+        self, keyframes: Iterable[Keyframe], field: str, per_keyframe: int = KEYFRAME_WORK
+    ) -> None:
         """The edges and the work of everything one request carries."""
-        nodes = edges = 0
+        nodes = edges = count = 0
         for keyframe in keyframes:
             nodes += len(keyframe.nodes)
             edges += len(keyframe.edges)
-        self.totals(nodes, edges, field)
+            count += 1
+        self.totals(nodes, edges, field, count * per_keyframe)
 
-    def totals(self, nodes: int, edges: int, field: str) -> None:
+    def totals(self, nodes: int, edges: int, field: str, keyframes_work: int = 0) -> None:
         if edges > self.max_request_edges:
             raise _exceeded(
                 edges,
@@ -92,10 +112,10 @@ class RequestLimits:
                 self.max_request_edges,
                 field,
             )
-        if nodes + edges > self.max_request_work:
+        if nodes + edges + keyframes_work > self.max_request_work:
             raise _exceeded(
-                nodes + edges,
-                "nodes + edges in one request",
+                nodes + edges + keyframes_work,
+                "work units in one request (nodes + edges + each keyframe's own cost)",
                 "GNET_MAX_REQUEST_WORK",
                 self.max_request_work,
                 field,

@@ -18,6 +18,7 @@ from fastapi import APIRouter
 from scene_graph import Sequence, featurize_last_window
 from service.batching import non_finite
 from service.bodies import BatchBody, SequenceBody, body_doc
+from service.dataplane.limits import keyframe_work
 from service.deps import CallerDep, ModelDep, StateDep
 from service.errors import ApiError, responses
 from service.runtime import LoadedModel
@@ -55,7 +56,7 @@ ERRORS = responses(401, 404, 405, 413, 422, 503)
 async def predict(
     model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
 ) -> PredictResponse:
-    state.limits.keyframes(body.keyframes)
+    state.limits.keyframes(body.keyframes, per_keyframe=keyframe_work(model.family))
     # With its concurrent neighbours, through the one predict path (service/batching.py).
     probabilities = await state.batcher.predict_sequences(model, [body], batch=False)
     (result,) = predictions(model, probabilities, [body])
@@ -74,7 +75,9 @@ async def predict(
 async def predict_batch(
     model: ModelDep, state: StateDep, _: CallerDep, body: BatchBody
 ) -> BatchResponse:
-    state.limits.batch([sequence.keyframes for sequence in body.instances])
+    state.limits.batch(
+        [sequence.keyframes for sequence in body.instances], keyframe_work(model.family)
+    )
     probabilities = await state.batcher.predict_sequences(model, body.instances, batch=True)
     return BatchResponse(
         model=model.name,
@@ -100,7 +103,7 @@ def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
 async def embed(
     model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
 ) -> EmbedResponse:
-    state.limits.keyframes(body.keyframes)
+    state.limits.keyframes(body.keyframes, per_keyframe=keyframe_work(model.family))
     if model.encoder is None:
         raise ApiError(
             404, "no_encoder", f"{model.name}:{model.version} was published without an encoder"
