@@ -92,6 +92,7 @@ class Service:
             max_sequence_bytes=settings.max_sequence_bytes,
             memory_bytes=int(settings.sequence_memory_mb * 2**20),
         )
+        self.registry.sequence_pins = self.sequences.versions  # the memory budget counts them
         self.history_cache: dict[str, tuple[float, list[AliasChange]]] = {}  # routes/models.py
         self._tasks: list[asyncio.Task[None]] = []
 

@@ -19,9 +19,11 @@ before ``reload_retry_s``.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import anyio.to_thread
@@ -36,6 +38,7 @@ from service.failures import (
     version_not_found,
 )
 from service.metrics import Metrics
+from service.model_memory import ModelMemory
 from service.runtime import LoadedModel, load_model
 from service.settings import Settings
 
@@ -91,6 +94,9 @@ class ModelRegistry:
         self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
         self._store_errors: dict[str, str] = {}
         self._listed_at: dict[str, float] = {}  # model → when an unknown version listed it
+        self.memory = ModelMemory(settings.model_memory_mb)
+        # (model, version) of every live sequence: set by the engine's owner (assembly.py)
+        self.sequence_pins: Callable[[], set[tuple[str, int]]] = set
 
     # -- readiness --------------------------------------------------------------
 
@@ -203,10 +209,44 @@ class ModelRegistry:
     # -- loading ----------------------------------------------------------------
 
     def _keep(self, served: Served, model: LoadedModel) -> None:
+        """Hold ``model`` among the others, within GNET_MAX_LOADED_VERSIONS — letting go the
+        least recently used first, never one a live sequence runs on."""
         served.others[model.version] = model
         served.others.move_to_end(model.version)
+        pins = self.sequence_pins()
         while len(served.others) > self.settings.max_loaded_versions:
-            served.others.popitem(last=False)
+            victim = next(
+                (v for v in served.others if (served.name, v) not in pins and v != model.version),
+                None,
+            )
+            if victim is None:
+                break  # the rest run live sequences: the memory budget bounds them
+            del served.others[victim]
+
+    def _held(self) -> set[tuple[str, int]]:
+        held = set()
+        for name, served in list(self.models.items()):
+            held |= {(name, v) for v in served.loaded()}
+        return held
+
+    def _make_room(self, served: Served, version: int) -> None:
+        """Let unpinned other versions go until ``version`` fits GNET_MODEL_MEMORY_MB;
+        :class:`QuotaExceeded` (429) if it cannot (``service/model_memory.py``)."""
+        memory, key = self.memory, (served.name, version)
+        needed = memory.estimate(key, served.manifests.get(version))
+        pins = self.sequence_pins()
+        while (held := memory.held(self._held())) + needed > memory.budget:
+            victims = [
+                (s, v)
+                for s in [served, *self.models.values()]
+                for v in s.others
+                if (s.name, v) not in pins
+            ]
+            if not victims:
+                raise memory.refusal(served.name, version, needed, held)
+            owner, victim = victims[0]
+            del owner.others[victim]
+            log.info("letting %s:%s go for %s:%s", owner.name, victim, served.name, version)
 
     async def _try_load(self, served: Served, version: int) -> LoadedModel | None:
         """Load one version, or record why not; None if it failed (now or recently)."""
@@ -222,12 +262,17 @@ class ModelRegistry:
             started = time.perf_counter()
             try:
                 model = await anyio.to_thread.run_sync(
-                    load_model,
-                    self.store,
-                    served.name,
-                    version,
-                    self.settings.ort_threads,
-                    self.settings.ort_chunk,
+                    self.memory.measured,
+                    (served.name, version),
+                    served.manifests.get(version),
+                    functools.partial(
+                        load_model,
+                        self.store,
+                        served.name,
+                        version,
+                        self.settings.ort_threads,
+                        self.settings.ort_chunk,
+                    ),
                 )
             except Exception as error:  # any failure means "do not serve it"
                 reason = type(error).__name__
@@ -247,12 +292,20 @@ class ModelRegistry:
             served.failed.pop(version, None)
             self.metrics.model_loads.labels(outcome="loaded", **labels).inc()
             self.metrics.load_seconds.labels(served.name).observe(seconds)
+            footprint = self.memory.footprints.get((served.name, version), 0) / 2**20
             log.info(
-                "loaded %s:%s in %.2f s",
+                "loaded %s:%s in %.2f s (%.0f MB)",
                 served.name,
                 version,
                 seconds,
-                extra={"fields": {**labels, "seconds": round(seconds, 3)}},
+                footprint,
+                extra={
+                    "fields": {
+                        **labels,
+                        "seconds": round(seconds, 3),
+                        "footprint_mb": round(footprint, 1),
+                    }
+                },
             )
             return model
 
@@ -310,6 +363,7 @@ class ModelRegistry:
             await self.refresh(name)
         if version not in served.versions:
             raise version_not_found(name, version, served.versions)
+        self._make_room(served, version)
         model = await self._try_load(served, version)
         if model is None:
             reason = served.failed.get(version, (0.0, f"load failed; {IN_THE_LOG}"))[1]

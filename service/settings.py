@@ -121,7 +121,16 @@ class Settings(BaseSettings):
     )
     max_batch: int = Field(default=64, ge=1, description="Instances (graphs) per batch.")
     max_loaded_versions: int = Field(
-        default=4, ge=0, description="Non-default versions kept loaded per model (LRU)."
+        default=4,
+        ge=0,
+        description="Non-default versions kept loaded per model (LRU; one a live sequence "
+        "runs on is never let go: GNET_MODEL_MEMORY_MB bounds those).",
+    )
+    model_memory_mb: float = Field(
+        default=384,
+        gt=0,
+        description="What loaded model versions may hold together (each measured as it "
+        "loads): a version asked for past it lets unpinned ones go, else is a 429.",
     )
     reload_interval_s: float = Field(default=1.0, gt=0, description="Store poll interval.")
     reload_retry_s: float = Field(

@@ -412,6 +412,70 @@ def test_4_unauthenticated_version_requests_load_nothing(
         server.stop()
 
 
+def _footprint_mb(server: Server, name: str, version: int) -> float:
+    line = server.wait_for_log(
+        lambda line: (
+            line.get("model") == name
+            and line.get("version") == str(version)
+            and "footprint_mb" in line
+        ),
+        60,
+    )
+    return float(line["footprint_mb"])
+
+
+def test_4_versions_pinned_by_live_sequences_stay_within_the_memory_budget(
+    chain_store: Path, tmp_path: Path
+) -> None:
+    """Eight versions of a chain model; a sequence started on each in turn: the versions
+    that fit GNET_MODEL_MEMORY_MB start (429 naming it past that, never an eviction of a
+    live sequence's version: every started sequence steps on), RSS stays under the budget
+    plus 200 MB, and once the sequences end a refused version starts."""
+    import shutil
+
+    store = tmp_path / "store"
+    shutil.copytree(chain_store / "chainm", store / "chainm")
+    _more_versions(store, "chainm", 7)
+    probe = Server(store, models="chainm", model_memory_mb="100000")
+    try:
+        footprint = _footprint_mb(probe, "chainm", 1)
+    finally:
+        probe.stop()
+    budget = 2.5 * footprint
+    server = Server(store, models="chainm", model_memory_mb=f"{budget:.1f}")
+    node = {"nodes": [{"id": 1, "label": "Hand"}]}
+    try:
+        base = f"{server.url}/v1/models/chainm/sequences"
+        statuses = {}
+        for version in range(1, 9):
+            start = {"keyframes": [node], "start": True}
+            response = httpx.post(f"{base}/s-{version}?version={version}", json=start, timeout=60)
+            statuses[version] = response.status_code
+            if response.status_code != 200:
+                assert response.status_code == 429, response.text
+                assert "GNET_MODEL_MEMORY_MB" in error_of(response)["message"]
+                assert response.headers["retry-after"]
+        started = [v for v, status in statuses.items() if status == 200]
+        assert 2 <= len(started) < 8, (footprint, statuses)
+        rss = rss_mb(server)
+        print(
+            f"\nchain version {footprint:.0f} MB, budget {budget:.0f} MB: {statuses}, RSS {rss:.0f}"
+        )
+        assert rss < budget + 200, f"RSS {rss:.0f} MB, budget {budget:.0f} MB"
+        for version in started:  # no live sequence lost its version
+            step = httpx.post(f"{base}/s-{version}", json={"keyframes": [{}]}, timeout=60)
+            assert step.status_code == 200 and step.json()["version"] == version, step.text
+            assert step.json()["step"] == 2
+        for version in started:
+            assert httpx.delete(f"{base}/s-{version}", timeout=60).status_code == 200
+        refused = min(v for v, status in statuses.items() if status == 429)
+        start = {"keyframes": [node], "start": True}
+        again = httpx.post(f"{base}/s-{refused}?version={refused}", json=start, timeout=60)
+        assert again.status_code == 200, again.text
+    finally:
+        server.stop()
+
+
 # -- 8: gRPC streams per caller ----------------------------------------------------------------
 
 
