@@ -19,6 +19,9 @@
 #   cp deploy/sequence.env.example deploy/sequence.env
 #   echo "GNET_SEQUENCE_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(32))')" \
 #     > deploy/sequence.env
+# Behind haproxy every client has haproxy's address, so the replicas tell callers apart by
+# API key: deploy/api-keys.json (not committed; copy deploy/api-keys.json.example and put
+# fresh keys in it) is mounted as GNET_API_KEYS_FILE; without it a replica exits at once.
 x-aws: &aws
   AWS_ENDPOINT_URL: http://seaweedfs:8333
   AWS_ACCESS_KEY_ID: ${AWS_ACCESS_KEY_ID:-gnet}
@@ -44,6 +47,9 @@ x-replica: &replica
     GNET_MODELS: maniac
     GNET_ADMIN_TOKEN: ${GNET_ADMIN_TOKEN:-}
     GNET_RELOAD_INTERVAL_S: ${GNET_RELOAD_INTERVAL_S:-0.5}
+    GNET_API_KEYS_FILE: /etc/gnet/keys.json
+  volumes:
+    - ./deploy/api-keys.json:/etc/gnet/keys.json:ro
   env_file:
     - deploy/sequence.env  # required: compose refuses to start without it (v1 and v2 alike)
   read_only: true

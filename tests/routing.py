@@ -41,8 +41,11 @@ def demo(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> dict[str,
 class Load:
     """``CLIENTS`` threads posting the demo through haproxy until stopped (at most 120 s)."""
 
-    def __init__(self, url: str, body: dict[str, Any], pinned: bool) -> None:
+    def __init__(
+        self, url: str, body: dict[str, Any], pinned: bool, api_key: str | None = None
+    ) -> None:
         self.url, self.body, self.pinned = f"{url}/v1/models/maniac/predict", body, pinned
+        self.api_key = api_key
         self.stop_event = threading.Event()
         self.results: list[list[tuple[int, int | None]]] = [[] for _ in range(CLIENTS)]
         self.errors: list[str] = []
@@ -50,6 +53,8 @@ class Load:
 
     def _run(self, i: int) -> None:
         headers = {"X-Sequence-Id": f"client-{i}"} if self.pinned else {}
+        if self.api_key:
+            headers["X-API-Key"] = self.api_key
         deadline = time.monotonic() + 120
         with httpx.Client(timeout=60) as http:
             while not self.stop_event.is_set() and time.monotonic() < deadline:

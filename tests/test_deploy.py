@@ -169,6 +169,14 @@ def test_serving_pods_share_the_sequence_key_and_are_hardened(name: str) -> None
     assert not key["valueFrom"]["secretKeyRef"].get("optional", False)
     for aws in ("AWS_ACCESS_KEY_ID", "AWS_SECRET_ACCESS_KEY"):
         assert env[aws]["valueFrom"]["secretKeyRef"]["name"] == "gnet-s3-readonly"
+    # Issue 27: callers are told apart by key behind KServe's queue proxy too, and the keys
+    # come from a Secret the pod cannot start without (never "optional": no keys, no pod).
+    assert env["GNET_API_KEYS_FILE"]["value"] == "/etc/gnet/keys.json"
+    mounts = {m["name"]: m for m in container["volumeMounts"]}
+    assert mounts["api-keys"]["mountPath"] == "/etc/gnet" and mounts["api-keys"]["readOnly"]
+    volumes = {v["name"]: v for v in pod["volumes"]}
+    secret = volumes["api-keys"]["secret"]
+    assert secret["secretName"] == "gnet-api-keys" and not secret.get("optional", False)
     resources = container["resources"]
     for kind in ("requests", "limits"):
         assert "ephemeral-storage" in resources[kind]
@@ -194,6 +202,10 @@ def test_compose_replicas_read_the_sequence_key_from_an_env_file() -> None:
         # the short form: docker-compose 1.29 (the CI daemon's) reads no other; a missing
         # file stops compose, as required: true would
         assert replica["env_file"] == ["deploy/sequence.env"]
+        # and callers by API key: behind haproxy every client has its address (issue 27)
+        assert replica["environment"]["GNET_API_KEYS_FILE"] == "/etc/gnet/keys.json"
+        assert replica["volumes"] == ["./deploy/api-keys.json:/etc/gnet/keys.json:ro"]
+    assert "deploy/api-keys.json" in (REPO / ".gitignore").read_text().splitlines()
     identities = json.loads((REPO / "deploy" / "seaweedfs" / "s3.json").read_text())
     by_key = {c["accessKey"]: i for i in identities["identities"] for c in i["credentials"]}
     for name in ("gnet-1", "gnet-2", "gnet-3"):  # serving reads with a read-only identity

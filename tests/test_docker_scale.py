@@ -36,6 +36,8 @@ from tests.routing import Load, demo
 from tests.service_fixtures import REPO, gnet
 from tests.test_docker_service import docker_env
 
+API_KEY = f"ci-{secrets.token_urlsafe(24)}"  # the stack's one caller (deploy/api-keys.json)
+
 __all__ = ["demo", "docker_env"]
 pytestmark = pytest.mark.docker
 
@@ -115,6 +117,9 @@ def stack(docker_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) 
     made_key = not key_file.exists()
     if made_key:
         key_file.write_text(f"GNET_SEQUENCE_KEY={secrets.token_urlsafe(32)}\n")
+    api_keys = REPO / "deploy" / "api-keys.json"  # git-ignored; the replicas require it
+    saved_keys = api_keys.read_text() if api_keys.exists() else None
+    api_keys.write_text(json.dumps({"clients": [{"client": "ci", "key": API_KEY}]}))
     try:
         print(docker.run(env, *compose, "build", "seaweedfs", "haproxy", timeout=1800)[-1500:])
         print(docker.run(env, *compose, "up", "--detach", "--no-build", timeout=600)[-2000:])
@@ -126,6 +131,10 @@ def stack(docker_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) 
         print(docker.run(env, *compose, "down", "--volumes", timeout=300, check=False))
         if made_key:
             key_file.unlink()
+        if saved_keys is None:
+            api_keys.unlink()
+        else:
+            api_keys.write_text(saved_keys)
 
 
 def serving(url: str) -> int | None:
@@ -193,7 +202,7 @@ def test_scale_out_stack_promotes_survives_a_dead_replica_and_store_and_resumes_
     assert [serving(url) for url in stack.replicas] == [1, 1, 1]
 
     # promotion under load reaches every replica
-    with Load(stack.haproxy, demo, pinned=True) as load:
+    with Load(stack.haproxy, demo, pinned=True, api_key=API_KEY) as load:
         wait_until(lambda: load.count() >= 20, "requests under way", 60)
         gnet_on_host(stack, "store", "promote", "maniac", "2", "--store", STORE, timeout=120)
         wait_until(lambda: all(serving(u) == 2 for u in stack.replicas), "all serve 2", 120)
@@ -206,7 +215,7 @@ def test_scale_out_stack_promotes_survives_a_dead_replica_and_store_and_resumes_
         assert versions == sorted(versions), versions
 
     # one replica container killed under load
-    with Load(stack.haproxy, demo, pinned=False) as load:
+    with Load(stack.haproxy, demo, pinned=False, api_key=API_KEY) as load:
         wait_until(lambda: load.count() >= 20, "requests under way", 60)
         docker.run(stack.env, "docker", "kill", stack.container("gnet-2"))
         stack.wait_haproxy_line("gnet/gnet-2 is DOWN", 60)
@@ -220,7 +229,7 @@ def test_scale_out_stack_promotes_survives_a_dead_replica_and_store_and_resumes_
     docker.run(stack.env, *stack.compose, "stop", "seaweedfs", timeout=120)
     for url in live:
         wait_until(lambda u=url: store_state(u).startswith("unavailable"), f"{url} offline", 60)
-    with Load(stack.haproxy, demo, pinned=False) as load:
+    with Load(stack.haproxy, demo, pinned=False, api_key=API_KEY) as load:
         wait_until(lambda: load.count() >= 40, "requests with the store down", 60)
     print(f"object store stopped: {load.count()} requests")
     assert load.failures() == [], load.errors
@@ -228,18 +237,23 @@ def test_scale_out_stack_promotes_survives_a_dead_replica_and_store_and_resumes_
     # a sequence resumes on another replica from its token (the compose file's shared key)
     keyframes = demo["keyframes"]
     path = "/v1/models/maniac/sequences/resume-me"
+    keyed = {"X-API-Key": API_KEY}
     first = httpx.post(
-        f"{live[0]}{path}", json={"keyframes": keyframes[:4], "start": True}, timeout=60
+        f"{live[0]}{path}",
+        json={"keyframes": keyframes[:4], "start": True},
+        headers=keyed,
+        timeout=60,
     )
     assert first.status_code == 200, first.text
     docker.run(stack.env, "docker", "kill", stack.container("gnet-1"))
     stack.wait_haproxy_line("gnet_sequences/gnet-1 is DOWN", 60)
     body = {"keyframes": keyframes[4:8], "start": True, "state": first.json()["state"]}
-    resumed = httpx.post(f"{stack.haproxy}{path}", json=body, timeout=60)
+    resumed = httpx.post(f"{stack.haproxy}{path}", json=body, headers=keyed, timeout=60)
     assert resumed.status_code == 200, resumed.text
     whole = httpx.post(
         f"{live[1]}/v1/models/maniac/sequences/whole",
         json={"keyframes": keyframes[:8], "start": True},
+        headers=keyed,
         timeout=60,
     )
     assert whole.status_code == 200, whole.text

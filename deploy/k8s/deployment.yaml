@@ -6,7 +6,10 @@
 #                     issuing (rotation: prepend a new key, drop the old after the token TTL);
 #                     shared so that every replica resumes every replica's sequences
 #   gnet-admin        token (optional): GNET_ADMIN_TOKEN
-#   gnet-api-keys     keys.json (optional): GNET_API_KEYS_FILE, callers and their quotas
+#   gnet-api-keys     keys.json: GNET_API_KEYS_FILE, callers and their quotas (required:
+#                     behind a proxy every client would otherwise be one caller, able to
+#                     step, resume and end the others' sequences; without the Secret the pod
+#                     does not start, rather than serve without keys)
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -86,4 +89,4 @@ spec:
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 64Mi}
         - name: api-keys
-          secret: {secretName: gnet-api-keys, optional: true}
+          secret: {secretName: gnet-api-keys}

@@ -35,6 +35,8 @@ spec:
             valueFrom: {secretKeyRef: {name: gnet-s3-readonly, key: secret-access-key}}
           - name: GNET_SEQUENCE_KEY
             valueFrom: {secretKeyRef: {name: gnet-sequence, key: keys}}
+          # Behind KServe's queue proxy every client has its address: keys tell them apart.
+          - {name: GNET_API_KEYS_FILE, value: /etc/gnet/keys.json}
         readinessProbe:
           httpGet: {path: /v2/health/ready, port: 8000}
           periodSeconds: 2
@@ -51,8 +53,11 @@ spec:
         volumeMounts:
           - {name: cache, mountPath: /cache}
           - {name: tmp, mountPath: /tmp}
+          - {name: api-keys, mountPath: /etc/gnet, readOnly: true}
     volumes:
       - name: cache
         emptyDir: {sizeLimit: 2Gi}
       - name: tmp
         emptyDir: {medium: Memory, sizeLimit: 64Mi}
+      - name: api-keys
+        secret: {secretName: gnet-api-keys}

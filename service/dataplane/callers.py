@@ -89,6 +89,11 @@ def load_keys(path: Path, defaults: Quotas) -> dict[bytes, tuple[str, Quotas]]:
     keys: dict[bytes, tuple[str, Quotas]] = {}
     names: set[str] = set()
     for entry in parsed.clients:
+        if entry.key.lower().startswith(("replace", "changeme", "change-me")):
+            raise ValueError(
+                f"API keys file {path}: client {entry.client!r} has an example key "
+                "(deploy/api-keys.json.example): make a fresh one"
+            )
         if entry.client in names or _digest(entry.key) in keys:
             raise ValueError(f"API keys file {path}: client {entry.client!r} or its key repeats")
         names.add(entry.client)
