@@ -12,7 +12,7 @@ import pytest
 from scene_graph import Keyframe
 from service.dataplane.admission import Admission
 from service.dataplane.callers import Callers
-from service.dataplane.limits import RequestLimits
+from service.dataplane.limits import RequestLimits, keyframe_work
 from service.dataplane.parsing import depth_of, parse_json
 from service.failures import (
     InvalidInput,
@@ -23,6 +23,7 @@ from service.failures import (
 )
 from service.settings import Settings
 
+REPO_ROOT = Path(__file__).resolve().parents[1]
 KEY = "robot-key-0123456789abcdefgh"
 
 
@@ -154,12 +155,12 @@ def test_json_nesting_is_bounded_without_recursion() -> None:
 
 def test_request_limits_name_the_setting_and_the_field(tmp_path: Path) -> None:
     limits = RequestLimits.of(
-        Settings(store=tmp_path, max_edges=3, max_request_edges=5, max_request_work=11)
+        Settings(store=tmp_path, max_edges=3, max_request_edges=5, max_request_work=12)
     )
     nodes = [{"id": i, "label": "Hand"} for i in range(3)]
     edge = {"source": 0, "target": 1, "relation": "touching"}
     small = Keyframe.model_validate({"nodes": nodes, "edges": [edge] * 2})
-    limits.keyframes([small, small])  # 6 nodes + 4 edges: within all three
+    limits.keyframes([small, small])  # 6 nodes + 4 edges + 2 keyframes: within all three
     raise_ = pytest.raises
     with raise_(LimitExceeded, match="GNET_MAX_EDGES = 3") as caught:
         limits.keyframes([small, Keyframe.model_validate({"nodes": nodes, "edges": [edge] * 4})])
@@ -167,9 +168,16 @@ def test_request_limits_name_the_setting_and_the_field(tmp_path: Path) -> None:
     with raise_(LimitExceeded, match="GNET_MAX_REQUEST_EDGES = 5") as caught:
         limits.keyframes([small] * 3)
     assert caught.value.field == "keyframes"
-    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 11") as caught:
+    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 12") as caught:
         limits.batch([[small, small], [Keyframe.model_validate({"nodes": nodes})]])
     assert caught.value.field == "instances"
+    # a keyframe costs work of its own, whatever its nodes: a chain step more (issue 27)
+    empty = Keyframe.model_validate({})
+    limits.keyframes([empty] * 12)
+    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 12"):
+        limits.keyframes([empty] * 13)
+    with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 12"):
+        limits.keyframes([empty] * 2, per_keyframe=keyframe_work("chain"))
 
 
 def test_websocket_origins(tmp_path: Path) -> None:
@@ -188,3 +196,22 @@ def test_websocket_origins(tmp_path: Path) -> None:
     assert origin_allowed(
         "https://other.example", "h", Settings(store=tmp_path, ws_allowed_origins="*")
     )
+
+
+def test_an_example_api_key_is_refused_at_start(tmp_path: Path) -> None:
+    example = json.loads((REPO_ROOT / "deploy" / "api-keys.json.example").read_text())
+    path = _keys(tmp_path, *example["clients"])
+    with pytest.raises(ValueError, match="example key"):
+        Callers(Settings(store=tmp_path, api_keys_file=path))
+
+
+def test_objects_are_counted_from_the_bytes_and_strings_do_not_count() -> None:
+    from service.dataplane.scan import check_objects, objects_in
+
+    body = b'{"keyframes": [{"nodes": [{"id": 1, "label": "{{{{\\"{{"}]}, {}]}'
+    assert objects_in(body, bound=100) == body.count(b"{")  # under the bound: an upper bound
+    assert objects_in(body, bound=2) == 4  # over it: exact, without the strings
+    check_objects(body, bound=4, setting_limit=4)
+    with pytest.raises(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 3") as caught:
+        check_objects(b'{"keyframes": [' + b"{}," * 9 + b"{}]}", bound=3, setting_limit=3)
+    assert caught.value.field == "body"
