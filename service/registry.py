@@ -100,14 +100,27 @@ class ModelRegistry:
 
     # -- readiness --------------------------------------------------------------
 
+    def wanted(self) -> list[str]:
+        """The models this replica should serve: GNET_MODELS, else those in the store
+        (one whose aliases cannot be read included: it is reported, not dropped)."""
+        found = [n for n in self._store_errors if n != "*" and n not in self.models]
+        return list(self.settings.models or [*self.models, *found])
+
+    def warm(self, name: str) -> bool:
+        served = self.models.get(name)
+        return served is not None and served.default is not None
+
     @property
     def ready(self) -> bool:
-        """Every wanted model has a warm default version (and there is at least one)."""
-        wanted = self.settings.models or list(self.models)
+        """Per model: ready once at least one wanted model is warm and every model of
+        GNET_REQUIRED_MODELS is; one bad model of several does not take the replica out
+        (``/readyz`` names it), unless it is the only one or the operator requires it."""
+        wanted = self.wanted()
+        required = self.settings.required_models
         return (
             self.initialised
-            and bool(wanted)
-            and all(n in self.models and self.models[n].default is not None for n in wanted)
+            and any(self.warm(n) for n in wanted)
+            and all(self.warm(n) for n in required)
         )
 
     # -- hot reload -------------------------------------------------------------
@@ -148,11 +161,30 @@ class ModelRegistry:
             return
         served = self.models[name]
         model = served.others.get(target) or await self._try_load(served, target)
+        if model is None and served.default is None and PRODUCTION not in served.aliases:
+            model = await self._last_good(served, target)
         if model is None:
             return
         async with self._refresh_lock:
             if served.target == target and (served.default is None or served.default is not model):
                 self._swap(served, model)
+
+    async def _last_good(self, served: Served, refused: int) -> LoadedModel | None:
+        """With no alias and nothing served yet, the newest version that loads, when the
+        latest was refused (a corrupt newest version must not keep an older one out)."""
+        for version in sorted((v for v in served.versions if v < refused), reverse=True)[:3]:
+            model = await self._try_load(served, version)
+            if model is not None:
+                log.warning(
+                    "serving %s:%s: the latest, %s:%s, was refused",
+                    served.name,
+                    version,
+                    served.name,
+                    refused,
+                    extra={"fields": {"model": served.name, "version": version}},
+                )
+                return model
+        return None
 
     def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
         versions = self.store.versions(name)

@@ -54,6 +54,12 @@ class Settings(BaseSettings):
         default_factory=list,
         description="Models to serve, comma-separated; empty: every model in the store.",
     )
+    required_models: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="Models without which the replica is not ready, comma-separated; "
+        "empty: ready once any served model is (one bad model of several is named in "
+        "/readyz, not a reason to take the replica out).",
+    )
     admin_token: SecretStr | None = Field(
         default=None,
         description="Bearer token of the admin endpoints; unset: they answer 403.",
@@ -283,14 +289,16 @@ class Settings(BaseSettings):
         """A folder may be given as a ``Path``; the store is a URL or a folder, kept as text."""
         return os.fspath(value) if isinstance(value, os.PathLike) else value
 
-    @field_validator("models", "ws_allowed_origins", "sequence_key", mode="before")
+    @field_validator(
+        "models", "required_models", "ws_allowed_origins", "sequence_key", mode="before"
+    )
     @classmethod
     def _split(cls, value: object) -> object:
         if isinstance(value, str):
             return [part.strip() for part in value.split(",") if part.strip()]
         return value
 
-    @field_validator("models")
+    @field_validator("models", "required_models")
     @classmethod
     def _valid_names(cls, value: list[str]) -> list[str]:
         for name in value:

@@ -476,6 +476,82 @@ def test_4_versions_pinned_by_live_sequences_stay_within_the_memory_budget(
         server.stop()
 
 
+# -- 9: readiness per model, the last good version, a broken aliases.json, /metrics -------
+
+
+def _flip_last_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
+    trained_store: Path, tmp_path: Path, frames: list[dict[str, Any]]
+) -> None:
+    """maniac without an alias, its latest version (2) corrupt: maniac:1 serves from the
+    start. msrc9 with a garbage aliases.json: named in /readyz's ``unready``, which stays
+    200 while maniac answers; with GNET_REQUIRED_MODELS naming msrc9, 503 naming it."""
+    import shutil
+
+    store = tmp_path / "store"
+    for name in ("maniac", "msrc9"):
+        shutil.copytree(trained_store / name, store / name)
+    (store / "maniac" / "aliases.json").write_text("{}")
+    _more_versions(store, "maniac", 1)
+    _flip_last_byte(store / "maniac" / "versions" / "2" / "model.onnx")
+    (store / "msrc9" / "aliases.json").write_text("garbage {")
+    server = Server(store, wait=False)
+    try:
+        server.wait_for_log(lambda line: "serving maniac:1" in line.get("message", ""), 90)
+        ready = httpx.get(f"{server.url}/readyz", timeout=10)
+        assert ready.status_code == 200, ready.text
+        body = ready.json()
+        assert body["models"]["maniac"] == 1
+        assert "msrc9" in body["unready"] and "store" in body["unready"]["msrc9"], body
+        answer = httpx.post(
+            f"{server.url}/v1/models/maniac/predict", json={"keyframes": frames[:3]}, timeout=30
+        )
+        assert answer.status_code == 200 and answer.json()["version"] == 1, answer.text
+    finally:
+        server.stop()
+    strict = Server(store, wait=False, required_models="maniac,msrc9")
+    try:
+        strict.wait_for_log(lambda line: "serving maniac:1" in line.get("message", ""), 90)
+        ready = httpx.get(f"{strict.url}/readyz", timeout=10)
+        assert ready.status_code == 503, ready.text
+        assert "msrc9" in error_of(ready)["message"]
+    finally:
+        strict.stop()
+
+
+def test_9_metrics_need_a_key_and_refusals_state_the_callers_own_totals(
+    trained_store: Path, keys: Path, frames: list[dict[str, Any]]
+) -> None:
+    server = Server(trained_store, models="maniac", api_keys_file=str(keys), max_sequences="1")
+    try:
+        bare = httpx.get(f"{server.url}/metrics", timeout=10)
+        assert bare.status_code == 401, bare.text[:200]
+        assert "gnet_sequences_live" not in bare.text
+        keyed = httpx.get(f"{server.url}/metrics", headers={"X-API-Key": OTHER}, timeout=10)
+        assert keyed.status_code == 200 and "gnet_sequences_live" in keyed.text
+        base = f"{server.url}/v1/models/maniac/sequences"
+        first = httpx.post(
+            f"{base}/a", json={"keyframes": frames[:1], "start": True}, headers={"X-API-Key": OTHER}
+        )
+        assert first.status_code == 200, first.text
+        second = httpx.post(
+            f"{base}/b",
+            json={"keyframes": frames[:1], "start": True},
+            headers={"X-API-Key": ATTACKER},
+        )
+        assert second.status_code == 429, second.text
+        message = error_of(second)["message"]
+        assert "GNET_MAX_SEQUENCES = 1" in message
+        assert "1 live sequences" not in message  # another caller's count is not told
+    finally:
+        server.stop()
+
+
 # -- 8: gRPC streams per caller ----------------------------------------------------------------
 
 

@@ -8,13 +8,13 @@ true once every default model is loaded and its warm-up prediction passed.
 from __future__ import annotations
 
 import anyio.to_thread
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import BaseModel, Field
 
 from model_store import Store, StoreError
-from service.deps import StateDep
+from service.deps import IsAdminDep, StateDep, caller_of
 from service.errors import ApiError, responses
 from service.registry import ModelRegistry
 
@@ -30,6 +30,11 @@ class Readiness(BaseModel):
     models: dict[str, int | None]
     store: str = Field(
         description="'ok', or why the object store cannot be read and the cache answers."
+    )
+    unready: dict[str, str] = Field(
+        default_factory=dict,
+        description="Models this replica should serve but cannot (yet), and why: one bad "
+        "model of several does not take the replica out (GNET_REQUIRED_MODELS does).",
     )
 
 
@@ -48,10 +53,12 @@ async def readyz(state: StateDep) -> Readiness:
     serving = {
         name: (s.default.version if s.default else None) for name, s in registry.models.items()
     }
+    for name in registry.wanted():
+        serving.setdefault(name, None)
     offline = state.store.offline  # a caching store whose object store is down says why
     store = f"unavailable, serving from the cache: {offline}" if offline else "ok"
     if not registry.ready:
-        missing = [n for n in (state.settings.models or serving) if serving.get(n) is None]
+        missing = [n for n in registry.wanted() if serving.get(n) is None]
         if not registry.initialised:
             detail = "loading the default models"
         elif missing:
@@ -65,7 +72,8 @@ async def readyz(state: StateDep) -> Readiness:
         if offline:
             detail += f"; object store unavailable: {offline}"
         raise ApiError(503, "not_ready", detail, headers={"Retry-After": "1"})
-    return Readiness(status="ready", models=serving, store=store)
+    unready = {n: _why(registry, n) for n in registry.wanted() if serving.get(n) is None}
+    return Readiness(status="ready", models=serving, store=store, unready=unready)
 
 
 def _why(registry: ModelRegistry, name: str) -> str:
@@ -86,9 +94,13 @@ async def _store_exists(store: Store) -> bool:
 
 @router.get(
     "/metrics",
-    summary="Prometheus metrics",
+    summary="Prometheus metrics (with API keys: a valid X-API-Key or the admin token)",
     response_class=Response,
-    responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}}},
+    responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}}, **responses(401)},
 )
-async def metrics(state: StateDep) -> Response:
+async def metrics(request: Request, state: StateDep, admin: IsAdminDep) -> Response:
+    """With API keys on, only for a caller with a valid key or the admin token: what it
+    shows (live sequences, loads, refusals) is not for anyone who can reach the port."""
+    if state.callers.keys is not None and not admin:
+        await caller_of(request, state)  # 401 without a valid key
     return Response(state.metrics.exposition(), media_type=CONTENT_TYPE_LATEST)

@@ -46,8 +46,8 @@ class Holdings:
         mine, _ = self.of(caller)
         if self.sequences >= self.max_sequences:
             return (
-                f"{self.sequences} live sequences: the limit GNET_MAX_SEQUENCES "
-                f"= {self.max_sequences} is reached"
+                f"the server holds as many live sequences as it may: the limit "
+                f"GNET_MAX_SEQUENCES = {self.max_sequences} is reached"
             )
         if mine >= quota:
             return (
@@ -75,8 +75,9 @@ class Holdings:
             )
         if self.bytes - held + size > self.memory_bytes:
             return (
-                f"live sequences hold ~{self.bytes} bytes: the limit "
-                f"GNET_SEQUENCE_MEMORY_MB = {self.memory_bytes / MB:g} is reached"
+                f"the server's live sequences hold as much as they may: the limit "
+                f"GNET_SEQUENCE_MEMORY_MB = {self.memory_bytes / MB:g} is reached (yours: "
+                f"~{mine} bytes)"
             )
         return None
 
