@@ -35,6 +35,8 @@ from typing import Any
 import httptools
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
+from service.logs import request_id_from
+
 PROBES = frozenset({"/healthz", "/readyz", "/v2/health/live", "/v2/health/ready"})
 BODY_CHECK_S = 0.5  # how often a body's rate is looked at
 
@@ -48,13 +50,27 @@ class ConnectionLimits:
     max_connections: int
 
 
+def _error_body(status: int, code: str, message: str, request_id: str) -> bytes:
+    """The one error shape (``service/errors.py``), written without the app."""
+    detail = {
+        "status": status,
+        "code": code,
+        "message": message,
+        "field": "headers" if status == 431 else None,
+        "allowed": None,
+        "request_id": request_id,
+    }
+    return json.dumps({"error": message, "detail": detail}).encode()
+
+
 def _raw_answer(status: int, reason: str, code: str, message: str) -> bytes:
     """A complete HTTP/1.1 answer in the one error shape, closing the connection."""
-    detail = {"status": status, "code": code, "message": message, "field": None}
-    body = json.dumps({"error": message, "detail": detail}).encode()
+    request_id = request_id_from(None)
+    body = _error_body(status, code, message, request_id)
     head = (
         f"HTTP/1.1 {status} {reason}\r\ncontent-type: application/json\r\n"
-        f"content-length: {len(body)}\r\nconnection: close\r\n\r\n"
+        f"content-length: {len(body)}\r\nx-request-id: {request_id}\r\n"
+        "connection: close\r\n\r\n"
     )
     return head.encode("ascii") + body
 
@@ -62,20 +78,19 @@ def _raw_answer(status: int, reason: str, code: str, message: str) -> bytes:
 def guarded_protocol(limits: ConnectionLimits) -> type[asyncio.Protocol]:
     """uvicorn's ``http`` protocol class, held to ``limits``."""
 
-    refused = _raw_answer(
-        503,
-        "Service Unavailable",
-        "too_many_connections",
+    refused = (
         f"too many open connections: the limit GNET_MAX_CONNECTIONS = "
         f"{limits.max_connections} is reached; retry shortly (health and readiness are "
-        "answered on every connection)",
+        "answered on every connection)"
     )
 
     async def too_many_connections(scope: Any, receive: Any, send: Any) -> None:
-        body = refused.partition(b"\r\n\r\n")[2]
+        request_id = request_id_from(None)
+        body = _error_body(503, "too_many_connections", refused, request_id)
         headers = [
             (b"content-type", b"application/json"),
             (b"content-length", str(len(body)).encode()),
+            (b"x-request-id", request_id.encode()),
             (b"retry-after", b"1"),
             (b"connection", b"close"),
         ]

@@ -487,27 +487,33 @@ def test_a_dense_200_step_sequence_resumes_on_a_second_process(
         second.stop()
 
 
-def test_connections_past_the_cap_are_refused_and_health_returns(trained_store: Path) -> None:
-    """GNET_MAX_CONNECTIONS (uvicorn's limit_concurrency, which counts the asking connection
-    too): with 3 idle keep-alive connections held open, a request on a 4th is a 503; once
-    they close, /healthz answers again. (A server of its own: the cap is process-wide.)"""
+def test_connections_past_the_cap_are_refused_but_health_is_answered(
+    trained_store: Path,
+) -> None:
+    """GNET_MAX_CONNECTIONS (service/connection_guard.py): with 4 idle keep-alive
+    connections held open, a request on a 5th is a 503 naming the limit — except the health
+    probes, answered on every connection (issue 27); once they close, it is served.
+    (A server of its own: the cap is process-wide.)"""
     import socket
 
     capped = Server(trained_store, models="maniac", max_connections="4")
     try:
         host, port = capped.url.removeprefix("http://").split(":")
         held = []
-        for _ in range(3):
+        for _ in range(4):
             sock = socket.create_connection((host, int(port)), timeout=10)
             sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
             assert sock.recv(4096).startswith(b"HTTP/1.1 200")  # open, kept alive
             held.append(sock)
-        refused = httpx.get(f"{capped.url}/healthz", timeout=10)
+        refused = httpx.get(f"{capped.url}/v1/models", timeout=10)
         assert refused.status_code == 503, refused.text
+        assert "GNET_MAX_CONNECTIONS = 4" in error_of(refused)["message"]
+        for probe in ("/healthz", "/readyz", "/v2/health/live"):
+            assert httpx.get(f"{capped.url}{probe}", timeout=10).status_code == 200
         for sock in held:
             sock.close()
         deadline = time.monotonic() + 30
-        while httpx.get(f"{capped.url}/healthz", timeout=10).status_code != 200:
+        while httpx.get(f"{capped.url}/v1/models", timeout=10).status_code != 200:
             assert time.monotonic() < deadline, "the cap never let go"
             time.sleep(0.1)
     finally:
