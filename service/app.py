@@ -17,11 +17,12 @@ from typing import Any
 
 from fastapi import FastAPI
 
+from service.admission_middleware import AdmissionMiddleware
 from service.assembly import Service
 from service.demo_files import DemoFiles
 from service.errors import install_error_handlers
 from service.metrics import Metrics
-from service.middleware import AdmissionMiddleware, BodyLimitMiddleware, RequestContextMiddleware
+from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
 from service.routes import bench, demo, health, models, predictions, sequences, v2
 from service.settings import Settings

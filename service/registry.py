@@ -19,12 +19,10 @@ before ``reload_retry_s``.
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import time
-from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import anyio.to_thread
 
@@ -39,39 +37,12 @@ from service.failures import (
 )
 from service.metrics import Metrics
 from service.model_memory import ModelMemory
-from service.runtime import LoadedModel, load_model
+from service.runtime import LoadedModel
+from service.served import Served, keep, make_room
 from service.settings import Settings
+from service.version_loader import VersionLoader
 
 log = logging.getLogger("gnet.registry")
-
-
-@dataclass
-class Served:
-    """What the service knows and holds of one model."""
-
-    name: str
-    versions: list[int] = field(default_factory=list)
-    aliases: dict[str, int] = field(default_factory=dict)
-    manifests: dict[int, Manifest] = field(default_factory=dict)
-    default: LoadedModel | None = None
-    others: OrderedDict[int, LoadedModel] = field(default_factory=OrderedDict)
-    failed: dict[int, tuple[float, str]] = field(default_factory=dict)
-
-    @property
-    def target(self) -> int | None:
-        """The version the store says should answer by default."""
-        return self.aliases.get(PRODUCTION) or (self.versions[-1] if self.versions else None)
-
-    def refusal(self) -> str | None:
-        """Why the version that should answer by default was refused (None: it was not)."""
-        target = self.target
-        if target is None or target not in self.failed:
-            return None
-        return f"refused {self.name}:{target} ({self.failed[target][1]})"
-
-    def loaded(self) -> list[int]:
-        held = list(self.others)
-        return sorted(held + ([self.default.version] if self.default else []))
 
 
 @dataclass(frozen=True)
@@ -91,10 +62,10 @@ class ModelRegistry:
         self.models: dict[str, Served] = {}
         self.initialised = False
         self._refresh_lock = asyncio.Lock()
-        self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
         self._store_errors: dict[str, str] = {}
         self._listed_at: dict[str, float] = {}  # model → when an unknown version listed it
         self.memory = ModelMemory(settings.model_memory_mb)
+        self.loader = VersionLoader(store, settings, metrics, self.memory)
         # (model, version) of every live sequence: set by the engine's owner (assembly.py)
         self.sequence_pins: Callable[[], set[tuple[str, int]]] = set
 
@@ -241,105 +212,14 @@ class ModelRegistry:
     # -- loading ----------------------------------------------------------------
 
     def _keep(self, served: Served, model: LoadedModel) -> None:
-        """Hold ``model`` among the others, within GNET_MAX_LOADED_VERSIONS — letting go the
-        least recently used first, never one a live sequence runs on."""
-        served.others[model.version] = model
-        served.others.move_to_end(model.version)
-        pins = self.sequence_pins()
-        while len(served.others) > self.settings.max_loaded_versions:
-            victim = next(
-                (v for v in served.others if (served.name, v) not in pins and v != model.version),
-                None,
-            )
-            if victim is None:
-                break  # the rest run live sequences: the memory budget bounds them
-            del served.others[victim]
-
-    def _held(self) -> set[tuple[str, int]]:
-        held = set()
-        for name, served in list(self.models.items()):
-            held |= {(name, v) for v in served.loaded()}
-        return held
+        keep(served, model, self.settings.max_loaded_versions, self.sequence_pins())
 
     def _make_room(self, served: Served, version: int) -> None:
-        """Let unpinned other versions go until ``version`` fits GNET_MODEL_MEMORY_MB;
-        :class:`QuotaExceeded` (429) if it cannot (``service/model_memory.py``)."""
-        memory, key = self.memory, (served.name, version)
-        needed = memory.estimate(key, served.manifests.get(version))
-        pins = self.sequence_pins()
-        while (held := memory.held(self._held())) + needed > memory.budget:
-            victims = [
-                (s, v)
-                for s in [served, *self.models.values()]
-                for v in s.others
-                if (s.name, v) not in pins
-            ]
-            if not victims:
-                raise memory.refusal(served.name, version, needed, held)
-            owner, victim = victims[0]
-            del owner.others[victim]
-            log.info("letting %s:%s go for %s:%s", owner.name, victim, served.name, version)
+        make_room(self.models, served, version, self.memory, self.sequence_pins())
 
     async def _try_load(self, served: Served, version: int) -> LoadedModel | None:
         """Load one version, or record why not; None if it failed (now or recently)."""
-        failed = served.failed.get(version)
-        if failed is not None and time.monotonic() - failed[0] < self.settings.reload_retry_s:
-            return None
-        lock = self._load_locks.setdefault((served.name, version), asyncio.Lock())
-        async with lock:
-            for model in (served.default, served.others.get(version)):
-                if model is not None and model.version == version:
-                    return model
-            labels = {"model": served.name, "version": str(version)}
-            started = time.perf_counter()
-            try:
-                model = await anyio.to_thread.run_sync(
-                    self.memory.measured,
-                    (served.name, version),
-                    served.manifests.get(version),
-                    functools.partial(
-                        load_model,
-                        self.store,
-                        served.name,
-                        version,
-                        self.settings.ort_threads,
-                        self.settings.ort_chunk,
-                    ),
-                )
-            except Exception as error:  # any failure means "do not serve it"
-                reason = type(error).__name__
-                # What clients hear is the kind only; the text (paths, keys) is logged here.
-                served.failed[version] = (time.monotonic(), public(error))
-                self.metrics.model_loads.labels(outcome="failed", **labels).inc()
-                self.metrics.model_load_failures.labels(reason=reason, **labels).inc()
-                log.error(
-                    "refusing %s:%s: %s",
-                    served.name,
-                    version,
-                    error,
-                    extra={"fields": {**labels, "reason": reason}},
-                )
-                return None
-            seconds = time.perf_counter() - started
-            served.failed.pop(version, None)
-            self.metrics.model_loads.labels(outcome="loaded", **labels).inc()
-            self.metrics.load_seconds.labels(served.name).observe(seconds)
-            footprint = self.memory.footprints.get((served.name, version), 0) / 2**20
-            log.info(
-                "loaded %s:%s in %.2f s (%.0f MB)",
-                served.name,
-                version,
-                seconds,
-                footprint,
-                extra={
-                    "fields": {
-                        **labels,
-                        "seconds": round(seconds, 3),
-                        "footprint_mb": round(footprint, 1),
-                    }
-                },
-            )
-            return model
+        return await self.loader.load(served, version)
 
     # -- look-up ----------------------------------------------------------------
 
@@ -406,7 +286,7 @@ class ModelRegistry:
     def pinned_versions(self) -> set[tuple[str, int]]:
         """The default versions and those being loaded now (what a cache must not evict)."""
         pins = {(n, s.default.version) for n, s in list(self.models.items()) if s.default}
-        return pins | {key for key, lock in list(self._load_locks.items()) if lock.locked()}
+        return pins | self.loader.loading()
 
     def store_problems(self) -> dict[str, str]:
         """Model → why the store could not be read for it on the last poll."""

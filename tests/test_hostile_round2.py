@@ -395,7 +395,7 @@ def test_4_unauthenticated_version_requests_load_nothing(
             with pytest.raises(grpc.RpcError) as caught:
                 ready(request, timeout=10)
             assert caught.value.code() == grpc.StatusCode.UNAUTHENTICATED
-        metrics = httpx.get(f"{server.url}/metrics", timeout=10).text
+        metrics = httpx.get(f"{server.url}/metrics", headers={"X-API-Key": OTHER}, timeout=10).text
         loaded = [
             line
             for line in metrics.splitlines()

@@ -32,7 +32,7 @@ from service.bodies import AliasBody, body_doc
 from service.deps import NAME_PATTERN, AdminDep, IsAdminDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import public, version_not_found
-from service.registry import ModelRegistry, Served
+from service.registry import ModelRegistry
 from service.schemas import (
     AliasChanged,
     AliasHistory,
@@ -45,6 +45,7 @@ from service.schemas import (
     finite,
     spec_info,
 )
+from service.served import Served
 
 router = APIRouter(prefix="/v1/models", tags=["models"])
 log = logging.getLogger("gnet.service")

@@ -1,0 +1,150 @@
+"""Admission of model work over HTTP: the caller from its headers, the body read whole,
+then an in-flight place (issue 27: a slow body must cost its own caller's quota only).
+
+Pure ASGI, between the body limit (``service/middleware.py``) and the routes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.dataplane.admission import Admission
+from service.dataplane.callers import KEY_HEADER, Callers
+from service.errors import ApiError, as_api_error, error_response
+from service.failures import Overloaded, QuotaExceeded, ServiceError
+
+# The POST routes that run a model: refused from their headers when they cannot be
+# admitted, and admitted against GNET_MAX_INFLIGHT only once their body is complete.
+MODEL_WORK = re.compile(
+    r"^/(v1/models/[^/]+/(predict(/batch)?|embed|echo|sequences/[^/]+)"
+    r"|v2/models/[^/]+(/versions/[^/]+)?/infer)$"
+)
+
+
+KEY_HEADER_BYTES = KEY_HEADER.encode()
+
+
+class AdmissionMiddleware:
+    """Model work in this order: the caller identified from its headers (401 before
+    anything else, so an unauthenticated request resolves no model), refused from its
+    headers when its caller or the server is at its in-flight limit or its declared
+    length is over its byte rate; then its body read whole (a chunked body charged to
+    the byte rate as it arrives), and only then an in-flight place taken
+    (:mod:`service.dataplane.admission`). A slow body so holds a connection (which
+    ``service/connection_guard.py`` times out), never a place. 431 for headers past
+    ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
+
+    def __init__(self, app: ASGIApp, max_header_bytes: int) -> None:
+        self.app = app
+        self.max_header_bytes = max_header_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        size = sum(len(k) + len(v) for k, v in scope.get("headers", []))
+        if size > self.max_header_bytes:
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008})
+                return
+            refused = ApiError(
+                431,
+                "headers_too_large",
+                f"request headers of {size} bytes exceed the limit "
+                f"GNET_MAX_HEADER_BYTES = {self.max_header_bytes}",
+                field="headers",
+            )
+            await self._refuse_unread(scope, receive, send, refused)
+            return
+        if scope["type"] != "http" or scope.get("method") != "POST":
+            await self.app(scope, receive, send)
+            return
+        if not MODEL_WORK.match(scope.get("path", "")):
+            await self.app(scope, receive, send)
+            return
+        service = scope["app"].state.gnet  # Starlette puts the app in the scope
+        client = scope.get("client")
+        admission: Admission = service.admission
+        declared = next(iter(header_values(scope, b"content-length")), None)
+        try:
+            caller = service.callers.identify(
+                header_values(scope, KEY_HEADER_BYTES), client and client[0]
+            )
+            admission.check(caller)  # refused from the headers: its body is never read
+            if declared is not None and declared.isdigit():  # charged before it is read
+                service.callers.charge_bytes(caller, int(declared))
+        except ServiceError as error:
+            await self._refuse_unread(scope, receive, send, as_api_error(error))
+            return
+        chunked = declared is None or not declared.isdigit()
+        body, over_quota = await _read_body(receive, service.callers, caller if chunked else None)
+        if body is None:
+            return  # the client went away before its body was complete
+        if over_quota is not None:  # read to its end (bounded by the body limit), not parsed
+            await error_response(as_api_error(over_quota))(scope, receive, send)
+            return
+        with contextlib.ExitStack() as held:
+            try:
+                held.enter_context(admission.admit(caller))
+            except Overloaded as error:
+                await error_response(as_api_error(error))(scope, receive, send)
+                return
+            await self.app(scope, _replay(body, receive), send)
+
+    @staticmethod
+    async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:
+        """Refused before its body was read: the connection is closed after the answer, so
+        that the server does not read (and parse the framing of) a body it will not use —
+        a client sending 1 MiB bodies as fast as it can would otherwise cost the event loop
+        their bytes even when every one is refused."""
+        error.headers["Connection"] = "close"
+        await error_response(error)(scope, receive, send)
+
+
+def header_values(scope: Scope, name: bytes) -> list[str]:
+    """Every value of one header, in the order sent."""
+    return [
+        value.decode("latin-1") for key, value in scope.get("headers", []) if key.lower() == name
+    ]
+
+
+async def _read_body(
+    receive: Receive, callers: Callers, chunked_caller: str | None
+) -> tuple[bytes | None, QuotaExceeded | None]:
+    """The whole body (None if the client disconnected first); each chunk of a body of
+    no declared length charged to ``chunked_caller``'s byte rate as it arrives — past
+    the rate the rest is read and dropped, and the refusal returned beside it (a client
+    still sending would otherwise see its connection reset, not the 429)."""
+    chunks: list[bytes] = []
+    refusal: QuotaExceeded | None = None
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            return None, None
+        chunk = message.get("body", b"")
+        if chunk and refusal is None:
+            try:
+                if chunked_caller is not None:
+                    callers.charge_bytes(chunked_caller, len(chunk))
+                chunks.append(chunk)
+            except QuotaExceeded as error:
+                refusal, chunks = error, []
+        if not message.get("more_body", False):
+            return b"".join(chunks), refusal
+
+
+def _replay(body: bytes, receive: Receive) -> Receive:
+    """A ``receive`` that hands the app the body already read, then waits as before."""
+    sent = False
+
+    async def replay() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay
