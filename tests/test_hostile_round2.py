@@ -572,7 +572,9 @@ def test_8_grpc_streams_are_capped_per_caller(trained_store: Path, keys: Path) -
                 try:
                     if send:
                         await call.write(b"\xff\xff")  # malformed: answered, stays open
-                    reply = await call.read()
+                    reply = await asyncio.wait_for(call.read(), 30)
+                except TimeoutError:
+                    return "held open, unrefused"
                 except (grpc.aio.AioRpcError, asyncio.InvalidStateError):
                     reply = grpc.aio.EOF
                 if reply is not grpc.aio.EOF:
@@ -583,7 +585,10 @@ def test_8_grpc_streams_are_capped_per_caller(trained_store: Path, keys: Path) -
             # (a refused stream ends at once, so at most 140 are ever open together)
             outcomes = list(await asyncio.gather(*(one(ATTACKER, True) for _ in range(16))))
             for _ in range(0, 1984, 124):
-                outcomes += await asyncio.gather(*(one(ATTACKER, False) for _ in range(124)))
+                batch = await asyncio.gather(*(one(ATTACKER, False) for _ in range(124)))
+                outcomes += batch
+                if any(not o.startswith("RESOURCE_EXHAUSTED") for o in batch):
+                    break  # the cap did not hold: no need to open the rest
             other = await one(OTHER, True)
             for call in held:
                 call.cancel()
@@ -593,8 +598,8 @@ def test_8_grpc_streams_are_capped_per_caller(trained_store: Path, keys: Path) -
         outcomes, other = asyncio.run(attack(_grpc_address(server)))
         served = [o for o in outcomes if o == "served"]
         refused = [o for o in outcomes if o.startswith("RESOURCE_EXHAUSTED")]
-        assert len(outcomes) == 2000
         assert len(served) == 16, {o[:60] for o in outcomes}
+        assert len(outcomes) == 2000, {o[:60] for o in outcomes}
         assert len(refused) == 2000 - 16, {o[:60] for o in outcomes}
         assert "GNET_CALLER_MAX_GRPC_STREAMS = 16" in refused[0]
         assert other == ["served"]

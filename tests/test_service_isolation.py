@@ -189,7 +189,16 @@ def test_not_ready_until_a_model_is_loaded(tmp_path: Path, trained_store: Path) 
 
 # -- the layering of issue 18: one transport-neutral data plane, thin transports ---------
 
-HTTP_LAYER = {"app", "bodies", "deps", "errors", "middleware", "openapi"}  # + routes/
+HTTP_LAYER = {
+    "app",
+    "admission_middleware",
+    "bodies",
+    "connection_guard",
+    "deps",
+    "errors",
+    "middleware",
+    "openapi",
+}  # + routes/
 WEB_FRAMEWORKS = ("fastapi", "starlette", "uvicorn", "grpc", "websockets")
 
 

@@ -71,8 +71,8 @@ spec:
             periodSeconds: 2
             failureThreshold: 30
           resources:
-            # 1 GiB holds the worst the limits allow (service/README.md, "Limits"):
-            # ~250 MB loaded, GNET_SEQUENCE_MEMORY_MB 256, GNET_MAX_INFLIGHT 32 bodies.
+            # 1 GiB holds the limits (service/README.md, "Limits"): ~120 MB process,
+            # GNET_MODEL_MEMORY_MB 384, GNET_SEQUENCE_MEMORY_MB 256, GNET_MAX_INFLIGHT 32 bodies.
             requests: {cpu: 500m, memory: 512Mi, ephemeral-storage: 256Mi}
             limits: {cpu: "1", memory: 1Gi, ephemeral-storage: 2560Mi}
           securityContext:
