@@ -42,7 +42,7 @@ async def _get(
     async with in_process_client(settings) as client:
         answers = []
         for path in paths:
-            if path.endswith("/predict"):
+            if path.split("?")[0].endswith("/predict"):
                 response = await client.post(path, json=body)
             else:
                 response = await client.get(path)
@@ -71,13 +71,23 @@ def test_a_refused_version_is_named_in_readyz_and_every_503(
     assert data is not None
     bucket_store.objects.put(key, flipped(data.data))  # rotted in the bucket
     settings = Settings(store=bucket_store.url, cache_dir=tmp_path / "cache", models=["maniac"])
-    (status, ready), (predict_status, answer) = asyncio.run(
-        _get(settings, "/readyz", "/v1/models/maniac/predict", body=demo)
+    (status, ready), (predict_status, answer), (named_status, named) = asyncio.run(
+        _get(
+            settings,
+            "/readyz",
+            "/v1/models/maniac/predict",
+            "/v1/models/maniac/predict?version=2",
+            body=demo,
+        )
     )
-    assert (status, predict_status) == (503, 503)
-    for message in (error_of_body(ready), error_of_body(answer)):
-        assert "refused maniac:2 (ChecksumMismatchError; details in the server log)" in message
-        assert "model.onnx" not in message, message
+    # No alias: the last good version serves (issue 27); the refused one answers 503.
+    assert (status, predict_status, named_status) == (200, 200, 503)
+    assert ready["models"] == {"maniac": 1} and answer["version"] == 1
+    message = error_of_body(named)
+    assert "maniac:2 cannot be served (ChecksumMismatchError; details in the server log)" in (
+        message
+    )
+    assert "model.onnx" not in message, message
     logged = [r.getMessage() for r in caplog.records if r.name == "gnet.registry"]
     assert any("refusing maniac:2" in m and "model.onnx" in m for m in logged), logged
     assert not (tmp_path / "cache" / "maniac" / "versions" / "2").exists()  # never cached

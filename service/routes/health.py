@@ -7,6 +7,8 @@ true once every default model is loaded and its warm-up prediction passed.
 
 from __future__ import annotations
 
+import hmac
+
 import anyio.to_thread
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
@@ -14,7 +16,7 @@ from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import BaseModel, Field
 
 from model_store import Store, StoreError
-from service.deps import IsAdminDep, StateDep, caller_of
+from service.deps import StateDep, caller_of
 from service.errors import ApiError, responses
 from service.registry import ModelRegistry
 
@@ -98,9 +100,19 @@ async def _store_exists(store: Store) -> bool:
     response_class=Response,
     responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}}, **responses(401)},
 )
-async def metrics(request: Request, state: StateDep, admin: IsAdminDep) -> Response:
+async def metrics(request: Request, state: StateDep) -> Response:
     """With API keys on, only for a caller with a valid key or the admin token: what it
-    shows (live sequences, loads, refusals) is not for anyone who can reach the port."""
-    if state.callers.keys is not None and not admin:
+    shows (live sequences, loads, refusals) is not for anyone who can reach the port.
+    (Read by hand, not declared: without keys the route stays open, and says so.)"""
+    if state.callers.keys is not None and not _sent_admin_token(request, state):
         await caller_of(request, state)  # 401 without a valid key
     return Response(state.metrics.exposition(), media_type=CONTENT_TYPE_LATEST)
+
+
+def _sent_admin_token(request: Request, state: StateDep) -> bool:
+    token = state.settings.admin_token
+    scheme, _, given = request.headers.get("authorization", "").partition(" ")
+    if token is None or scheme.lower() != "bearer":
+        return False
+    sent = given.strip().encode("utf-8", "surrogateescape")
+    return hmac.compare_digest(sent, token.get_secret_value().encode())
