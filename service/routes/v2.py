@@ -15,11 +15,13 @@ from __future__ import annotations
 import zlib
 from typing import Annotated, Any
 
+import anyio.to_thread
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
 from service import oip
+from service.bodies import OFF_LOOP_BYTES
 from service.dataplane import v2
 from service.dataplane.v2 import ModelMetadata, ServerMetadata
 from service.deps import CallerDep, ModelName, StateDep
@@ -139,7 +141,12 @@ async def _infer(
     settings = state.settings
     raw = await _body(request, settings.max_body_bytes)
     header_length = request.headers.get("inference-header-content-length")
-    parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
+    if len(raw) < OFF_LOOP_BYTES:
+        parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
+    else:  # a large body is parsed in a worker thread: health answers meanwhile
+        parsed, tail = await anyio.to_thread.run_sync(
+            oip.parse_request, raw, header_length, settings.max_json_depth
+        )
     answer = await v2.infer(state, model, version, parsed, tail, caller)
     model = answer.model
     note_model(model.name, model.version)
