@@ -15,8 +15,9 @@ on, which it never lets go — share ``GNET_MODEL_MEMORY_MB``:
   setting — never an eviction of a live sequence's version;
 * a new default (the hot reload) always loads: it replaces one.
 
-Its estimate before a load is the largest footprint seen of the same model, or
-the version's files' size when none was loaded yet.
+Every version counts at the largest footprint measured of its model (a later
+load may reuse memory freed earlier and measure less); before the first load
+of a model, its estimate is the version's files' size.
 """
 
 from __future__ import annotations
@@ -67,12 +68,16 @@ class ModelMemory:
         self.footprints[key] = max(grown, files_bytes(manifest))
         return loaded
 
+    def _largest(self, name: str) -> int:
+        return max((b for (n, _), b in self.footprints.items() if n == name), default=0)
+
     def estimate(self, key: tuple[str, int], manifest: Manifest | None) -> int:
-        same_model = [b for (name, _), b in self.footprints.items() if name == key[0]]
-        return self.footprints.get(key) or max(same_model, default=files_bytes(manifest))
+        return self._largest(key[0]) or files_bytes(manifest)
 
     def held(self, keys: set[tuple[str, int]]) -> int:
-        return sum(self.footprints.get(key, 0) for key in keys)
+        """What ``keys`` hold, each version counted at its model's largest footprint (a
+        later load of the same model may reuse freed memory and measure less)."""
+        return sum(self._largest(name) for name, _ in keys)
 
     def refusal(self, name: str, version: int, needed: int, held: int) -> QuotaExceeded:
         return QuotaExceeded(
