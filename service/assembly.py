@@ -76,6 +76,7 @@ class Service:
             settings.micro_batch_wait_ms / 1000,
             settings.micro_batch,
             max_queue=settings.micro_batch_queue,
+            model_calls=self.metrics.model_calls,
         )
         self.limits = RequestLimits.of(settings)
         self.admission = Admission(settings.max_inflight, settings.caller_max_inflight)

@@ -37,9 +37,11 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 import numpy as np
+from prometheus_client import Counter
 
 from scene_graph import GraphArrays, Sequence, featurize_last_window
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS
+from service.dataplane.admission import admitted_caller
 from service.failures import NonFiniteOutput, Overloaded
 from service.predictors import Predictor, PreparedStep, StepResult
 from service.runtime import LoadedModel
@@ -105,9 +107,18 @@ class MicroBatcher:
     """Queues per loaded model version (dropped with the version on a reload)."""
 
     def __init__(
-        self, max_batch: int, wait_s: float, enabled: bool = True, max_queue: int = 256
+        self,
+        max_batch: int,
+        wait_s: float,
+        enabled: bool = True,
+        max_queue: int = 256,
+        model_calls: Counter | None = None,
     ) -> None:
         self.enabled = enabled
+        # gnet_model_calls_total{admitted}: every model call is counted by whether it runs
+        # inside an admitted request (service/dataplane/admission.py); a transport that
+        # reached the predictor around admission shows as admitted="false".
+        self.model_calls = model_calls
         self.max_queue = max_queue
         self._calls_waiting = 0
         self.max_batch = max_batch if enabled else 1
@@ -169,8 +180,14 @@ class MicroBatcher:
             raise non_finite(model)
         return arrays
 
+    def _count(self) -> None:
+        if self.model_calls is not None:
+            admitted = admitted_caller() is not None
+            self.model_calls.labels("true" if admitted else "false").inc()
+
     async def call(self, function: Callable[[], R]) -> R:
         """Run ``function`` on the batch threads (one-off calls: the encoder, v2 infer)."""
+        self._count()
         if self._calls_waiting >= self.max_queue:
             raise self._shed("one-off calls")
         self._calls_waiting += 1
@@ -188,11 +205,12 @@ class MicroBatcher:
 
     async def submit(self, model: LoadedModel, kind: str, item: T, run: Runner[T, R]) -> R:
         """``item``'s result, from ``run`` over the batch it joined (``kind`` names the queue)."""
-        if not self.enabled:
+        if not self.enabled:  # counted by call()
             (result,) = await self.call(lambda: run([item]))
             if isinstance(result, Exception):
                 raise result
             return result
+        self._count()
         queues = self._queues.setdefault(model, {})
         queue: _Queue[T, R] = queues.setdefault(kind, _Queue(run))
         if len(queue.waiting) >= self.max_queue:

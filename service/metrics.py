@@ -101,6 +101,13 @@ class Metrics:
             buckets=LATENCY_BUCKETS,
             registry=self.registry,
         )
+        self.model_calls = Counter(
+            "gnet_model_calls_total",
+            "Calls into the predict path, by whether they ran inside an admitted request "
+            '(admitted="false" means a transport reached a predictor around admission).',
+            ["admitted"],
+            registry=self.registry,
+        )
         self.bodies_parsed = Counter(
             "gnet_bodies_parsed_total",
             "/v1 model request bodies parsed in full, by schema (a body refused from its "

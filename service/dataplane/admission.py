@@ -16,10 +16,20 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 
 from service.failures import Overloaded
 
 RETRY_AFTER_S = 1.0
+
+# The caller whose admitted request the current task runs (None: none). The predict path
+# (service/batching.py) reads it, so model work that bypassed admission is counted.
+_admitted: ContextVar[str | None] = ContextVar("gnet_admitted", default=None)
+
+
+def admitted_caller() -> str | None:
+    """The caller of the admitted request this task is running, if any."""
+    return _admitted.get()
 
 
 class Admission:
@@ -43,9 +53,11 @@ class Admission:
         mine = self._refusal(caller)
         self.inflight += 1
         self._by_caller[caller] = mine + 1
+        token = _admitted.set(caller)
         try:
             yield
         finally:
+            _admitted.reset(token)
             self.inflight -= 1
             left = self._by_caller[caller] - 1
             if left:
