@@ -76,6 +76,7 @@ class Service:
             settings.micro_batch_wait_ms / 1000,
             settings.micro_batch,
             max_queue=settings.micro_batch_queue,
+            model_calls=self.metrics.model_calls,
         )
         self.limits = RequestLimits.of(settings)
         self.admission = Admission(settings.max_inflight, settings.caller_max_inflight)
@@ -92,6 +93,7 @@ class Service:
             max_sequence_bytes=settings.max_sequence_bytes,
             memory_bytes=int(settings.sequence_memory_mb * 2**20),
         )
+        self.registry.sequence_pins = self.sequences.versions  # the memory budget counts them
         self.history_cache: dict[str, tuple[float, list[AliasChange]]] = {}  # routes/models.py
         self._tasks: list[asyncio.Task[None]] = []
 

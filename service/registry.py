@@ -21,8 +21,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections import OrderedDict
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import anyio.to_thread
 
@@ -36,39 +36,13 @@ from service.failures import (
     version_not_found,
 )
 from service.metrics import Metrics
-from service.runtime import LoadedModel, load_model
+from service.model_memory import ModelMemory
+from service.runtime import LoadedModel
+from service.served import Served, keep, make_room
 from service.settings import Settings
+from service.version_loader import VersionLoader
 
 log = logging.getLogger("gnet.registry")
-
-
-@dataclass
-class Served:
-    """What the service knows and holds of one model."""
-
-    name: str
-    versions: list[int] = field(default_factory=list)
-    aliases: dict[str, int] = field(default_factory=dict)
-    manifests: dict[int, Manifest] = field(default_factory=dict)
-    default: LoadedModel | None = None
-    others: OrderedDict[int, LoadedModel] = field(default_factory=OrderedDict)
-    failed: dict[int, tuple[float, str]] = field(default_factory=dict)
-
-    @property
-    def target(self) -> int | None:
-        """The version the store says should answer by default."""
-        return self.aliases.get(PRODUCTION) or (self.versions[-1] if self.versions else None)
-
-    def refusal(self) -> str | None:
-        """Why the version that should answer by default was refused (None: it was not)."""
-        target = self.target
-        if target is None or target not in self.failed:
-            return None
-        return f"refused {self.name}:{target} ({self.failed[target][1]})"
-
-    def loaded(self) -> list[int]:
-        held = list(self.others)
-        return sorted(held + ([self.default.version] if self.default else []))
 
 
 @dataclass(frozen=True)
@@ -88,20 +62,36 @@ class ModelRegistry:
         self.models: dict[str, Served] = {}
         self.initialised = False
         self._refresh_lock = asyncio.Lock()
-        self._load_locks: dict[tuple[str, int], asyncio.Lock] = {}
         self._store_errors: dict[str, str] = {}
         self._listed_at: dict[str, float] = {}  # model → when an unknown version listed it
+        self.memory = ModelMemory(settings.model_memory_mb)
+        self.loader = VersionLoader(store, settings, metrics, self.memory)
+        # (model, version) of every live sequence: set by the engine's owner (assembly.py)
+        self.sequence_pins: Callable[[], set[tuple[str, int]]] = set
 
     # -- readiness --------------------------------------------------------------
 
+    def wanted(self) -> list[str]:
+        """The models this replica should serve: GNET_MODELS, else those in the store
+        (one whose aliases cannot be read included: it is reported, not dropped)."""
+        found = [n for n in self._store_errors if n != "*" and n not in self.models]
+        return list(self.settings.models or [*self.models, *found])
+
+    def warm(self, name: str) -> bool:
+        served = self.models.get(name)
+        return served is not None and served.default is not None
+
     @property
     def ready(self) -> bool:
-        """Every wanted model has a warm default version (and there is at least one)."""
-        wanted = self.settings.models or list(self.models)
+        """Per model: ready once at least one wanted model is warm and every model of
+        GNET_REQUIRED_MODELS is; one bad model of several does not take the replica out
+        (``/readyz`` names it), unless it is the only one or the operator requires it."""
+        wanted = self.wanted()
+        required = self.settings.required_models
         return (
             self.initialised
-            and bool(wanted)
-            and all(n in self.models and self.models[n].default is not None for n in wanted)
+            and any(self.warm(n) for n in wanted)
+            and all(self.warm(n) for n in required)
         )
 
     # -- hot reload -------------------------------------------------------------
@@ -142,11 +132,30 @@ class ModelRegistry:
             return
         served = self.models[name]
         model = served.others.get(target) or await self._try_load(served, target)
+        if model is None and served.default is None and PRODUCTION not in served.aliases:
+            model = await self._last_good(served, target)
         if model is None:
             return
         async with self._refresh_lock:
             if served.target == target and (served.default is None or served.default is not model):
                 self._swap(served, model)
+
+    async def _last_good(self, served: Served, refused: int) -> LoadedModel | None:
+        """With no alias and nothing served yet, the newest version that loads, when the
+        latest was refused (a corrupt newest version must not keep an older one out)."""
+        for version in sorted((v for v in served.versions if v < refused), reverse=True)[:3]:
+            model = await self._try_load(served, version)
+            if model is not None:
+                log.warning(
+                    "serving %s:%s: the latest, %s:%s, was refused",
+                    served.name,
+                    version,
+                    served.name,
+                    refused,
+                    extra={"fields": {"model": served.name, "version": version}},
+                )
+                return model
+        return None
 
     def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
         versions = self.store.versions(name)
@@ -203,58 +212,14 @@ class ModelRegistry:
     # -- loading ----------------------------------------------------------------
 
     def _keep(self, served: Served, model: LoadedModel) -> None:
-        served.others[model.version] = model
-        served.others.move_to_end(model.version)
-        while len(served.others) > self.settings.max_loaded_versions:
-            served.others.popitem(last=False)
+        keep(served, model, self.settings.max_loaded_versions, self.sequence_pins())
+
+    def _make_room(self, served: Served, version: int) -> None:
+        make_room(self.models, served, version, self.memory, self.sequence_pins())
 
     async def _try_load(self, served: Served, version: int) -> LoadedModel | None:
         """Load one version, or record why not; None if it failed (now or recently)."""
-        failed = served.failed.get(version)
-        if failed is not None and time.monotonic() - failed[0] < self.settings.reload_retry_s:
-            return None
-        lock = self._load_locks.setdefault((served.name, version), asyncio.Lock())
-        async with lock:
-            for model in (served.default, served.others.get(version)):
-                if model is not None and model.version == version:
-                    return model
-            labels = {"model": served.name, "version": str(version)}
-            started = time.perf_counter()
-            try:
-                model = await anyio.to_thread.run_sync(
-                    load_model,
-                    self.store,
-                    served.name,
-                    version,
-                    self.settings.ort_threads,
-                    self.settings.ort_chunk,
-                )
-            except Exception as error:  # any failure means "do not serve it"
-                reason = type(error).__name__
-                # What clients hear is the kind only; the text (paths, keys) is logged here.
-                served.failed[version] = (time.monotonic(), public(error))
-                self.metrics.model_loads.labels(outcome="failed", **labels).inc()
-                self.metrics.model_load_failures.labels(reason=reason, **labels).inc()
-                log.error(
-                    "refusing %s:%s: %s",
-                    served.name,
-                    version,
-                    error,
-                    extra={"fields": {**labels, "reason": reason}},
-                )
-                return None
-            seconds = time.perf_counter() - started
-            served.failed.pop(version, None)
-            self.metrics.model_loads.labels(outcome="loaded", **labels).inc()
-            self.metrics.load_seconds.labels(served.name).observe(seconds)
-            log.info(
-                "loaded %s:%s in %.2f s",
-                served.name,
-                version,
-                seconds,
-                extra={"fields": {**labels, "seconds": round(seconds, 3)}},
-            )
-            return model
+        return await self.loader.load(served, version)
 
     # -- look-up ----------------------------------------------------------------
 
@@ -310,6 +275,7 @@ class ModelRegistry:
             await self.refresh(name)
         if version not in served.versions:
             raise version_not_found(name, version, served.versions)
+        self._make_room(served, version)
         model = await self._try_load(served, version)
         if model is None:
             reason = served.failed.get(version, (0.0, f"load failed; {IN_THE_LOG}"))[1]
@@ -320,7 +286,7 @@ class ModelRegistry:
     def pinned_versions(self) -> set[tuple[str, int]]:
         """The default versions and those being loaded now (what a cache must not evict)."""
         pins = {(n, s.default.version) for n, s in list(self.models.items()) if s.default}
-        return pins | {key for key, lock in list(self._load_locks.items()) if lock.locked()}
+        return pins | self.loader.loading()
 
     def store_problems(self) -> dict[str, str]:
         """Model → why the store could not be read for it on the last poll."""

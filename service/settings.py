@@ -19,6 +19,14 @@ from model_store import Tag, default_store_url
 
 LogLevel = Literal["debug", "info", "warning", "error"]
 
+# Sequence keys printed in this repository's documents and examples: never a real secret.
+EXAMPLE_KEYS = frozenset(
+    {
+        "replace-me-with-a-key-of-at-least-32-bytes",
+        "change-me-change-me-change-me-change-me",
+    }
+)
+
 
 class Settings(BaseSettings):
     """Configuration of one service process (see the module docstring)."""
@@ -45,6 +53,12 @@ class Settings(BaseSettings):
     models: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="Models to serve, comma-separated; empty: every model in the store.",
+    )
+    required_models: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="Models without which the replica is not ready, comma-separated; "
+        "empty: ready once any served model is (one bad model of several is named in "
+        "/readyz, not a reason to take the replica out).",
     )
     admin_token: SecretStr | None = Field(
         default=None,
@@ -77,10 +91,33 @@ class Settings(BaseSettings):
     max_connections: int = Field(
         default=512,
         ge=1,
-        description="Open HTTP and WebSocket connections (uvicorn's limit_concurrency: 503).",
+        description="Open HTTP and WebSocket connections; past it a request is a 503, "
+        "except /healthz, /readyz and the v2 health probes, answered on every connection.",
     )
     max_header_bytes: int = Field(
-        default=16_384, ge=1024, description="All request headers together (431)."
+        default=16_384,
+        ge=1024,
+        description="All request headers together, counted while they arrive (431 and the "
+        "connection closed).",
+    )
+    header_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="A request's line and headers must be complete this long after its "
+        "connection opened (or its first byte on a kept-alive connection); else closed.",
+    )
+    body_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="Grace a request body has before GNET_BODY_MIN_BYTES_PER_S applies (408).",
+    )
+    body_min_bytes_per_s: float = Field(
+        default=1024.0,
+        ge=0,
+        description="Average rate a request body must keep after its grace (408 and closed).",
+    )
+    keep_alive_s: int = Field(
+        default=5, ge=1, description="An idle kept-alive connection is closed after this."
     )
     max_json_depth: int = Field(
         default=32,
@@ -90,7 +127,16 @@ class Settings(BaseSettings):
     )
     max_batch: int = Field(default=64, ge=1, description="Instances (graphs) per batch.")
     max_loaded_versions: int = Field(
-        default=4, ge=0, description="Non-default versions kept loaded per model (LRU)."
+        default=4,
+        ge=0,
+        description="Non-default versions kept loaded per model (LRU; one a live sequence "
+        "runs on is never let go: GNET_MODEL_MEMORY_MB bounds those).",
+    )
+    model_memory_mb: float = Field(
+        default=384,
+        gt=0,
+        description="What loaded model versions may hold together (each measured as it "
+        "loads): a version asked for past it lets unpinned ones go, else is a 429.",
     )
     reload_interval_s: float = Field(default=1.0, gt=0, description="Store poll interval.")
     reload_retry_s: float = Field(
@@ -172,6 +218,11 @@ class Settings(BaseSettings):
     caller_max_websockets: int = Field(
         default=16, ge=1, description="Open WebSocket streams per caller (close 1008)."
     )
+    caller_max_grpc_streams: int = Field(
+        default=16,
+        ge=1,
+        description="Open gRPC ModelStreamInfer streams per caller (RESOURCE_EXHAUSTED).",
+    )
     ws_max_queue: int = Field(
         default=4,
         ge=1,
@@ -238,14 +289,16 @@ class Settings(BaseSettings):
         """A folder may be given as a ``Path``; the store is a URL or a folder, kept as text."""
         return os.fspath(value) if isinstance(value, os.PathLike) else value
 
-    @field_validator("models", "ws_allowed_origins", "sequence_key", mode="before")
+    @field_validator(
+        "models", "required_models", "ws_allowed_origins", "sequence_key", mode="before"
+    )
     @classmethod
     def _split(cls, value: object) -> object:
         if isinstance(value, str):
             return [part.strip() for part in value.split(",") if part.strip()]
         return value
 
-    @field_validator("models")
+    @field_validator("models", "required_models")
     @classmethod
     def _valid_names(cls, value: list[str]) -> list[str]:
         for name in value:
@@ -256,9 +309,16 @@ class Settings(BaseSettings):
     @classmethod
     def _long_keys(cls, value: list[SecretStr]) -> list[SecretStr]:
         for i, key in enumerate(value):
-            size = len(key.get_secret_value().encode())
+            secret = key.get_secret_value()
+            size = len(secret.encode())
             if size < 32:
                 raise ValueError(f"key {i + 1} is {size} bytes: a key needs at least 32")
+            if secret in EXAMPLE_KEYS or secret.lower().startswith(("replace-me", "changeme")):
+                raise ValueError(
+                    f"key {i + 1} is a published example key (deploy/sequence.env.example): "
+                    "anyone could forge state tokens with it; make a fresh one "
+                    "(python -c 'import secrets; print(secrets.token_urlsafe(32))')"
+                )
         return value
 
     @property

@@ -6,7 +6,10 @@
 #                     issuing (rotation: prepend a new key, drop the old after the token TTL);
 #                     shared so that every replica resumes every replica's sequences
 #   gnet-admin        token (optional): GNET_ADMIN_TOKEN
-#   gnet-api-keys     keys.json (optional): GNET_API_KEYS_FILE, callers and their quotas
+#   gnet-api-keys     keys.json: GNET_API_KEYS_FILE, callers and their quotas (required:
+#                     behind a proxy every client would otherwise be one caller, able to
+#                     step, resume and end the others' sequences; without the Secret the pod
+#                     does not start, rather than serve without keys)
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -68,8 +71,8 @@ spec:
             periodSeconds: 2
             failureThreshold: 30
           resources:
-            # 1 GiB holds the worst the limits allow (service/README.md, "Limits"):
-            # ~250 MB loaded, GNET_SEQUENCE_MEMORY_MB 256, GNET_MAX_INFLIGHT 32 bodies.
+            # 1 GiB holds the limits (service/README.md, "Limits"): ~120 MB process,
+            # GNET_MODEL_MEMORY_MB 384, GNET_SEQUENCE_MEMORY_MB 256, GNET_MAX_INFLIGHT 32 bodies.
             requests: {cpu: 500m, memory: 512Mi, ephemeral-storage: 256Mi}
             limits: {cpu: "1", memory: 1Gi, ephemeral-storage: 2560Mi}
           securityContext:
@@ -86,4 +89,4 @@ spec:
         - name: tmp
           emptyDir: {medium: Memory, sizeLimit: 64Mi}
         - name: api-keys
-          secret: {secretName: gnet-api-keys, optional: true}
+          secret: {secretName: gnet-api-keys}

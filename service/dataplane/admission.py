@@ -16,10 +16,20 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 
 from service.failures import Overloaded
 
 RETRY_AFTER_S = 1.0
+
+# The caller whose admitted request the current task runs (None: none). The predict path
+# (service/batching.py) reads it, so model work that bypassed admission is counted.
+_admitted: ContextVar[str | None] = ContextVar("gnet_admitted", default=None)
+
+
+def admitted_caller() -> str | None:
+    """The caller of the admitted request this task is running, if any."""
+    return _admitted.get()
 
 
 class Admission:
@@ -29,12 +39,34 @@ class Admission:
         self.inflight = 0
         self._by_caller: dict[str, int] = {}
 
+    def check(self, caller: str) -> None:
+        """:class:`Overloaded` if ``caller`` could not be admitted now (a request refused
+        from its headers, before its body is read); takes nothing."""
+        self._refusal(caller)
+
     @contextmanager
     def admit(self, caller: str) -> Iterator[None]:
         """Hold one place for the block; :class:`Overloaded` if none is free.
 
         Counted on the event loop (no lock needed: no await between test and increment).
         """
+        mine = self._refusal(caller)
+        self.inflight += 1
+        self._by_caller[caller] = mine + 1
+        token = _admitted.set(caller)
+        try:
+            yield
+        finally:
+            _admitted.reset(token)
+            self.inflight -= 1
+            left = self._by_caller[caller] - 1
+            if left:
+                self._by_caller[caller] = left
+            else:
+                del self._by_caller[caller]
+
+    def _refusal(self, caller: str) -> int:
+        """The caller's requests in progress; :class:`Overloaded` if no place is free."""
         mine = self._by_caller.get(caller, 0)
         if mine >= self.per_caller:
             raise Overloaded(
@@ -44,18 +76,8 @@ class Admission:
             )
         if self.inflight >= self.limit:
             raise Overloaded(
-                f"{self.inflight} requests in progress: the limit GNET_MAX_INFLIGHT = "
-                f"{self.limit} is reached; retry shortly",
+                f"the server is at its limit of model requests in progress, GNET_MAX_INFLIGHT "
+                f"= {self.limit}; retry shortly",
                 retry_after_s=RETRY_AFTER_S,
             )
-        self.inflight += 1
-        self._by_caller[caller] = mine + 1
-        try:
-            yield
-        finally:
-            self.inflight -= 1
-            left = self._by_caller[caller] - 1
-            if left:
-                self._by_caller[caller] = left
-            else:
-                del self._by_caller[caller]
+        return mine

@@ -15,11 +15,13 @@ from __future__ import annotations
 import zlib
 from typing import Annotated, Any
 
+import anyio.to_thread
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
 from service import oip, v2
+from service.bodies import OFF_LOOP_BYTES
 from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
@@ -70,9 +72,13 @@ async def model_metadata(name: ModelName, state: StateDep) -> ModelMetadata:
 
 
 @router.get(
-    "/models/{name}/versions/{version}", summary="Model metadata (one version)", responses=ERRORS
+    "/models/{name}/versions/{version}",
+    summary="Model metadata (one version; with API keys, a key needed)",
+    responses=responses(401, 404, 422, 503),
 )
-async def version_metadata(name: ModelName, version: VersionPath, state: StateDep) -> ModelMetadata:
+async def version_metadata(
+    name: ModelName, version: VersionPath, state: StateDep, _: CallerDep
+) -> ModelMetadata:
     served = state.registry.served(name)
     manifest = served.manifests.get(version)
     if manifest is None:
@@ -88,10 +94,12 @@ async def model_ready(name: ModelName, state: StateDep) -> ModelReady:
 
 @router.get(
     "/models/{name}/versions/{version}/ready",
-    summary="Model readiness (one version; loads it if needed)",
-    responses=ERRORS,
+    summary="Model readiness (one version; loads it if needed: with API keys, a key needed)",
+    responses=responses(401, 404, 422, 503),
 )
-async def version_ready(name: ModelName, version: VersionPath, state: StateDep) -> ModelReady:
+async def version_ready(
+    name: ModelName, version: VersionPath, state: StateDep, _: CallerDep
+) -> ModelReady:
     model = await state.registry.get(name, version)
     return ModelReady(name=name, version=str(model.version), ready=True)
 
@@ -132,7 +140,12 @@ async def _infer(
     settings = state.settings
     raw = await _body(request, settings.max_body_bytes)
     header_length = request.headers.get("inference-header-content-length")
-    parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
+    if len(raw) < OFF_LOOP_BYTES:
+        parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
+    else:  # a large body is parsed in a worker thread: health answers meanwhile
+        parsed, tail = await anyio.to_thread.run_sync(
+            oip.parse_request, raw, header_length, settings.max_json_depth
+        )
     answer = await v2.infer(state, model, version, parsed, tail, caller)
     model = answer.model
     note_model(model.name, model.version)
