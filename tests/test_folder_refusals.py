@@ -150,7 +150,7 @@ FLAGS = [
     ["reproduce", "--out", "x", "--seeds", "0"],
     ["reproduce", "--out", "x", "--folds", "1"],
     ["train", "--dataset", "no/such/folder"],
-    ["cv", "--out", "x", "--dataset", "msrc9"],
+    ["cv", "--out", "x", "--dataset", "no/such/folder"],
 ]
 
 

@@ -82,7 +82,6 @@ def _family_recipe(args: argparse.Namespace) -> Any:
 
 def _train(args: argparse.Namespace) -> int:
     """``gnet train``: one path for every family (:mod:`training.train_family`)."""
-    from training.data.errors import DatasetError
     from training.train_family import SEQUENCES_ONLY, SERVABLE, TrainRequest, train_family
 
     if args.alias and not args.publish:
@@ -108,11 +107,8 @@ def _train(args: argparse.Namespace) -> int:
         recipe=_family_recipe(args),
         preset=args.preset,
     )
-    try:
-        run = train_family(args.model, request)
-    except DatasetError as error:
-        print(f"gnet train: {error}", file=sys.stderr)
-        return 2
+    # A DatasetError is answered by gnet's own handler: one line, exit 2, for every family.
+    run = train_family(args.model, request)
     print((run.out / "report.md").read_text())
     print(f"report: {run.out}")
     if args.publish:
