@@ -14,11 +14,9 @@ from training.batching import iterate_batches, to_tensors
 from training.data.labelled import LabelledSequence
 from training.data.step_windows import step_windows
 from training.data.windows import Window
-from training.demo_answers import DemoAnswers, windowed_answers
+from training.demo_answers import HEADS, DemoAnswers, windowed_answers
 from training.metrics import HeadMetrics, head_metrics
 from training.model import GNet
-
-HEADS = ("recognition", "prediction")
 
 
 @dataclass(frozen=True)

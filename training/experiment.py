@@ -16,7 +16,7 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 
 from scene_graph import InputSpec
 from training.checkpoint import save_checkpoint
-from training.data.dataset import Dataset, maniac_dataset
+from training.data.dataset import SPLITS, Dataset, maniac_dataset
 from training.data.labelled import LabelledSequence
 from training.data.msrc9 import CLASSES, load_msrc9, msrc9_spec, msrc9_split
 from training.data.windows import Window, make_windows
@@ -25,8 +25,6 @@ from training.evaluate import Predictions, early_prediction, gnet_demo_answers, 
 from training.recipe import Recipe
 from training.report import write_report
 from training.train import TrainedModel, train
-
-SPLITS = ("training", "validation", "test")
 
 
 @dataclass(frozen=True)

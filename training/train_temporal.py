@@ -27,12 +27,11 @@ from tqdm import tqdm
 
 from scene_graph import InputSpec
 from training.data.step_windows import StepSequence, collate_sequences, make_step_sequences
+from training.demo_answers import HEADS
 from training.metrics import balanced_accuracy
 from training.model.temporal import TemporalConfig, TemporalGNet
 from training.perturb import add_spurious_object, resample_keyframes
 from training.train import seed_everything
-
-HEADS = ("recognition", "prediction")
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,7 @@ import numpy as np
 from sklearn.ensemble import ExtraTreesClassifier
 
 from training.data.labelled import LabelledSequence
-
-HEADS = ("recognition", "prediction")
+from training.demo_answers import HEADS
 
 
 @dataclass(frozen=True)
