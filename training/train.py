@@ -30,6 +30,7 @@ from scene_graph import InputSpec
 from training.batching import iterate_batches
 from training.data.windows import Window
 from training.evaluate import predict
+from training.fitting import BestEpoch, optimiser
 from training.model import GNet, GNetConfig
 from training.model.gnet import kl_divergence
 from training.recipe import Recipe
@@ -125,13 +126,11 @@ def train(
     """Train one model and return it at its best validation epoch."""
     rng = seed_everything(seed)
     model = build_model(recipe, spec, classes, heads)
-    optimizer = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     steps_per_epoch = -(-len(train_windows) // recipe.batch_size)
-    scheduler = None
-    if recipe.lr_schedule == "cosine":
-        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
-            optimizer, T_max=recipe.epochs * steps_per_epoch
-        )
+    cosine = recipe.lr_schedule == "cosine"
+    optimizer, scheduler = optimiser(
+        model, recipe.lr, recipe.weight_decay, recipe.epochs * steps_per_epoch if cosine else None
+    )
     weights = {
         head: sample_weights(train_windows, recipe.weighting, head)
         for head in ("recognition", "prediction")
@@ -142,7 +141,7 @@ def train(
     # that a 24-demo validation split otherwise turns into a lottery.
     scored = copy.deepcopy(model) if recipe.ema_decay else model
     history: list[dict[str, Any]] = []
-    best_key, best_epoch, best_state = (-1.0, 0.0), -1, copy.deepcopy(model.state_dict())
+    best = BestEpoch((-1.0, 0.0), model)
     started = time.perf_counter()
     seconds_to_best = 0.0
     epochs = tqdm(range(recipe.epochs), desc="train", unit="epoch", disable=not progress)
@@ -191,16 +190,13 @@ def train(
         }
         history.append(record)
         # On a small validation split scores tie often; the lower loss breaks the tie.
-        if (score, -val.loss) > best_key:
-            best_key, best_epoch = (score, -val.loss), epoch
-            best_state = copy.deepcopy(scored.state_dict())
+        if best.offer((score, -val.loss), epoch, scored):
             seconds_to_best = record["seconds"]
-        epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best_epoch)
+        epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best.epoch)
         if on_epoch is not None:
             on_epoch(record)
 
-    model.load_state_dict(best_state)
-    model.eval()
+    best.restore(model)
     return TrainedModel(
         model=model,
         config=model.config,
@@ -209,7 +205,7 @@ def train(
         recipe=recipe,
         seed=seed,
         history=history,
-        best_epoch=best_epoch,
+        best_epoch=best.epoch,
         seconds=time.perf_counter() - started,
         seconds_to_best=seconds_to_best,
     )

@@ -14,7 +14,6 @@ figures the model is judged by. Ties go to the lower validation loss.
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -28,6 +27,7 @@ from tqdm import tqdm
 from scene_graph import InputSpec
 from training.data.step_windows import StepSequence, collate_sequences, make_step_sequences
 from training.demo_answers import HEADS
+from training.fitting import BestEpoch, optimiser
 from training.metrics import balanced_accuracy
 from training.model.temporal import TemporalConfig, TemporalGNet
 from training.perturb import add_spurious_object, resample_keyframes
@@ -174,14 +174,13 @@ def train_temporal(
     """Train one temporal model and return it at its best validation epoch."""
     rng = seed_everything(seed)
     model = build_temporal(recipe, spec, classes)
-    optimizer = torch.optim.Adam(model.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     steps = recipe.epochs * -(-len(train_sequences) // recipe.batch_size)
-    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, steps))
+    optimizer, scheduler = optimiser(model, recipe.lr, recipe.weight_decay, max(1, steps))
+    assert scheduler is not None
     history: list[dict[str, Any]] = []
     if recipe.select not in ("score", "loss"):
         raise ValueError(f"select must be 'score' or 'loss', got {recipe.select!r}")
-    best_key, best_epoch = (-float("inf"), -float("inf")), -1
-    best_state = copy.deepcopy(model.state_dict())
+    best = BestEpoch((-float("inf"), -float("inf")), model)
     started = time.perf_counter()
     epochs = tqdm(range(recipe.epochs), desc="train", unit="epoch", disable=not progress)
     for epoch in epochs:
@@ -218,12 +217,9 @@ def train_temporal(
         }
         history.append(record)
         key = (-val_loss, score) if recipe.select == "loss" else (score, -val_loss)
-        if key > best_key:
-            best_key, best_epoch = key, epoch
-            best_state = copy.deepcopy(model.state_dict())
-        epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best_epoch)
-    model.load_state_dict(best_state)
-    model.eval()
+        best.offer(key, epoch, model)
+        epochs.set_postfix(loss=f"{record['train_loss']:.3f}", val=f"{score:.3f}", best=best.epoch)
+    best.restore(model)
     return TrainedTemporal(
         model,
         model.config,
@@ -232,6 +228,6 @@ def train_temporal(
         recipe,
         seed,
         history,
-        best_epoch,
+        best.epoch,
         time.perf_counter() - started,
     )
