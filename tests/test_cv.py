@@ -71,7 +71,28 @@ def test_cv_end_to_end_and_resumes(
     chain = results["models"]["chain"]["recognition"]["demo"]["mean"]
     assert chain > 60
     robustness = json.loads((out / "robustness.json").read_text())
-    assert set(robustness["chain"]) == {"repeated", "spurious", "no_positions", "rescaled"}
+    assert set(robustness["chain"]) == {
+        "repeated",
+        "spurious",
+        "no_positions",
+        "rescaled",
+        "flicker",
+        "missed",
+    }
+    # Every family that answers after each keyframe is scored on the folds' streams too
+    # (wl steps by window and has no answer per keyframe); a timeline picture each.
+    for boundary in ("cut", "carried"):
+        scored = results["streams"][boundary]
+        assert set(scored) == {"chain", "temporal", "gnet", "sec"}
+        for figures in scored.values():
+            assert 0 <= figures["recognition"]["keyframe"]["mean"] <= 100
+            assert figures["recognition"]["delay"]["mean"] >= 0
+            assert "next_action" in figures["prediction"]
+        assert (out / f"timeline-{boundary}-gnet.png").stat().st_size > 0
+    assert "## Streams" in (out / "results.md").read_text()
+    record = json.loads(unit_path(out, "chain", 0, 0).read_text())
+    for stream in record["streams"]["carried"]:
+        assert len(stream["truth"]) == len(stream["steps"]["recognition"])
     # A keyframe sent twice is no event, and no unit or origin changes the chain's answer.
     assert robustness["chain"]["repeated"]["recognition"]["demo"]["mean"] == chain
     rescaled = robustness["chain"]["rescaled"]["recognition"]["demo"]["mean"]

@@ -31,7 +31,8 @@ METHODS = ("fit", "answers", "exports", "describe")
 @pytest.mark.parametrize("name", sorted(FAMILIES))
 def test_every_family_has_the_protocols_shape(name: str) -> None:
     family = FAMILIES[name].build(maniac_vocabulary(), {})
-    assert family.name == name.removesuffix("-roles")
+    # Variants of the chain family: without object classes, and the one that lets go.
+    assert family.name == {"chain-roles": "chain", "stream": "chain"}.get(name, name)
     for method in METHODS:
         assert callable(getattr(family, method))
     assert isinstance(family.reads, str) and family.reads
