@@ -29,8 +29,6 @@ from training.data.labelled import LabelledSequence
 
 Boundary = Literal["cut", "carried"]
 BOUNDARIES: tuple[Boundary, ...] = ("cut", "carried")
-STREAM_SPLITS = tuple(f"stream_{b}" for b in BOUNDARIES)
-"""Where a ``gnet cv`` unit's splits hold the streams made of its test demos."""
 STREAMS_PER_FOLD = 8
 """Streams of each boundary kind made of one fold's test demos."""
 
