@@ -298,8 +298,8 @@ class ChainFeaturizer(ChainReadout):
         ids = slots[:, col["id_hi"]].astype(np.int64) * 65536 + slots[:, col["id_lo"]]
         slot_of: dict[int, int] = {int(t): s for s, t in enumerate(ids) if used[s]}
         # A slot whose track this keyframe shows is never the one given to a new track.
-        shown = {node.id for node in keyframe.nodes}
-        kept = np.array([used[s] and int(t) in shown for s, t in enumerate(ids)], dtype=bool)
+        kept = np.zeros(k, dtype=bool)
+        kept[[slot_of[node.id] for node in keyframe.nodes if node.id in slot_of]] = True
         for n, node in enumerate(keyframe.nodes):
             where = f"keyframes[{index}].nodes[{n}]"
             cls = self._class.get(node.label)
