@@ -132,17 +132,71 @@ def machine() -> dict[str, Any]:
         "git_commit": subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
         ).stdout.strip(),
+        "working_tree_changed": bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+            ).stdout.strip()
+        ),
+        **served_code(),
     }
 
 
-def save(name: str, figures: dict[str, Any]) -> Path:
-    """``benchmarks/results/<name>.json``: the figures, when and where they were measured."""
+def served_code() -> dict[str, Any]:
+    """The commit of the code the servers ran, when it was not this tree's."""
+    tree = os.environ.get("GNET_BENCH_SERVE_TREE")
+    if not tree:
+        return {}
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True, text=True
+    ).stdout.strip()
+    return {"served_tree": tree, "served_commit": commit}
+
+
+QUIET_LOAD = 1.0  # the 1-minute load average above which a benchmark records nothing
+
+
+def guard(force: bool) -> dict[str, Any]:
+    """The machine at a benchmark's start, printed: its CPU, cores and load average.
+
+    Figures taken on a busy machine measure the other work, so :func:`save` records
+    nothing when this load was above :data:`QUIET_LOAD`, unless ``force`` (which marks
+    the JSON ``"forced": true``)."""
+    found = machine()
+    found["forced"] = force
+    print(
+        f"machine: {found['cpu']}, {found['cores']} cores; "
+        f"1-minute load average at the start {found['load_average_1m']:.2f}",
+        flush=True,
+    )
+    if found["load_average_1m"] > QUIET_LOAD and not force:
+        print(f"the load is above {QUIET_LOAD}: the figures will be printed, not saved")
+    return found
+
+
+def save(name: str, figures: dict[str, Any], at_start: dict[str, Any] | None = None) -> Path | None:
+    """``benchmarks/results/<name>.json``: the figures, when and where they were measured.
+
+    ``at_start`` is :func:`guard`'s record: with it, nothing is saved when the load was
+    above :data:`QUIET_LOAD` at the start and the run was not forced."""
+    if at_start is not None:
+        busy = at_start["load_average_1m"] > QUIET_LOAD
+        print(
+            f"load average at the start {at_start['load_average_1m']:.2f}, "
+            f"now {os.getloadavg()[0]:.2f}"
+        )
+        if busy and not at_start["forced"]:
+            print(f"not saved: the load was above {QUIET_LOAD} at the start (--force to save)")
+            return None
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
     record = {
         "benchmark": name,
         "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "machine": machine(),
+        **({"machine_at_start": at_start} if at_start is not None else {}),
         **figures,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")

@@ -20,7 +20,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import WORK, build_store, load_inputs, save, table
+from benchmarks.common import WORK, build_store, guard, load_inputs, save, table
 from benchmarks.server import Server
 
 CONCURRENCY = (1, 8, 32)
@@ -173,8 +173,11 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="extra GNET_* setting for the server, e.g. micro_batch_wait_ms=2",
     )
+    parser.add_argument("--store", type=Path, help="serve this store (default: the benchmarks')")
+    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
     args = parser.parse_args()
-    store = build_store()
+    at_start = guard(args.force)
+    store = args.store or build_store()
     bodies = write_bodies()
     settings = dict(s.split("=", 1) for s in args.setting)
     with Server(store, log_name=f"server-{args.name}", bench_echo="true", **settings) as server:
@@ -203,6 +206,7 @@ def main() -> None:
             "summary": summary,
             "server_error_log_lines": errors_logged,
         },
+        at_start,
     )
 
 

@@ -27,7 +27,6 @@ import argparse
 import asyncio
 import json
 import multiprocessing
-import os
 import statistics
 import tempfile
 import time
@@ -37,7 +36,7 @@ from typing import Any
 
 import httpx
 
-from benchmarks.common import build_store, load_inputs, save, table
+from benchmarks.common import build_store, guard, load_inputs, save, table
 from benchmarks.server import UNBOUNDED, Server
 
 GOOD = 8
@@ -162,8 +161,10 @@ def main() -> None:
     parser.add_argument(
         "--force", action="store_true", help="save the figures even on a loaded machine"
     )
+    parser.add_argument("--name", default="noisy_neighbour", help="results/<name>.json")
     args = parser.parse_args()
-    load_at_start = os.getloadavg()[0]
+    at_start = guard(args.force)
+    load_at_start = at_start["load_average_1m"]
     store = args.store or build_store()
     inputs = load_inputs()
     from service.settings import Settings
@@ -231,10 +232,7 @@ def main() -> None:
         f"with the abuser: {100 * kept:.0f} % of the req/s, p99 x{p99:.2f} (target >= 80 %, <= 2x)"
     )
     print(f"load average at start {load_at_start:.2f}; server errors logged: {errors}")
-    if load_at_start > 1 and not args.force:
-        print("not saved: the machine was busy at the start (load > 1); --force to save anyway")
-        return
-    save("noisy_neighbour", summary)
+    save(args.name, summary, at_start)
 
 
 if __name__ == "__main__":

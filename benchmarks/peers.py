@@ -31,7 +31,7 @@ from typing import Any
 import onnxruntime as ort
 
 from benchmarks import peer_servers
-from benchmarks.common import build_store, load_inputs, save, table
+from benchmarks.common import build_store, guard, load_inputs, save, table
 from benchmarks.http_load import wrk
 from benchmarks.peer_parity import check_parity, reference
 from benchmarks.server import Server
@@ -249,7 +249,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=int, default=10, help="per run")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--name", default="peers", help="results/<name>.json")
+    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
     args = parser.parse_args()
+    at_start = guard(args.force)
     store = build_store()
     onnx = onnx_files(store)
     inputs = load_inputs()
@@ -321,6 +323,7 @@ def main() -> None:
             "criteria": met,
             "table": markdown(rows),
         },
+        at_start,
     )
 
 

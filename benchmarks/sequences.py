@@ -27,7 +27,7 @@ from typing import Any
 import httpx
 from websockets.asyncio.client import connect
 
-from benchmarks.common import build_store, data_root, save, table
+from benchmarks.common import build_store, data_root, guard, save, table
 from benchmarks.server import Server
 
 CLIENTS = 64
@@ -100,7 +100,10 @@ def main() -> None:
         type=Path,
         help="serve this store (default: the benchmarks' own, trained if empty)",
     )
+    parser.add_argument("--name", default="sequences", help="results/<name>.json")
+    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
     args = parser.parse_args()
+    at_start = guard(args.force)
     store, all_demos = args.store or build_store(), demos()
     work = [all_demos[i % len(all_demos)] for i in range(args.clients)]
     runs: dict[str, list[dict[str, Any]]] = {"stream": [], "prefix": []}
@@ -132,7 +135,7 @@ def main() -> None:
     summary["prefix_requests_resent"] = RETRIES[0]
     print(table(["path (64 clients)", "keyframes/s", "p50 ms", "p99 ms"], rows))
     print(f"streaming / full prefixes: {ratio:.2f}x keyframes/s")
-    save("sequences", summary)
+    save(args.name, summary, at_start)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,9 @@ from typing import Any
 from benchmarks.common import REPO, STORE, WORK
 
 GNET = Path(sys.executable).with_name("gnet")
+# A checkout whose code every benchmark server runs instead of this tree's (the figures
+# of a baseline taken while the work goes on here); recorded with the results.
+SERVE_TREE = "GNET_BENCH_SERVE_TREE"
 
 
 UNBOUNDED = {
@@ -50,6 +53,8 @@ class Server:
         ``python_path`` put in front of it), e.g. the code before a change. ``cpus``:
         pin the server to these CPUs (``taskset -c``), e.g. ``"0"``."""
         WORK.mkdir(parents=True, exist_ok=True)
+        if tree is None and os.environ.get(SERVE_TREE):  # e.g. a baseline's code
+            tree = Path(os.environ[SERVE_TREE])
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
         env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1", GNET_GRPC_PORT="0")
