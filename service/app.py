@@ -17,10 +17,10 @@ from typing import Any
 
 from fastapi import FastAPI
 
-from service.admission_middleware import AdmissionMiddleware
 from service.assembly import Service
 from service.demo_files import DemoFiles
 from service.errors import install_error_handlers
+from service.http_entry import HttpEntry
 from service.metrics import Metrics
 from service.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from service.openapi import build_openapi
@@ -74,9 +74,12 @@ def create_app(settings: Settings | None = None, service: Service | None = None)
     app.state.demo_files = DemoFiles(settings.demo_examples, settings.demo_images)
     if settings.bench_echo:
         app.include_router(bench.router)
-    # Added innermost first: the request context wraps the body limit and admission, so a
-    # 401, 413, 431 or 503 has an id; admission reads the body through the body limit.
-    app.add_middleware(AdmissionMiddleware, max_header_bytes=settings.max_header_bytes)
+    # Added innermost first: the request context wraps the body limit and the data plane's
+    # HTTP entry, so a 401, 413, 431 or 503 has an id; the entry reads the body through
+    # the body limit.
+    app.add_middleware(
+        HttpEntry, max_header_bytes=settings.max_header_bytes, echo=settings.bench_echo
+    )
     app.add_middleware(BodyLimitMiddleware, limit=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 

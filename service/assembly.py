@@ -18,8 +18,9 @@ import anyio.to_thread
 
 from model_store import AliasChange, Store, StoreError, open_store
 from service.batching import MicroBatcher
-from service.dataplane.admission import Admission
+from service.dataplane.admission import Admission, admitted_caller
 from service.dataplane.callers import Callers
+from service.dataplane.entry import DataPlane
 from service.dataplane.limits import RequestLimits
 from service.metrics import Metrics
 from service.registry import ModelRegistry
@@ -77,9 +78,12 @@ class Service:
             settings.micro_batch,
             max_queue=settings.micro_batch_queue,
             model_calls=self.metrics.model_calls,
+            admitted=admitted_caller,
         )
         self.limits = RequestLimits.of(settings)
-        self.admission = Admission(settings.max_inflight, settings.caller_max_inflight)
+        self.admission = Admission(
+            settings.max_inflight, settings.caller_max_inflight, settings.running_requests
+        )
         self.callers = Callers(settings)
         self.sequences = SequenceEngine(
             self.registry,
@@ -94,6 +98,8 @@ class Service:
             memory_bytes=int(settings.sequence_memory_mb * 2**20),
         )
         self.registry.sequence_pins = self.sequences.versions  # the memory budget counts them
+        # the model work every transport hands over
+        self.dataplane = DataPlane(self.registry, self.limits, self.batcher)
         self.history_cache: dict[str, tuple[float, list[AliasChange]]] = {}  # routes/models.py
         self._tasks: list[asyncio.Task[None]] = []
 

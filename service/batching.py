@@ -41,7 +41,6 @@ from prometheus_client import Counter
 
 from scene_graph import GraphArrays, Sequence, featurize_last_window
 from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS
-from service.dataplane.admission import admitted_caller
 from service.failures import NonFiniteOutput, Overloaded
 from service.predictors import Predictor, PreparedStep, StepResult
 from service.runtime import LoadedModel
@@ -113,12 +112,14 @@ class MicroBatcher:
         enabled: bool = True,
         max_queue: int = 256,
         model_calls: Counter | None = None,
+        admitted: Callable[[], str | None] = lambda: None,
     ) -> None:
         self.enabled = enabled
         # gnet_model_calls_total{admitted}: every model call is counted by whether it runs
         # inside an admitted request (service/dataplane/admission.py); a transport that
         # reached the predictor around admission shows as admitted="false".
         self.model_calls = model_calls
+        self.admitted = admitted  # the caller of the admitted request running, if any
         self.max_queue = max_queue
         self._calls_waiting = 0
         self.max_batch = max_batch if enabled else 1
@@ -152,7 +153,7 @@ class MicroBatcher:
         as one call; a stateful family folds its step over each sequence
         (:meth:`LoadedModel.predict_sequences`).
         """
-        if model.family == "gnet" and not batch:
+        if model.predictor.joins_window_batch and not batch:
             (sequence,) = sequences
             row = await self.predict(model, sequence)
             return {head: p[np.newaxis] for head, p in row.items()}
@@ -169,7 +170,7 @@ class MicroBatcher:
         (several graphs, a stateful family) is one call on the batch threads.
         """
         heads = {HEAD_OUTPUTS[head]: head for head in model.classes}
-        single = model.family == "gnet" and not model.contract.state
+        single = model.predictor.joins_window_batch and not model.contract.state
         if single and feeds["graph_sizes"].shape[0] == 1 and set(names) <= set(heads):
             graph = GraphArrays(*(feeds[n] for n in GRAPH_INPUTS))
             row = await self.submit(model, "windows", graph, lambda gs: run_together(model, gs))
@@ -182,7 +183,7 @@ class MicroBatcher:
 
     def _count(self) -> None:
         if self.model_calls is not None:
-            admitted = admitted_caller() is not None
+            admitted = self.admitted() is not None
             self.model_calls.labels("true" if admitted else "false").inc()
 
     async def call(self, function: Callable[[], R]) -> R:

@@ -16,7 +16,7 @@ a 404 whatever the body.
 from __future__ import annotations
 
 from email.message import Message
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import anyio.to_thread
 from fastapi import Depends, Request
@@ -24,10 +24,15 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Sequence
-from service.dataplane.scan import check_objects, object_bound
+from service.dataplane.scan import check_objects, object_bound, shallow_work
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
+if TYPE_CHECKING:
+    from service.assembly import Service
+    from service.runtime import LoadedModel
+
 OFF_LOOP_BYTES = 64 << 10  # a body this large is parsed in a worker thread
+MODEL_SCOPE_KEY = "gnet.model"  # the model resolved for the request (service/deps.py)
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -68,21 +73,42 @@ def parse_body(raw: bytes, content_type: str | None, model: type[T]) -> T:
     return parsed
 
 
-async def _counted_then_parsed(request: Request, model: type[T]) -> T:
-    """A model request's body: its objects counted from the bytes first (a body that can
-    only be refused is never parsed), then parsed — off the event loop when large, so
-    that health and other requests are answered meanwhile. Counted in
-    ``gnet_bodies_parsed_total``."""
+async def _counted_then_parsed(request: Request, model_type: type[T]) -> T:
     service = request.app.state.gnet
-    settings = service.settings
-    raw = await request.body()
-    bound = object_bound(settings.max_request_work, settings.max_batch)
-    check_objects(raw, bound, settings.max_request_work)
-    service.metrics.bodies_parsed.labels(model.__name__).inc()
+    model = request.scope.get(MODEL_SCOPE_KEY)
     content_type = request.headers.get("content-type")
+    return await counted_then_parsed(service, await request.body(), content_type, model_type, model)
+
+
+async def counted_then_parsed(
+    service: Service,
+    raw: bytes,
+    content_type: str | None,
+    model_type: type[T],
+    model: LoadedModel | None,
+) -> T:
+    """A model request's body: its objects counted from the bytes first (a body that can
+    only be refused is never parsed), a large one's cost limits checked on its counts
+    under ``model`` (when known), then parsed — off the event loop when large, so that
+    health and other requests are answered meanwhile. Counted in
+    ``gnet_bodies_parsed_total``."""
+    settings = service.settings
+    bound = object_bound(settings.max_request_work, settings.max_batch)
+    objects = check_objects(raw, bound, settings.max_request_work)
+    # Work ≤ objects × a keyframe's units (each keyframe, node and edge is an object): a
+    # body that may be over its model's budget is counted by the C scanner, and one that
+    # is over refused before pydantic makes objects of it.
+    may_exceed = model is not None and objects * model.keyframe_work > settings.max_request_work
+    if len(raw) >= OFF_LOOP_BYTES and may_exceed and model_type is not StepRequest:
+        assert model is not None
+        counts = shallow_work(raw)
+        if counts is not None:
+            batch = model_type is BatchRequest
+            service.limits.counted(counts, model.keyframe_work, batch)
+    service.metrics.bodies_parsed.labels(model_type.__name__).inc()
     if len(raw) < OFF_LOOP_BYTES:
-        return parse_body(raw, content_type, model)
-    return await anyio.to_thread.run_sync(parse_body, raw, content_type, model)
+        return parse_body(raw, content_type, model_type)
+    return await anyio.to_thread.run_sync(parse_body, raw, content_type, model_type)
 
 
 async def sequence_body(request: Request) -> Sequence:

@@ -14,9 +14,10 @@ from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.assembly import Service
+from service.bodies import MODEL_SCOPE_KEY
 from service.dataplane.callers import KEY_HEADER
+from service.dataplane.recording import note_model
 from service.errors import ApiError
-from service.middleware import note_model
 from service.runtime import LoadedModel
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
@@ -61,6 +62,7 @@ CallerDep = Annotated[str, Depends(caller_of)]
 
 
 async def selected_model(
+    request: Request,
     state: StateDep,
     name: ModelName,
     _: CallerDep,
@@ -68,9 +70,11 @@ async def selected_model(
     alias: AliasQuery = None,
 ) -> LoadedModel:
     """Resolve ``?version=`` / ``?alias=`` to a loaded version, held for the request —
-    only once the caller is known: an unauthenticated request loads and looks up nothing."""
+    only once the caller is known: an unauthenticated request loads and looks up nothing.
+    Kept in the scope, where the body's count before parsing reads its family's costs."""
     model = await state.registry.get(name, version, alias)
     note_model(model.name, model.version)
+    request.scope[MODEL_SCOPE_KEY] = model
     return model
 
 

@@ -192,6 +192,14 @@ def _validation_error(exc: RequestValidationError) -> ApiError:
     return ApiError(422, "invalid_request", message, field=field)
 
 
+def http_error_of(error: Exception) -> ApiError | None:
+    """:func:`api_error_of`, and a body's validation as FastAPI's handler words it: what
+    the data plane's HTTP entry answers for anything a route's handlers would."""
+    if isinstance(error, RequestValidationError):
+        return _validation_error(error)
+    return api_error_of(error)
+
+
 async def _on_api_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, ApiError)
     return error_response(exc)

@@ -1,20 +1,25 @@
-"""Admission of model work over HTTP: the caller from its headers, the body read whole,
-then an in-flight place (issue 27: a slow body must cost its own caller's quota only).
+"""HTTP's one entry into the data plane: the caller from its headers, the body read whole,
+then an in-flight place and a fair turn (issue 27: a slow body must cost its own
+caller's quota only), then the model work answered (:mod:`service.http_direct`).
 
-Pure ASGI, between the body limit (``service/middleware.py``) and the routes.
+Pure ASGI, between the body limit (``service/middleware.py``) and FastAPI, which
+answers everything else (health, metadata, the store, sequences, the page) and
+any model-work request whose path or query the direct routes do not recognise.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import re
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.dataplane.admission import Admission
+from service.dataplane.admission import Admission, cost_of_bytes
 from service.dataplane.callers import KEY_HEADER, Callers
 from service.errors import ApiError, as_api_error, error_response
 from service.failures import Overloaded, QuotaExceeded, ServiceError
+from service.http_direct import answer, direct_route
 
 # The POST routes that run a model: refused from their headers when they cannot be
 # admitted, and admitted against GNET_MAX_INFLIGHT only once their body is complete.
@@ -27,19 +32,22 @@ MODEL_WORK = re.compile(
 KEY_HEADER_BYTES = KEY_HEADER.encode()
 
 
-class AdmissionMiddleware:
+class HttpEntry:
     """Model work in this order: the caller identified from its headers (401 before
     anything else, so an unauthenticated request resolves no model), refused from its
-    headers when its caller or the server is at its in-flight limit or its declared
-    length is over its byte rate; then its body read whole (a chunked body charged to
-    the byte rate as it arrives), and only then an in-flight place taken
+    headers when its caller or the server is at its in-flight limit; a caller over its
+    byte rate waits on itself (its declared length charged, its body unread meanwhile),
+    refused only past ``GNET_CALLER_MAX_WAIT_S``; then its body read whole (a chunked
+    body charged to the byte rate as it arrives), and only then an in-flight place
+    taken, its turn given fairly by cost among the callers waiting
     (:mod:`service.dataplane.admission`). A slow body so holds a connection (which
     ``service/connection_guard.py`` times out), never a place. 431 for headers past
     ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
 
-    def __init__(self, app: ASGIApp, max_header_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_header_bytes: int, echo: bool = False) -> None:
         self.app = app
         self.max_header_bytes = max_header_bytes
+        self.echo = echo  # the bench echo route is mounted (GNET_BENCH_ECHO)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
@@ -69,16 +77,19 @@ class AdmissionMiddleware:
         client = scope.get("client")
         admission: Admission = service.admission
         declared = next(iter(header_values(scope, b"content-length")), None)
+        wait = 0.0
         try:
             caller = service.callers.identify(
                 header_values(scope, KEY_HEADER_BYTES), client and client[0]
             )
             admission.check(caller)  # refused from the headers: its body is never read
             if declared is not None and declared.isdigit():  # charged before it is read
-                service.callers.charge_bytes(caller, int(declared))
+                wait = service.callers.bytes_wait(caller, int(declared))
         except ServiceError as error:
             await self._refuse_unread(scope, receive, send, as_api_error(error))
             return
+        if wait > 0:  # over its byte rate: it waits on itself, its body unread meanwhile
+            await asyncio.sleep(wait)
         chunked = declared is None or not declared.isdigit()
         body, over_quota = await _read_body(receive, service.callers, caller if chunked else None)
         if body is None:
@@ -86,13 +97,17 @@ class AdmissionMiddleware:
         if over_quota is not None:  # read to its end (bounded by the body limit), not parsed
             await error_response(as_api_error(over_quota))(scope, receive, send)
             return
-        with contextlib.ExitStack() as held:
-            try:
-                held.enter_context(admission.admit(caller))
+        async with contextlib.AsyncExitStack() as held:
+            try:  # a place now, and the turn its cost earns among the callers waiting
+                await held.enter_async_context(admission.admit(caller, cost_of_bytes(len(body))))
             except Overloaded as error:
                 await error_response(as_api_error(error))(scope, receive, send)
                 return
-            await self.app(scope, _replay(body, receive), send)
+            direct = direct_route(scope, self.echo)
+            if direct is not None:
+                await answer(service, direct, body, caller, scope, receive, send)
+            else:
+                await self.app(scope, _replay(body, receive), send)
 
     @staticmethod
     async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:

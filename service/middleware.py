@@ -2,42 +2,23 @@
 
 Pure ASGI (not ``BaseHTTPMiddleware``) so that nothing buffers or re-wraps
 the body and a streamed request can be cut off as soon as it passes the
-limit. Routes tell the middleware which model and version answered through
-:class:`RequestInfo`, held in a context variable for the request's life.
+limit. The data plane tells the middleware which model and version answered
+(:mod:`service.dataplane.recording`).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from contextvars import ContextVar
-from dataclasses import dataclass
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.dataplane.recording import begin_request, end_request
 from service.errors import ApiError, BodyTooLarge, error_response
 from service.logs import request_id_from, reset_request_id, set_request_id
 from service.metrics import Metrics
 
 access_log = logging.getLogger("gnet.access")
-
-
-@dataclass
-class RequestInfo:
-    """Filled in by the route once it knows; read back for logs and metrics."""
-
-    model: str = ""
-    version: str = ""
-
-
-_info: ContextVar[RequestInfo | None] = ContextVar("gnet_request_info", default=None)
-
-
-def note_model(name: str, version: int) -> None:
-    """Record which model version is answering the current request."""
-    info = _info.get()
-    if info is not None:
-        info.model, info.version = name, str(version)
 
 
 def _header(scope: Scope, name: bytes) -> str | None:
@@ -63,8 +44,7 @@ class RequestContextMiddleware:
             return
         request_id = request_id_from(_header(scope, b"x-request-id"))
         token = set_request_id(request_id)
-        info = RequestInfo()
-        info_token = _info.set(info)
+        info, info_token = begin_request()
         started = time.perf_counter()
         status = 500
         started_response = False
@@ -111,7 +91,7 @@ class RequestContextMiddleware:
                     }
                 },
             )
-            _info.reset(info_token)
+            end_request(info_token)
             reset_request_id(token)
 
     async def _websocket(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -120,8 +100,7 @@ class RequestContextMiddleware:
         and times each message (``gnet_stream_messages_total``)."""
         request_id = request_id_from(_header(scope, b"x-request-id"))
         token = set_request_id(request_id)
-        info = RequestInfo()
-        info_token = _info.set(info)
+        info, info_token = begin_request()
         started = time.perf_counter()
         close_code: int | None = None
 
@@ -155,7 +134,7 @@ class RequestContextMiddleware:
                     }
                 },
             )
-            _info.reset(info_token)
+            end_request(info_token)
             reset_request_id(token)
 
 

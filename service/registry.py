@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import anyio.to_thread
 
-from model_store import LATEST, PRODUCTION, Manifest, Store, StoreError
+from model_store import LATEST, PRODUCTION, IntegrityError, Manifest, Store, StoreError
 from service.failures import (
     IN_THE_LOG,
     InvalidInput,
@@ -48,8 +48,9 @@ log = logging.getLogger("gnet.registry")
 @dataclass(frozen=True)
 class _Snapshot:
     versions: list[int]
-    aliases: dict[str, int]
+    aliases: dict[str, int] | None  # None: aliases.json cannot be read (``unreadable``)
     manifests: dict[int, Manifest]
+    unreadable: IntegrityError | None = None
 
 
 class ModelRegistry:
@@ -159,7 +160,11 @@ class ModelRegistry:
 
     def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
         versions = self.store.versions(name)
-        aliases = self.store.aliases(name)
+        try:
+            aliases: dict[str, int] | None = self.store.aliases(name)
+            unreadable = None
+        except IntegrityError as error:  # a corrupt aliases.json: the versions still serve
+            aliases, unreadable = None, error
         manifests = {v: m for v, m in known.items() if v in versions}
         for version in versions:
             if version not in manifests:
@@ -167,7 +172,7 @@ class ModelRegistry:
                     manifests[version] = self.store.manifest(name, version)
                 except StoreError as error:
                     log.warning("skipping %s:%s: %s", name, version, error)
-        return _Snapshot(versions, aliases, manifests)
+        return _Snapshot(versions, aliases, manifests, unreadable)
 
     async def _reread(self, name: str) -> int | None:
         """Update the snapshot of ``name``; the version to load as its default, if it moved."""
@@ -184,15 +189,31 @@ class ModelRegistry:
             log.info("%s readable in the store again", name)
         if served is None:
             served = self.models[name] = Served(name)
-        served.versions, served.aliases, served.manifests = (
-            snap.versions,
-            snap.aliases,
-            snap.manifests,
-        )
+        served.versions, served.manifests = snap.versions, snap.manifests
+        served.aliases = served.aliases if snap.aliases is None else snap.aliases
+        self._note_aliases(served, snap.unreadable)
         target = served.target
         if target is None or (served.default is not None and served.default.version == target):
             return None
         return target
+
+    def _note_aliases(self, served: Served, unreadable: IntegrityError | None) -> None:
+        """An unreadable aliases.json keeps the aliases last read (none at a start: the
+        latest verified version serves), said in ``/v1/models``, ``/readyz`` and the log."""
+        problem = None
+        if unreadable is not None:
+            kept = (
+                f"keeping the aliases last read {served.aliases}"
+                if served.aliases
+                else ("serving the latest verified version")
+            )
+            problem = f"aliases.json cannot be read ({public(unreadable)}): {kept}"
+        if problem != served.problem:
+            if problem is not None:
+                log.warning("%s: %s: %s", served.name, problem, unreadable)
+            else:
+                log.info("%s: aliases.json readable again", served.name)
+            served.problem = problem
 
     def _swap(self, served: Served, model: LoadedModel) -> None:
         served.others.pop(model.version, None)

@@ -73,6 +73,11 @@ class LoadedModel:
         return self.predictor.family
 
     @property
+    def keyframe_work(self) -> int:
+        """Work units one keyframe costs this version (its predictor declares it)."""
+        return self.predictor.keyframe_work
+
+    @property
     def graph_spec(self) -> InputSpec:
         """The spec of a graph family (gnet, temporal); TypeError for a chain model."""
         if not isinstance(self.spec, InputSpec):

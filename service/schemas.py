@@ -134,6 +134,11 @@ class ModelInfo(BaseModel):
     versions: list[VersionInfo]
     input_spec: InputSpecInfo | None = Field(description="Of the serving version.")
     classes: dict[str, list[str]] | None = Field(description="Of the serving version, per head.")
+    problem: str | None = Field(
+        default=None,
+        description="Why the model is served degraded, e.g. its aliases.json cannot be "
+        "read (the aliases last read are kept; none: the latest verified version serves).",
+    )
 
 
 class ModelList(BaseModel):

@@ -34,6 +34,8 @@ class Served:
     default: LoadedModel | None = None
     others: OrderedDict[int, LoadedModel] = field(default_factory=OrderedDict)
     failed: dict[int, tuple[float, str]] = field(default_factory=dict)
+    problem: str | None = None
+    """Why it is served degraded (its aliases.json cannot be read), if it is."""
 
     @property
     def target(self) -> int | None:

@@ -83,6 +83,19 @@ class Settings(BaseSettings):
         description="Model requests (predict, infer, sequence steps, on every transport) in "
         "progress at once; one more is shed with 503 and Retry-After.",
     )
+    running_requests: int = Field(
+        default=8,
+        ge=1,
+        description="Admitted model requests that parse and run at once; the others wait "
+        "for their turn, given fairly by cost over per-caller queues "
+        "(service/dataplane/admission.py).",
+    )
+    caller_max_wait_s: float = Field(
+        default=10.0,
+        ge=0,
+        description="How long a caller over its byte rate (GNET_CALLER_BYTES_PER_S) waits "
+        "for it before its request is read; past it the request is refused (429).",
+    )
     caller_max_inflight: int = Field(
         default=16,
         ge=1,

@@ -151,6 +151,8 @@ async def infer(
     ``version``, before it read the body); a sequence step when its parameters name one."""
     name = model.name
     sequence = sequence_parameters(parsed.parameters)
+    if sequence is not None and not sequence.start:  # a live sequence's step: its own version
+        model = service.sequences.pinned(name, sequence.sequence_id, caller) or model
     chosen = oip.select_outputs(parsed, outputs_of(model, sequence is not None))
     names = [n for n, _ in chosen]
     if sequence is None:
@@ -159,7 +161,7 @@ async def infer(
         return InferAnswer(model, {n: arrays[n] for n in names}, chosen, None)
     keyframes: list[Keyframe] = []
     window = None
-    if model.family == "chain":  # the server featurizes: the step's input is the keyframe
+    if model.predictor.steps_read_keyframes:  # the server featurizes: the input is a keyframe
         keyframes = [decode_keyframe(parsed, tail)]
         service.limits.keyframes(keyframes)
     else:

@@ -26,7 +26,7 @@ from websockets.sync.client import connect
 from model_store import ModelStore
 from scene_graph import InputSpec, Sequence
 from service.batching import MicroBatcher
-from service.dataplane.admission import Admission
+from service.dataplane.admission import Admission, admitted_caller
 from service.metrics import Metrics
 from tests.sequence_transports import _tensors, windows
 from tests.service_fixtures import Server, trained_store
@@ -98,12 +98,12 @@ def test_every_transport_reaches_the_predictor_through_admission(
 
 def test_a_call_around_admission_is_counted_unadmitted() -> None:
     metrics = Metrics()
-    batcher = MicroBatcher(4, 0.0, model_calls=metrics.model_calls)
+    batcher = MicroBatcher(4, 0.0, model_calls=metrics.model_calls, admitted=admitted_caller)
     admission = Admission(4, 4)
 
     async def calls() -> None:
         await batcher.call(lambda: 1)  # no admitted request: a bypass
-        with admission.admit("peer:test"):
+        async with admission.admit("peer:test"):
             await batcher.call(lambda: 2)
 
     try:

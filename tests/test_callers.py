@@ -4,6 +4,7 @@ bounds, the JSON nesting limit and the request cost limits."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 from scene_graph import Keyframe
 from service.dataplane.admission import Admission
 from service.dataplane.callers import Callers
-from service.dataplane.limits import RequestLimits, keyframe_work
+from service.dataplane.limits import CHAIN_KEYFRAME_WORK, RequestLimits
 from service.dataplane.parsing import depth_of, parse_json
 from service.failures import (
     InvalidInput,
@@ -128,18 +129,100 @@ def test_websocket_slots_per_caller(tmp_path: Path) -> None:
 
 
 def test_admission_bounds_all_callers_and_each() -> None:
-    admission = Admission(limit=3, per_caller=2)
-    with admission.admit("a"), admission.admit("a"):
-        mine = pytest.raises(Overloaded, match="GNET_CALLER_MAX_INFLIGHT = 2")
-        with mine as caught, admission.admit("a"):
+    async def scenario() -> None:
+        admission = Admission(limit=3, per_caller=2)
+        async with admission.admit("a"), admission.admit("a"):
+            mine = pytest.raises(Overloaded, match="GNET_CALLER_MAX_INFLIGHT = 2")
+            with mine as caught:
+                async with admission.admit("a"):
+                    pass
+            assert caught.value.retry_after_s == 1.0
+            everyone = pytest.raises(Overloaded, match="GNET_MAX_INFLIGHT = 3")
+            async with admission.admit("b"):
+                with everyone:
+                    async with admission.admit("c"):
+                        pass
+        assert admission.inflight == admission.running == 0
+        async with admission.admit("c"):
             pass
-        assert caught.value.retry_after_s == 1.0
-        everyone = pytest.raises(Overloaded, match="GNET_MAX_INFLIGHT = 3")
-        with admission.admit("b"), everyone, admission.admit("c"):
-            pass
-    assert admission.inflight == 0
-    with admission.admit("c"):
-        pass
+
+    asyncio.run(scenario())
+
+
+def test_turns_go_fairly_by_cost_not_by_arrival() -> None:
+    """One place: a heavy caller queues ten requests of 100 units, then a light caller
+    three of 1 unit. The light ones go next (after the one running), each ahead of the
+    heavy queue, though they came last; the heavy ones keep their own order."""
+
+    async def scenario() -> list[str]:
+        admission = Admission(limit=64, per_caller=32, running=1)
+        order: list[str] = []
+        gate = asyncio.Event()
+
+        async def request(caller: str, cost: float, name: str) -> None:
+            async with admission.admit(caller, cost):
+                order.append(name)
+                await gate.wait()
+
+        tasks = [asyncio.create_task(request("heavy", 100, f"h{i}")) for i in range(10)]
+        await asyncio.sleep(0)
+        tasks += [asyncio.create_task(request(f"light{i}", 1, f"l{i}")) for i in range(3)]
+        await asyncio.sleep(0)
+        assert admission.running == 1 and admission.waiting() == 12
+        gate.set()
+        await asyncio.gather(*tasks)
+        assert admission.inflight == admission.running == admission.waiting() == 0
+        return order
+
+    order = asyncio.run(scenario())
+    assert order[:4] == ["h0", "l0", "l1", "l2"], order
+    assert order[4:] == [f"h{i}" for i in range(1, 10)]
+
+
+def test_a_request_that_leaves_while_waiting_hands_nothing_on_twice() -> None:
+    async def scenario() -> None:
+        admission = Admission(limit=8, per_caller=8, running=1)
+        held = asyncio.Event()
+
+        async def first() -> None:
+            async with admission.admit("a"):
+                await held.wait()
+
+        async def waiter() -> None:
+            async with admission.admit("b"):
+                pass
+
+        running = asyncio.create_task(first())
+        await asyncio.sleep(0)
+        waiting = asyncio.create_task(waiter())
+        await asyncio.sleep(0)
+        waiting.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await waiting
+        assert admission.inflight == 1 and admission.waiting() == 0
+        held.set()
+        await running
+        assert admission.inflight == admission.running == 0
+        async with admission.admit("b"):  # the place is free again
+            assert admission.running == 1
+
+    asyncio.run(scenario())
+
+
+def test_a_caller_over_its_byte_rate_waits_on_itself_up_to_the_bound(tmp_path: Path) -> None:
+    clock = Clock()
+    settings = Settings(
+        store=tmp_path, caller_bytes_per_s=1000, max_body_bytes=4000, caller_max_wait_s=2
+    )
+    callers = Callers(settings, clock=clock)
+    assert callers.bytes_wait("peer:a", 4000) == 0  # the burst: one largest body
+    assert callers.bytes_wait("peer:a", 1500) == pytest.approx(1.5)  # waits, taken now
+    with pytest.raises(QuotaExceeded, match="GNET_CALLER_MAX_WAIT_S = 2") as caught:
+        callers.bytes_wait("peer:a", 1000)  # 2.5 s: over the bound, nothing taken
+    assert caught.value.retry_after_s == pytest.approx(0.5)
+    assert callers.bytes_wait("peer:b", 4000) == 0  # another caller is not slowed
+    clock.now += 1.5
+    assert callers.bytes_wait("peer:a", 1000) == pytest.approx(1.0)
 
 
 def test_json_nesting_is_bounded_without_recursion() -> None:
@@ -177,7 +260,7 @@ def test_request_limits_name_the_setting_and_the_field(tmp_path: Path) -> None:
     with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 12"):
         limits.keyframes([empty] * 13)
     with raise_(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 12"):
-        limits.keyframes([empty] * 2, per_keyframe=keyframe_work("chain"))
+        limits.keyframes([empty] * 2, per_keyframe=CHAIN_KEYFRAME_WORK)
 
 
 def test_websocket_origins(tmp_path: Path) -> None:

@@ -489,8 +489,9 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
     trained_store: Path, tmp_path: Path, frames: list[dict[str, Any]]
 ) -> None:
     """maniac without an alias, its latest version (2) corrupt: maniac:1 serves from the
-    start. msrc9 with a garbage aliases.json: named in /readyz's ``unready``, which stays
-    200 while maniac answers; with GNET_REQUIRED_MODELS naming msrc9, 503 naming it."""
+    start. msrc9 with a garbage aliases.json (issue 30: before, 404 while /readyz stayed
+    200): its latest verified version serves, and why is said in /v1/models, in
+    /readyz's ``degraded`` and in the log; GNET_REQUIRED_MODELS naming it is met."""
     import shutil
 
     store = tmp_path / "store"
@@ -503,11 +504,24 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
     server = Server(store, wait=False)
     try:
         server.wait_for_log(lambda line: "serving maniac:1" in line.get("message", ""), 90)
+        server.wait_for_log(lambda line: "serving msrc9:1" in line.get("message", ""), 90)
         ready = httpx.get(f"{server.url}/readyz", timeout=10)
         assert ready.status_code == 200, ready.text
         body = ready.json()
-        assert body["models"]["maniac"] == 1
-        assert "msrc9" in body["unready"] and "store" in body["unready"]["msrc9"], body
+        assert body["models"] == {"maniac": 1, "msrc9": 1}, body
+        assert body["unready"] == {}, body
+        assert "aliases.json cannot be read" in body["degraded"]["msrc9"], body
+        assert "latest verified" in body["degraded"]["msrc9"], body
+        info = httpx.get(f"{server.url}/v1/models/msrc9", timeout=10).json()
+        assert info["serving"] == 1 and "aliases.json" in info["problem"], info
+        assert httpx.get(f"{server.url}/v1/models/maniac", timeout=10).json()["problem"] is None
+        server.wait_for_log(
+            lambda line: (
+                line.get("level") == "warning"
+                and "msrc9: aliases.json cannot be read" in line.get("message", "")
+            ),
+            10,
+        )
         answer = httpx.post(
             f"{server.url}/v1/models/maniac/predict", json={"keyframes": frames[:3]}, timeout=30
         )
@@ -516,10 +530,11 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
         server.stop()
     strict = Server(store, wait=False, required_models="maniac,msrc9")
     try:
+        strict.wait_for_log(lambda line: "serving msrc9:1" in line.get("message", ""), 90)
         strict.wait_for_log(lambda line: "serving maniac:1" in line.get("message", ""), 90)
         ready = httpx.get(f"{strict.url}/readyz", timeout=10)
-        assert ready.status_code == 503, ready.text
-        assert "msrc9" in error_of(ready)["message"]
+        assert ready.status_code == 200, ready.text
+        assert "msrc9" in ready.json()["degraded"], ready.text
     finally:
         strict.stop()
 

@@ -191,7 +191,8 @@ def test_not_ready_until_a_model_is_loaded(tmp_path: Path, trained_store: Path) 
 
 HTTP_LAYER = {
     "app",
-    "admission_middleware",
+    "http_entry",
+    "http_direct",
     "bodies",
     "connection_guard",
     "deps",

@@ -123,6 +123,7 @@ class Callers:
         )
         # One request of the largest body is always possible, however low the rate.
         self.max_body_bytes = settings.max_body_bytes
+        self.max_wait_s = settings.caller_max_wait_s
         path = settings.api_keys_file
         self.keys = load_keys(path, self.defaults) if path is not None else None
         self._quotas: dict[str, Quotas] = {name: q for name, q in (self.keys or {}).values()}
@@ -186,6 +187,36 @@ class Callers:
                 field="body",
                 retry_after_s=wait,
             )
+
+    def bytes_wait(self, caller: str, size: int) -> float:
+        """The seconds ``caller`` waits before a model request of ``size`` declared bytes is
+        read, those bytes taken from its byte rate now (the bucket may go into debt): a
+        caller over its rate waits on itself instead of being refused, so a client that
+        retries at once does not spend the server's time on refusals. Past
+        ``GNET_CALLER_MAX_WAIT_S`` of waiting it is refused (:class:`QuotaExceeded`)."""
+        rate = self.quotas(caller).bytes_per_s
+        if rate == 0:
+            return 0.0
+        burst = max(rate, self.max_body_bytes)
+        now = self.clock()
+        tokens, last = self._byte_buckets.pop(caller, (burst, now))
+        tokens = min(burst, tokens + (now - last) * rate)
+        cost = min(size, burst)
+        wait = max(0.0, (cost - tokens) / rate)
+        if wait > self.max_wait_s:
+            self._byte_buckets[caller] = (tokens, now)
+            raise QuotaExceeded(
+                f"caller {caller} sends model requests faster than its quota "
+                f"GNET_CALLER_BYTES_PER_S = {rate:g} bytes per second: this one would wait "
+                f"{wait:.1f} s, over GNET_CALLER_MAX_WAIT_S = {self.max_wait_s:g}",
+                code="byte_rate_exceeded",
+                field="body",
+                retry_after_s=wait - self.max_wait_s,
+            )
+        self._byte_buckets[caller] = (tokens - cost, now)
+        while len(self._byte_buckets) > MAX_BUCKETS:
+            self._byte_buckets.popitem(last=False)
+        return wait
 
     def websocket(self, caller: str) -> AbstractContextManager[None]:
         """Hold one of the caller's WebSocket places while the connection is open."""

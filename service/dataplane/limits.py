@@ -21,15 +21,11 @@ from dataclasses import dataclass
 
 from scene_graph import Keyframe
 from service.failures import LimitExceeded
+from service.predictors.base import CHAIN_KEYFRAME_WORK, KEYFRAME_WORK
 from service.settings import Settings
 
-KEYFRAME_WORK = 1  # what reading one keyframe costs beyond its nodes and edges
-CHAIN_KEYFRAME_WORK = 8  # a chain step: featurization and one tree row, whatever its nodes
-
-
-def keyframe_work(family: str) -> int:
-    """The work units one keyframe costs a model of ``family``."""
-    return CHAIN_KEYFRAME_WORK if family == "chain" else KEYFRAME_WORK
+# Each predictor declares its own cost per keyframe (``keyframe_work``); these are theirs.
+__all__ = ["CHAIN_KEYFRAME_WORK", "KEYFRAME_WORK", "RequestLimits"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +87,36 @@ class RequestLimits:
         for i, keyframes in enumerate(instances):
             self.keyframes(keyframes, f"instances[{i}].", per_keyframe)
         self.request([k for keyframes in instances for k in keyframes], "instances", per_keyframe)
+
+    def counted(
+        self, sequences: Sequence[tuple[int, int, int]], per_keyframe: int, batch: bool
+    ) -> None:
+        """The limits that a body's counts alone can break — keyframes, nodes and edges of
+        each sequence, (keyframes, nodes, edges) each, and of a batch's instances
+        together — in the order the parsed body is checked, before it is parsed; each
+        keyframe's own nodes and edges are checked on the parsed body."""
+        if not batch:
+            (keyframes, nodes, edges), *_ = sequences
+            self._counted_sequence(keyframes, nodes, edges, "", per_keyframe)
+            return
+        if len(sequences) > self.max_batch:
+            raise _exceeded(
+                len(sequences), "instances", "GNET_MAX_BATCH", self.max_batch, "instances"
+            )
+        for i, (keyframes, nodes, edges) in enumerate(sequences):
+            self._counted_sequence(keyframes, nodes, edges, f"instances[{i}].", per_keyframe)
+        keyframes, nodes, edges = (sum(column) for column in zip(*sequences, strict=True))
+        self.totals(nodes, edges, "instances", keyframes * per_keyframe)
+
+    def _counted_sequence(
+        self, keyframes: int, nodes: int, edges: int, prefix: str, per_keyframe: int
+    ) -> None:
+        if keyframes > self.max_keyframes:
+            raise _exceeded(
+                keyframes, "keyframes", "GNET_MAX_KEYFRAMES", self.max_keyframes,
+                f"{prefix}keyframes",
+            )  # fmt: skip
+        self.totals(nodes, edges, f"{prefix}keyframes", keyframes * per_keyframe)
 
     def request(
         self, keyframes: Iterable[Keyframe], field: str, per_keyframe: int = KEYFRAME_WORK

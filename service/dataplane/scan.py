@@ -10,10 +10,18 @@ edge, and each of the last three costs at least one unit of the work budget
 before the parse. The count is ``bytes.count`` (C speed, no copy); only a body
 over the bound is counted again without its strings (a ``{`` inside a label
 is not an object), so a valid body is never refused by it.
+
+The objects alone do not see a family's own cost per keyframe (a chain step costs
+:data:`~service.dataplane.limits.CHAIN_KEYFRAME_WORK` units with one node or none),
+so a large body is also read by the C JSON scanner (:func:`shallow_work`) and held
+to the cost limits before pydantic makes an object of it: 64 × 256 one-node chain
+keyframes (740 KB) are refused in milliseconds, not after a 0.2 s parse that holds
+the interpreter and 18 MB.
 """
 
 from __future__ import annotations
 
+import json
 import re
 
 from service.failures import LimitExceeded
@@ -35,8 +43,9 @@ def objects_in(raw: bytes, bound: int) -> int:
     return _STRING.sub(b"", raw).count(b"{")
 
 
-def check_objects(raw: bytes, bound: int, setting_limit: int) -> None:
-    """:class:`LimitExceeded` naming the work budget when ``raw`` holds too many objects."""
+def check_objects(raw: bytes, bound: int, setting_limit: int) -> int:
+    """:class:`LimitExceeded` naming the work budget when ``raw`` holds too many objects;
+    else an upper bound of the objects it holds."""
     found = objects_in(raw, bound)
     if found > bound:
         raise LimitExceeded(
@@ -45,3 +54,35 @@ def check_objects(raw: bytes, bound: int, setting_limit: int) -> None:
             "before it was parsed",
             field="body",
         )
+    return found
+
+
+def shallow_work(raw: bytes) -> list[tuple[int, int, int]] | None:
+    """(keyframes, nodes, edges) of each sequence of a ``/v1`` body (the body itself, or
+    each of its ``instances``), read by the C JSON scanner alone (no pydantic object
+    made): the counts the cost limits need, for a large body before its full parse.
+    None for a body not of the expected shape, which the full parse then refuses with
+    its own words."""
+    try:
+        document = json.loads(raw)
+    except (ValueError, RecursionError):
+        return None
+    if not isinstance(document, dict):
+        return None
+    instances = document.get("instances", [document])
+    if not isinstance(instances, list):
+        return None
+    counts: list[tuple[int, int, int]] = []
+    for instance in instances:
+        frames = instance.get("keyframes") if isinstance(instance, dict) else None
+        if not isinstance(frames, list):
+            return None
+        nodes = edges = 0
+        for frame in frames:
+            if not isinstance(frame, dict):
+                return None
+            found_nodes, found_edges = frame.get("nodes", ()), frame.get("edges", ())
+            nodes += len(found_nodes) if isinstance(found_nodes, list) else 0
+            edges += len(found_edges) if isinstance(found_edges, list) else 0
+        counts.append((len(frames), nodes, edges))
+    return counts

@@ -31,6 +31,7 @@ from grpc import aio
 
 from service import v2
 from service.assembly import Service
+from service.dataplane.admission import cost_of_bytes
 from service.dataplane.callers import KEY_HEADER
 from service.failures import InvalidInput, ServiceError
 from service.grpc import grpc_predict_v2_pb2 as pb
@@ -117,11 +118,14 @@ class InferenceServicer:
         self, request: pb.ModelInferRequest, note: Callable[[LoadedModel], None], caller: str
     ) -> pb.ModelInferResponse:
         service = self.service
-        service.callers.charge_bytes(caller, request.ByteSize())
+        size = request.ByteSize()
+        service.callers.charge_bytes(caller, size)
         version = _version(request.model_version)
-        model = await service.registry.get(request.model_name, version)
-        parsed, tail = infer_request(request)
-        with service.admission.admit(caller):
+        # Admitted (a place, and its turn by cost) before the model is resolved or loaded,
+        # as over REST.
+        async with service.admission.admit(caller, cost_of_bytes(size)):
+            model = await service.registry.get(request.model_name, version)
+            parsed, tail = infer_request(request)
             answer = await v2.infer(service, model, version, parsed, tail, caller)
         note(answer.model)
         return infer_response(

@@ -50,6 +50,10 @@ Probabilities = dict[str, np.ndarray]
 NonFiniteOutput = failures.NonFiniteOutput
 
 
+KEYFRAME_WORK = 1  # what reading one keyframe costs beyond its nodes and edges
+CHAIN_KEYFRAME_WORK = 8  # a chain step: featurization and one tree row, whatever its nodes
+
+
 @dataclass(frozen=True, eq=False)
 class SequenceState:
     """What a live sequence carries from one keyframe to the next."""
@@ -96,6 +100,15 @@ class Predictor(Protocol):
     """The interface of every family (see the module docstring)."""
 
     family: str
+    # What the family can do, declared here so that nothing outside the factory
+    # (service/predictors/__init__.py) tests a family's name:
+    keyframe_work: int
+    """Work units one keyframe costs beyond its nodes and edges (the cost limits)."""
+    joins_window_batch: bool
+    """A single window's answer is one row of a stateless graph call: concurrent
+    windows (``/predict``, v2 infer) meet in the micro-batcher."""
+    steps_read_keyframes: bool
+    """A v2 sequence step sends the keyframe (the server featurizes), not its tensors."""
     classes: dict[str, list[str]]
 
     @property

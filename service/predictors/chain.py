@@ -21,6 +21,7 @@ from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import CHAIN_INPUT
 from service.predictors.base import (
+    CHAIN_KEYFRAME_WORK,
     PreparedStep,
     Probabilities,
     SequenceState,
@@ -33,6 +34,9 @@ from service.predictors.base import (
 
 class ChainPredictor:
     family = "chain"
+    keyframe_work = CHAIN_KEYFRAME_WORK
+    joins_window_batch = False
+    steps_read_keyframes = True
 
     def __init__(
         self,

@@ -17,6 +17,7 @@ import onnxruntime as ort
 from scene_graph import InputSpec, Keyframe, Sequence
 from scene_graph.contract import StateSpec
 from service.predictors.base import (
+    KEYFRAME_WORK,
     PreparedStep,
     Probabilities,
     SequenceState,
@@ -33,6 +34,9 @@ from service.predictors.base import (
 
 class TemporalPredictor:
     family = "temporal"
+    keyframe_work = KEYFRAME_WORK
+    joins_window_batch = False
+    steps_read_keyframes = False
 
     def __init__(
         self,

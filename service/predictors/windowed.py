@@ -12,6 +12,7 @@ import onnxruntime as ort
 
 from scene_graph import GraphArrays, InputSpec, Keyframe, Sequence, featurize_last_window
 from service.predictors.base import (
+    KEYFRAME_WORK,
     PreparedStep,
     Probabilities,
     SequenceState,
@@ -28,6 +29,9 @@ from service.predictors.base import (
 
 class WindowedPredictor:
     family = "gnet"
+    keyframe_work = KEYFRAME_WORK
+    joins_window_batch = True
+    steps_read_keyframes = False
 
     def __init__(
         self,

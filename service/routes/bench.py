@@ -10,21 +10,14 @@ ceiling, against which ``benchmarks/http_load.py`` measures ``/predict``.
 from __future__ import annotations
 
 from fastapi import APIRouter
-from pydantic import BaseModel
 
 from service.bodies import SequenceBody
+from service.dataplane.entry import EchoResponse
 from service.deps import ModelDep, StateDep
 
 router = APIRouter(prefix="/v1/models", tags=["benchmark"], include_in_schema=False)
 
 
-class EchoResponse(BaseModel):
-    model: str
-    version: int
-    keyframes: int
-
-
 @router.post("/{name}/echo")
 async def echo(model: ModelDep, state: StateDep, body: SequenceBody) -> EchoResponse:
-    state.limits.keyframes(body.keyframes)
-    return EchoResponse(model=model.name, version=model.version, keyframes=len(body.keyframes))
+    return await state.dataplane.echo(model, body)

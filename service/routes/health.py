@@ -38,6 +38,11 @@ class Readiness(BaseModel):
         description="Models this replica should serve but cannot (yet), and why: one bad "
         "model of several does not take the replica out (GNET_REQUIRED_MODELS does).",
     )
+    degraded: dict[str, str] = Field(
+        default_factory=dict,
+        description="Models served, but not as the store says, and why (e.g. an unreadable "
+        "aliases.json: the aliases last read, or the latest verified version, answer).",
+    )
 
 
 @router.get("/healthz", summary="Liveness: the process answers")
@@ -75,7 +80,10 @@ async def readyz(state: StateDep) -> Readiness:
             detail += f"; object store unavailable: {offline}"
         raise ApiError(503, "not_ready", detail, headers={"Retry-After": "1"})
     unready = {n: _why(registry, n) for n in registry.wanted() if serving.get(n) is None}
-    return Readiness(status="ready", models=serving, store=store, unready=unready)
+    degraded = {n: s.problem for n, s in registry.models.items() if s.problem}
+    return Readiness(
+        status="ready", models=serving, store=store, unready=unready, degraded=degraded
+    )
 
 
 def _why(registry: ModelRegistry, name: str) -> str:

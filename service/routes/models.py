@@ -83,6 +83,7 @@ def model_info(registry: ModelRegistry, served: Served) -> ModelInfo:
         versions=versions,
         input_spec=InputSpecInfo.of(default.spec) if default else None,
         classes=dict(default.classes) if default else None,
+        problem=served.problem,
     )
 
 

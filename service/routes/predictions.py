@@ -18,7 +18,6 @@ from fastapi import APIRouter
 from scene_graph import Sequence, featurize_last_window
 from service.batching import non_finite
 from service.bodies import BatchBody, SequenceBody, body_doc
-from service.dataplane.limits import keyframe_work
 from service.deps import CallerDep, ModelDep, StateDep
 from service.errors import ApiError, responses
 from service.runtime import LoadedModel
@@ -27,7 +26,6 @@ from service.schemas import (
     BatchResponse,
     EmbedResponse,
     PredictResponse,
-    predictions,
 )
 
 router = APIRouter(prefix="/v1/models", tags=["predictions"])
@@ -56,11 +54,8 @@ ERRORS = responses(401, 404, 405, 413, 422, 503)
 async def predict(
     model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
 ) -> PredictResponse:
-    state.limits.keyframes(body.keyframes, per_keyframe=keyframe_work(model.family))
-    # With its concurrent neighbours, through the one predict path (service/batching.py).
-    probabilities = await state.batcher.predict_sequences(model, [body], batch=False)
-    (result,) = predictions(model, probabilities, [body])
-    return PredictResponse(model=model.name, version=model.version, **dict(result))
+    # The data plane's one predict (with its concurrent neighbours, service/batching.py).
+    return await state.dataplane.predict(model, body)
 
 
 @router.post(
@@ -75,15 +70,7 @@ async def predict(
 async def predict_batch(
     model: ModelDep, state: StateDep, _: CallerDep, body: BatchBody
 ) -> BatchResponse:
-    state.limits.batch(
-        [sequence.keyframes for sequence in body.instances], keyframe_work(model.family)
-    )
-    probabilities = await state.batcher.predict_sequences(model, body.instances, batch=True)
-    return BatchResponse(
-        model=model.name,
-        version=model.version,
-        results=predictions(model, probabilities, body.instances),
-    )
+    return await state.dataplane.predict_batch(model, body)
 
 
 def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
@@ -103,7 +90,7 @@ def _embedding(model: LoadedModel, sequence: Sequence) -> list[float]:
 async def embed(
     model: ModelDep, state: StateDep, _: CallerDep, body: SequenceBody
 ) -> EmbedResponse:
-    state.limits.keyframes(body.keyframes, per_keyframe=keyframe_work(model.family))
+    state.limits.keyframes(body.keyframes, per_keyframe=model.keyframe_work)
     if model.encoder is None:
         raise ApiError(
             404, "no_encoder", f"{model.name}:{model.version} was published without an encoder"

@@ -39,12 +39,13 @@ from pydantic import ValidationError
 from scene_graph import FeaturizationError, Keyframe
 from service.assembly import Service
 from service.bodies import StepBody, body_doc
+from service.dataplane.admission import cost_of_bytes
 from service.dataplane.callers import KEY_HEADER
 from service.dataplane.parsing import parse_json
+from service.dataplane.recording import note_model
 from service.deps import AliasQuery, CallerDep, ModelName, StateDep, VersionQuery
 from service.errors import ApiError, api_error_of, error_body, responses
 from service.failures import InvalidInput, ServiceError
-from service.middleware import note_model
 from service.runtime import LoadedModel
 from service.schemas import SequenceEnded, StepRequest, StepResponse, head_result
 from service.sequences.steps import StepAnswer
@@ -270,7 +271,7 @@ async def _serve(ws: WebSocket, stream: _Stream) -> None:
             try:
                 text = _text_of(message)
                 service.callers.charge_bytes(stream.caller, len(text))
-                with service.admission.admit(stream.caller):
+                async with service.admission.admit(stream.caller, cost_of_bytes(len(text))):
                     method, reply = await stream.answer(text)
             except (ServiceError, ApiError, FeaturizationError, ValidationError) as error:
                 api = api_error_of(error)

@@ -12,20 +12,17 @@ HTTP body (inflating gzip or deflate) and writes the HTTP response.
 
 from __future__ import annotations
 
-import zlib
 from typing import Annotated, Any
 
-import anyio.to_thread
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
 from service import oip, v2
-from service.bodies import OFF_LOOP_BYTES
 from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
-from service.middleware import note_model
+from service.http_direct import infer_response, inflated
 from service.v2 import ModelMetadata, ServerMetadata
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
@@ -104,61 +101,18 @@ async def version_ready(
     return ModelReady(name=name, version=str(model.version), ready=True)
 
 
-async def _body(request: Request, limit: int) -> bytes:
-    """The request body, inflated if the client compressed it (gzip or deflate)."""
-    raw = await request.body()
-    encoding = request.headers.get("content-encoding", "identity").strip().lower()
-    if encoding in ("", "identity"):
-        return raw
-    if encoding not in ("gzip", "deflate"):
-        raise ApiError(
-            415,
-            "unsupported_media_type",
-            f"Content-Encoding {encoding!r} is not supported",
-            field="Content-Encoding",
-            allowed=["identity", "gzip", "deflate"],
-        )
-    inflater = zlib.decompressobj(zlib.MAX_WBITS | (16 if encoding == "gzip" else 0))
-    try:
-        inflated = inflater.decompress(raw, limit + 1)
-    except zlib.error as error:
-        raise ApiError(
-            422, "invalid_request", f"bad {encoding} body: {error}", field="body"
-        ) from error
-    if len(inflated) > limit:
-        raise ApiError(413, "body_too_large", f"inflated body exceeds {limit} bytes", field="body")
-    if not inflater.eof:
-        raise ApiError(422, "invalid_request", f"truncated {encoding} body", field="body")
-    return inflated
-
-
 async def _infer(
     request: Request, state: StateDep, name: str, version: int | None, caller: str
 ) -> Response:
-    model = await state.registry.get(name, version)  # 404 / 503 before the body is read
-    note_model(model.name, model.version)
-    settings = state.settings
-    raw = await _body(request, settings.max_body_bytes)
-    header_length = request.headers.get("inference-header-content-length")
-    if len(raw) < OFF_LOOP_BYTES:
-        parsed, tail = oip.parse_request(raw, header_length, settings.max_json_depth)
-    else:  # a large body is parsed in a worker thread: health answers meanwhile
-        parsed, tail = await anyio.to_thread.run_sync(
-            oip.parse_request, raw, header_length, settings.max_json_depth
-        )
-    answer = await v2.infer(state, model, version, parsed, tail, caller)
-    model = answer.model
-    note_model(model.name, model.version)
-    header, binary = oip.response_body(
-        model.name, model.version, parsed.id, answer.arrays, answer.chosen, answer.parameters
+    """What the data plane's HTTP entry answers directly (``service/http_direct.py``),
+    for a request it left to FastAPI."""
+    raw = inflated(
+        await request.body(),
+        request.headers.get("content-encoding", "identity"),
+        state.settings.max_body_bytes,
     )
-    if not binary:
-        return Response(header, media_type="application/json")
-    return Response(
-        header + binary,
-        media_type="application/octet-stream",
-        headers={"Inference-Header-Content-Length": str(len(header))},
-    )
+    length = request.headers.get("inference-header-content-length")
+    return await infer_response(state, name, version, raw, length, caller)
 
 
 INFER_DOC = {

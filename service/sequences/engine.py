@@ -239,6 +239,12 @@ class SequenceEngine:
         )
         return StepAnswer(model, sequence_id, state.steps, probabilities, state, token, False)
 
+    def pinned(self, name: str, sequence_id: str, caller: str = LOCAL) -> LoadedModel | None:
+        """The version a live sequence runs on (None: not live): a step's tensors are
+        decoded against it, not against whatever the default is now."""
+        entry = self.table.lookup((caller, name, check_sequence_id(sequence_id)))
+        return None if entry is None or entry.gone is not None else entry.model
+
     def token_sequence(self, name: str, token: str, caller: str = LOCAL) -> str:
         """The sequence id a valid token of ``caller`` belongs to (the WebSocket adopts it)."""
         return self.tokens.verify(token, name, sequence_id=None, caller=caller).sequence_id
