@@ -119,7 +119,24 @@ bench: $(VENV)/.bench-installed
 	$(PY) -m benchmarks.footprint
 	$(PY) -m benchmarks.training_time
 	$(PY) -m benchmarks.sequences
+	$(MAKE) bench-request-path
 	$(PY) -m benchmarks.report
+
+# Issue 30's figures: the request path with the windowed GNet and with the model
+# `make run` publishes (the stream model, trained into its own store when missing).
+BENCH_STREAM_STORE ?= $(CURDIR)/benchmarks/.work/store-stream
+.PHONY: bench-request-path
+bench-request-path: $(VENV)/.bench-installed
+	@$(ENSURE) $(BENCH_PACKAGES)
+	@[ -n "$$(ls -A "$(BENCH_STREAM_STORE)/maniac/versions" 2>/dev/null)" ] || \
+		$(GNET) train --dataset maniac --model stream --no-progress --out benchmarks/.work/run-stream \
+			--publish maniac --alias production --store "$(BENCH_STREAM_STORE)"
+	$(PY) -m benchmarks.profile_server --name profile-gnet
+	$(PY) -m benchmarks.profile_server --store "$(BENCH_STREAM_STORE)" --name profile-stream
+	$(PY) -m benchmarks.noisy_neighbour --name noisy-gnet
+	$(PY) -m benchmarks.noisy_neighbour --store "$(BENCH_STREAM_STORE)" --name noisy-stream
+	$(PY) -m benchmarks.refused_work --store "$(BENCH_STREAM_STORE)" --name refused_work-stream
+	$(PY) -m benchmarks.sequences --store "$(BENCH_STREAM_STORE)" --rounds 2 --name sequences-stream
 
 # The same ONNX model under MLServer and KServe (each in its own venv under
 # benchmarks/.peers-venv, made on first use and kept), side by side with this service.

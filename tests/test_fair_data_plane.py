@@ -234,3 +234,48 @@ def test_a_v2_sequence_step_is_decoded_and_run_on_its_pinned_version(
             await scenario(client)
 
     asyncio.run(run())
+
+
+def test_a_large_body_parsed_in_pieces_is_parsed_as_in_one_pass(
+    frames: list[dict[str, Any]],
+) -> None:
+    """What the worker thread parses keyframe by keyframe (so that it gives the event
+    loop the interpreter between them) is accepted or refused exactly as the one-pass
+    parse accepts or refuses it, odd JSON included."""
+    from fastapi.exceptions import RequestValidationError
+
+    from service.bodies import parse_body, parse_body_in_pieces
+    from service.schemas import BatchRequest, StepRequest
+
+    good = json.dumps({"keyframes": frames[:5]})
+    node = '{"id": 1, "label": "Hand", "position": [%s, 0, 0]}'
+    odd = [
+        good,
+        json.dumps({"instances": [{"keyframes": frames[:3]}, {"keyframes": frames[3:4]}]}),
+        '{"keyframes": [{"nodes": [%s]}]}' % (node % "NaN"),
+        '{"keyframes": [{"nodes": [%s]}]}' % (node % "Infinity"),
+        '{"keyframes": [{"nodes": [%s]}]}' % (node % "1e400"),
+        '{"keyframes": [{"nodes": [], "nodes": [%s]}]}' % (node % "1"),
+        '{"keyframes": [{"nodes": [{"id": 99999999999999999999, "label": "Hand"}]}]}',
+        '{"keyframes": [{"nodes": [{"id": 1, "label": "\\ud800"}]}]}',
+        '{"keyframes": [{"nodes": [{"id": 1, "label": "Hand", "extra": 1}]}]}',
+        '{"keyframes": [{"nodes": [], "edges": [{"source": 1, "target": 2}]}]}',
+        '{"keyframes": [], "source": null}',
+        '{"keyframes": [{"nodes": []}], "source": {"dataset": "maniac", "demo": "x", '
+        '"keyframe_ids": [1, 2]}}',
+        '{"keyframes": {"nodes": []}}',
+        '{"instances": {"keyframes": []}}',
+        "[1, 2]",
+        '{"keyframes": [{"nodes": [',
+        '{"keyframes": [{"nodes": [{"id": "1", "label": "Hand"}]}]}',
+        '{"keyframes": [{"nodes": [{"id": true, "label": "Hand"}]}]}',
+    ]
+    for text in odd:
+        for model in (Sequence, BatchRequest, StepRequest):
+            outcomes = []
+            for parse in (parse_body, parse_body_in_pieces):
+                try:
+                    outcomes.append(("ok", parse(text.encode(), "application/json", model)))
+                except RequestValidationError as error:
+                    outcomes.append(("refused", error.errors()))
+            assert repr(outcomes[0]) == repr(outcomes[1]), (text, model, outcomes)  # NaN
