@@ -272,7 +272,7 @@ def test_a_large_body_parsed_in_pieces_is_parsed_as_in_one_pass(
     ]
     for text in odd:
         for model in (Sequence, BatchRequest, StepRequest):
-            outcomes = []
+            outcomes: list[tuple[str, Any]] = []
             for parse in (parse_body, parse_body_in_pieces):
                 try:
                     outcomes.append(("ok", parse(text.encode(), "application/json", model)))
