@@ -22,10 +22,8 @@ import anyio.to_thread
 from fastapi import Depends, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
-from pydantic_core import from_json
 
-from scene_graph import Keyframe, Sequence
-from service.dataplane.admission import admitted_caller
+from scene_graph import Sequence
 from service.dataplane.scan import check_objects, object_bound, shallow_work
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
@@ -37,8 +35,6 @@ OFF_LOOP_BYTES = 64 << 10  # a body this large is parsed in a worker thread
 MODEL_SCOPE_KEY = "gnet.model"  # the model resolved for the request (service/deps.py)
 
 T = TypeVar("T", bound=BaseModel)
-
-_KEYFRAME: TypeAdapter[Keyframe] = TypeAdapter(Keyframe)
 
 _ADAPTERS: dict[type[BaseModel], TypeAdapter[Any]] = {
     Sequence: TypeAdapter(Sequence),
@@ -77,27 +73,6 @@ def parse_body(raw: bytes, content_type: str | None, model: type[T]) -> T:
     return parsed
 
 
-def parse_body_in_pieces(raw: bytes, content_type: str | None, model: type[T]) -> T:
-    """:func:`parse_body` for a large body, in a worker thread: the JSON read by
-    pydantic-core's own parser, then each keyframe validated by a call of its own, so
-    that the thread gives the interpreter back between keyframes (after the switch
-    interval) and the event loop is not held for the whole body (a 1 MiB body of dense
-    keyframes took 85 ms in one call). A body any piece refuses is parsed again in one
-    pass, so that its error is exactly :func:`parse_body`'s."""
-    if not raw or not _is_json(content_type) or model is AliasUpdate:
-        return parse_body(raw, content_type, model)
-    try:
-        document = from_json(raw)
-        sequences = document.get("instances") if model is BatchRequest else [document]
-        for sequence in sequences:
-            frames = sequence["keyframes"]
-            sequence["keyframes"] = [_KEYFRAME.validate_python(frame) for frame in frames]
-        parsed: T = _ADAPTERS[model].validate_python(document)
-    except (ValueError, TypeError, KeyError, AttributeError):  # ValidationError included
-        return parse_body(raw, content_type, model)
-    return parsed
-
-
 async def _counted_then_parsed(request: Request, model_type: type[T]) -> T:
     service = request.app.state.gnet
     model = request.scope.get(MODEL_SCOPE_KEY)
@@ -133,10 +108,7 @@ async def counted_then_parsed(
     service.metrics.bodies_parsed.labels(model_type.__name__).inc()
     if len(raw) < OFF_LOOP_BYTES:
         return parse_body(raw, content_type, model_type)
-    # In pieces only while other callers wait: it costs a third more CPU than one pass.
-    shared = service.admission.others_in_flight(admitted_caller())
-    parse = parse_body_in_pieces if shared else parse_body
-    return await anyio.to_thread.run_sync(parse, raw, content_type, model_type)
+    return await anyio.to_thread.run_sync(parse_body, raw, content_type, model_type)
 
 
 async def sequence_body(request: Request) -> Sequence:

@@ -72,11 +72,6 @@ class Admission:
         from its headers, before its body is read); takes nothing."""
         self._refusal(caller)
 
-    def others_in_flight(self, caller: str | None) -> bool:
-        """Whether callers other than ``caller`` have model requests in progress (a
-        large parse then gives the interpreter back between its pieces)."""
-        return self.inflight > self._by_caller.get(caller or "", 0)
-
     def waiting(self) -> int:
         """Admitted requests waiting for their turn."""
         return sum(1 for _, _, future in self._queue if not future.done())
