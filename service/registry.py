@@ -22,11 +22,10 @@ import asyncio
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import anyio.to_thread
 
-from model_store import LATEST, PRODUCTION, IntegrityError, Manifest, Store, StoreError
+from model_store import LATEST, PRODUCTION, Store, StoreError
 from service.failures import (
     IN_THE_LOG,
     InvalidInput,
@@ -40,17 +39,10 @@ from service.model_memory import ModelMemory
 from service.runtime import LoadedModel
 from service.served import Served, keep, make_room
 from service.settings import Settings
+from service.snapshot import note_aliases, read_snapshot
 from service.version_loader import VersionLoader
 
 log = logging.getLogger("gnet.registry")
-
-
-@dataclass(frozen=True)
-class _Snapshot:
-    versions: list[int]
-    aliases: dict[str, int] | None  # None: aliases.json cannot be read (``unreadable``)
-    manifests: dict[int, Manifest]
-    unreadable: IntegrityError | None = None
 
 
 class ModelRegistry:
@@ -158,28 +150,12 @@ class ModelRegistry:
                 return model
         return None
 
-    def _snapshot(self, name: str, known: dict[int, Manifest]) -> _Snapshot:
-        versions = self.store.versions(name)
-        try:
-            aliases: dict[str, int] | None = self.store.aliases(name)
-            unreadable = None
-        except IntegrityError as error:  # a corrupt aliases.json: the versions still serve
-            aliases, unreadable = None, error
-        manifests = {v: m for v, m in known.items() if v in versions}
-        for version in versions:
-            if version not in manifests:
-                try:
-                    manifests[version] = self.store.manifest(name, version)
-                except StoreError as error:
-                    log.warning("skipping %s:%s: %s", name, version, error)
-        return _Snapshot(versions, aliases, manifests, unreadable)
-
     async def _reread(self, name: str) -> int | None:
         """Update the snapshot of ``name``; the version to load as its default, if it moved."""
         served = self.models.get(name)
         known = served.manifests if served else {}
         try:
-            snap = await anyio.to_thread.run_sync(self._snapshot, name, known)
+            snap = await anyio.to_thread.run_sync(read_snapshot, self.store, name, known)
         except StoreError as error:
             # Not (or no longer) in the store, or its aliases are unreadable: keep what is
             # loaded, and say so once rather than every tick.
@@ -191,29 +167,11 @@ class ModelRegistry:
             served = self.models[name] = Served(name)
         served.versions, served.manifests = snap.versions, snap.manifests
         served.aliases = served.aliases if snap.aliases is None else snap.aliases
-        self._note_aliases(served, snap.unreadable)
+        note_aliases(served, snap.unreadable)
         target = served.target
         if target is None or (served.default is not None and served.default.version == target):
             return None
         return target
-
-    def _note_aliases(self, served: Served, unreadable: IntegrityError | None) -> None:
-        """An unreadable aliases.json keeps the aliases last read (none at a start: the
-        latest verified version serves), said in ``/v1/models``, ``/readyz`` and the log."""
-        problem = None
-        if unreadable is not None:
-            kept = (
-                f"keeping the aliases last read {served.aliases}"
-                if served.aliases
-                else ("serving the latest verified version")
-            )
-            problem = f"aliases.json cannot be read ({public(unreadable)}): {kept}"
-        if problem != served.problem:
-            if problem is not None:
-                log.warning("%s: %s: %s", served.name, problem, unreadable)
-            else:
-                log.info("%s: aliases.json readable again", served.name)
-            served.problem = problem
 
     def _swap(self, served: Served, model: LoadedModel) -> None:
         served.others.pop(model.version, None)
