@@ -18,7 +18,7 @@ import anyio.to_thread
 
 from model_store import AliasChange, Store, StoreError, open_store
 from service.batching import MicroBatcher
-from service.dataplane.admission import Admission, admitted_caller
+from service.dataplane.admission import Admission, admitted_caller, waiting_on_model
 from service.dataplane.callers import Callers
 from service.dataplane.entry import DataPlane
 from service.dataplane.limits import RequestLimits
@@ -79,6 +79,7 @@ class Service:
             max_queue=settings.micro_batch_queue,
             model_calls=self.metrics.model_calls,
             admitted=admitted_caller,
+            waiting=waiting_on_model,
         )
         self.limits = RequestLimits.of(settings)
         self.admission = Admission(

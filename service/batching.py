@@ -33,6 +33,7 @@ import weakref
 from collections.abc import Callable
 from collections.abc import Sequence as SequenceOf
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -113,6 +114,7 @@ class MicroBatcher:
         max_queue: int = 256,
         model_calls: Counter | None = None,
         admitted: Callable[[], str | None] = lambda: None,
+        waiting: Callable[[], AbstractContextManager[None]] = nullcontext,
     ) -> None:
         self.enabled = enabled
         # gnet_model_calls_total{admitted}: every model call is counted by whether it runs
@@ -120,6 +122,7 @@ class MicroBatcher:
         # reached the predictor around admission shows as admitted="false".
         self.model_calls = model_calls
         self.admitted = admitted  # the caller of the admitted request running, if any
+        self.waiting = waiting  # lends the request's turn while it waits for its batch
         self.max_queue = max_queue
         self._calls_waiting = 0
         self.max_batch = max_batch if enabled else 1
@@ -224,7 +227,8 @@ class MicroBatcher:
             elif queue.timer is None:
                 loop = asyncio.get_running_loop()
                 queue.timer = loop.call_later(self.wait_s, self._start, queue)
-        return await future
+        with self.waiting():
+            return await future
 
     def _start(self, queue: _Queue[T, R]) -> None:
         if queue.timer is not None:

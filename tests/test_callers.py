@@ -298,3 +298,38 @@ def test_objects_are_counted_from_the_bytes_and_strings_do_not_count() -> None:
     with pytest.raises(LimitExceeded, match="GNET_MAX_REQUEST_WORK = 3") as caught:
         check_objects(b'{"keyframes": [' + b"{}," * 9 + b"{}]}", bound=3, setting_limit=3)
     assert caught.value.field == "body"
+
+
+def test_a_turn_is_lent_while_its_request_waits_on_the_model() -> None:
+    """One place: A holds it, then waits for its micro-batch (no CPU of its own); B, which
+    waited for a turn, runs meanwhile; A takes a place back when its answer comes, and
+    every count is back to zero at the end."""
+    from service.dataplane.admission import waiting_on_model
+
+    async def scenario() -> list[str]:
+        admission = Admission(limit=8, per_caller=8, running=1)
+        order: list[str] = []
+        answer = asyncio.Event()
+
+        async def a() -> None:
+            async with admission.admit("a"):
+                order.append("a runs")
+                with waiting_on_model():
+                    await answer.wait()
+                order.append(f"a answered, running {admission.running}")
+
+        async def b() -> None:
+            async with admission.admit("b"):
+                order.append("b runs")
+                answer.set()
+                await asyncio.sleep(0)
+
+        first = asyncio.create_task(a())
+        await asyncio.sleep(0)
+        await asyncio.gather(first, b())
+        assert admission.inflight == admission.running == admission.waiting() == 0
+        return order
+
+    order = asyncio.run(scenario())
+    assert order[:2] == ["a runs", "b runs"], order
+    assert order[2].startswith("a answered"), order

@@ -27,8 +27,8 @@ from __future__ import annotations
 import asyncio
 import heapq
 import itertools
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager, contextmanager
 from contextvars import ContextVar
 
 from service.failures import Overloaded
@@ -40,6 +40,30 @@ BYTES_PER_UNIT = 1024  # a request's cost before it is parsed: a work unit per K
 # (service/batching.py, given this reader by assembly.py) reads it, so model work that
 # bypassed admission is counted.
 _admitted: ContextVar[str | None] = ContextVar("gnet_admitted", default=None)
+
+
+# The admission whose turn the current task holds (None: none), for waiting_on_model().
+_holder: ContextVar[Admission | None] = ContextVar("gnet_turn_holder", default=None)
+
+
+@contextmanager
+def waiting_on_model() -> Iterator[None]:
+    """While the current request waits for its micro-batch (onnxruntime's, on another
+    thread: no CPU of its own), its turn is lent to the next request waiting, so that
+    many requests' steps are prepared and meet in one model call; it takes a place back,
+    without waiting, when its answer comes (the cap is passed only by requests finishing)."""
+    admission = _holder.get()
+    if admission is None:
+        yield
+        return
+    _holder.set(None)  # lent once: a nested wait lends nothing more
+    admission.running -= 1
+    admission._next_turn()
+    try:
+        yield
+    finally:
+        admission.running += 1
+        _holder.set(admission)
 
 
 def admitted_caller() -> str | None:
@@ -91,10 +115,11 @@ class Admission:
             self._next_turn()
             if not future.done():
                 await future
-            token = _admitted.set(caller)
+            token, holding = _admitted.set(caller), _holder.set(self)
             try:
                 yield
             finally:
+                _holder.reset(holding)
                 _admitted.reset(token)
         finally:
             if future.done() and not future.cancelled():
