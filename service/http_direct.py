@@ -32,6 +32,7 @@ from service.assembly import Service
 from service.bodies import MODEL_SCOPE_KEY, OFF_LOOP_BYTES, counted_then_parsed
 from service.dataplane.recording import note_model
 from service.errors import ApiError, error_response, http_error_of
+from service.middleware import header
 from service.schemas import BatchRequest
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")  # deps.NAME_PATTERN, max_length 128
@@ -126,13 +127,6 @@ def inflated(raw: bytes, encoding: str, limit: int) -> bytes:
     return body
 
 
-def _header(scope: Scope, name: bytes) -> str | None:
-    for key, value in scope.get("headers", ()):
-        if key.lower() == name:
-            return str(value.decode("latin-1"))
-    return None
-
-
 async def infer_response(
     service: Service,
     name: str,
@@ -167,7 +161,7 @@ async def _v1_response(service: Service, route: DirectRoute, raw: bytes, scope: 
     plane = service.dataplane
     model = await plane.resolve(route.name, route.version, route.alias)
     scope[MODEL_SCOPE_KEY] = model
-    content_type = _header(scope, b"content-type")
+    content_type = header(scope, b"content-type")
     if route.operation == "predict/batch":
         batch = await counted_then_parsed(service, raw, content_type, BatchRequest, model)
         answer: object = await plane.predict_batch(model, batch)
@@ -191,8 +185,8 @@ async def answer(
     try:
         if route.operation == "infer":
             limit = service.settings.max_body_bytes
-            body = inflated(raw, _header(scope, b"content-encoding") or "", limit)
-            length = _header(scope, b"inference-header-content-length")
+            body = inflated(raw, header(scope, b"content-encoding") or "", limit)
+            length = header(scope, b"inference-header-content-length")
             response = await infer_response(
                 service, route.name, route.version, body, length, caller
             )

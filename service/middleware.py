@@ -21,7 +21,8 @@ from service.metrics import Metrics
 access_log = logging.getLogger("gnet.access")
 
 
-def _header(scope: Scope, name: bytes) -> str | None:
+def header(scope: Scope, name: bytes) -> str | None:
+    """The first value of one request header (``name`` lower-case), if sent."""
     for key, value in scope.get("headers", []):
         if key.lower() == name:
             return str(value.decode("latin-1"))
@@ -42,7 +43,7 @@ class RequestContextMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        request_id = request_id_from(_header(scope, b"x-request-id"))
+        request_id = request_id_from(header(scope, b"x-request-id"))
         token = set_request_id(request_id)
         info, info_token = begin_request()
         started = time.perf_counter()
@@ -98,7 +99,7 @@ class RequestContextMiddleware:
         """A WebSocket connection: its id (in the accept's headers and every log line of
         the connection), and one access line when it closes; the stream route counts
         and times each message (``gnet_stream_messages_total``)."""
-        request_id = request_id_from(_header(scope, b"x-request-id"))
+        request_id = request_id_from(header(scope, b"x-request-id"))
         token = set_request_id(request_id)
         info, info_token = begin_request()
         started = time.perf_counter()
@@ -149,7 +150,7 @@ class BodyLimitMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        declared = _header(scope, b"content-length")
+        declared = header(scope, b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
             await self._refuse(scope, receive, send)
             return

@@ -14,8 +14,7 @@ turns go by **start-time fair queueing** over per-caller queues (Goyal, Vin and
 Cheng, SIGCOMM 1996): a request of cost *w* from caller *c* gets the start tag
 *S = max(V, F_c)* and moves *F_c* to *S + w*, where *V* is the start tag of the
 request that last got a turn; the smallest tag goes next. Cost is in work units
-known before any parsing (a request's declared bytes), corrected by
-:meth:`Admission.charge` once the request's true work is known. So each caller
+known before any parsing (a request's bytes). So each caller
 with work waiting gets an equal share of the turns by cost, whatever the rate it
 sends at: a heavy caller's requests queue behind its own earlier ones, and a
 light caller's next request goes ahead of them. A queued request has read
@@ -128,12 +127,6 @@ class Admission:
                 future.cancel()  # left while waiting: its queue entry is skipped
             self._leave(caller)
             self._next_turn()
-
-    def charge(self, caller: str, extra: float) -> None:
-        """``extra`` work units more for ``caller``'s request now running (its true cost
-        is known once parsed): its next requests start that much later."""
-        if caller in self._finish and extra > 0:
-            self._finish[caller] += extra
 
     def _next_turn(self) -> None:
         """Turns to the smallest start tags while places are free (the granter counts the
