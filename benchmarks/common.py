@@ -156,6 +156,10 @@ def served_code() -> dict[str, Any]:
 
 
 QUIET_LOAD = 1.0  # the 1-minute load average above which a benchmark records nothing
+# The load when the benchmark started (this module is imported first thing): what a
+# script that calls save() without guard()'s record is held to (GNET_BENCH_FORCE=1
+# saves anyway, marked).
+LOAD_AT_IMPORT = os.getloadavg()[0]
 
 
 def guard(force: bool) -> dict[str, Any]:
@@ -180,8 +184,14 @@ def save(name: str, figures: dict[str, Any], at_start: dict[str, Any] | None = N
     """``benchmarks/results/<name>.json``: the figures, when and where they were measured.
 
     ``at_start`` is :func:`guard`'s record: with it, nothing is saved when the load was
-    above :data:`QUIET_LOAD` at the start and the run was not forced."""
-    if at_start is not None:
+    above :data:`QUIET_LOAD` at the start and the run was not forced; without it, the
+    load when this module was imported (the script's start) is."""
+    if at_start is None:
+        at_start = {
+            "load_average_1m": LOAD_AT_IMPORT,
+            "forced": os.environ.get("GNET_BENCH_FORCE") == "1",
+        }
+    if at_start:
         busy = at_start["load_average_1m"] > QUIET_LOAD
         print(
             f"load average at the start {at_start['load_average_1m']:.2f}, "
@@ -196,7 +206,8 @@ def save(name: str, figures: dict[str, Any], at_start: dict[str, Any] | None = N
         "benchmark": name,
         "measured_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "machine": machine(),
-        **({"machine_at_start": at_start} if at_start is not None else {}),
+        "load_average_at_start": at_start["load_average_1m"],
+        "machine_at_start": at_start,
         **figures,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")
