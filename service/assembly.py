@@ -18,7 +18,7 @@ import anyio.to_thread
 
 from model_store import AliasChange, Store, StoreError, open_store
 from service.batching import MicroBatcher
-from service.dataplane.admission import Admission, admitted_caller, waiting_on_model
+from service.dataplane.admission import Admission, admitted_caller, turn_lent
 from service.dataplane.callers import Callers
 from service.dataplane.entry import DataPlane
 from service.dataplane.limits import RequestLimits
@@ -79,7 +79,7 @@ class Service:
             max_queue=settings.micro_batch_queue,
             model_calls=self.metrics.model_calls,
             admitted=admitted_caller,
-            waiting=waiting_on_model,
+            waiting=turn_lent,
         )
         self.limits = RequestLimits.of(settings)
         self.admission = Admission(
@@ -97,6 +97,7 @@ class Service:
             max_keyframes=settings.max_keyframes,
             max_sequence_bytes=settings.max_sequence_bytes,
             memory_bytes=int(settings.sequence_memory_mb * 2**20),
+            lend_turn=turn_lent,
         )
         self.registry.sequence_pins = self.sequences.versions  # the memory budget counts them
         # the model work every transport hands over

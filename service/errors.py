@@ -22,7 +22,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException
 from starlette.routing import Match
 
@@ -131,7 +131,8 @@ def as_api_error(error: ServiceError) -> ApiError:
 
 
 def api_error_of(error: Exception) -> ApiError | None:
-    """Any failure a route may see, as the one HTTP error (None: an unexpected one)."""
+    """Any failure a route may see, as the one HTTP error (None: an unexpected one, which
+    is logged and answered 500 on every path)."""
     if isinstance(error, ApiError):
         return error
     if isinstance(error, ServiceError):
@@ -140,10 +141,9 @@ def api_error_of(error: Exception) -> ApiError | None:
         return ApiError(
             422, "invalid_graph", error.message, field=error.field, allowed=error.allowed
         )
-    if isinstance(error, ValidationError):
-        first = error.errors(include_url=False)[0]
-        message = str(first.get("msg", "invalid")).removeprefix("Value error, ")
-        return ApiError(422, "invalid_request", message, field=field_from_loc(first["loc"]))
+    # Not a pydantic ValidationError: a client's body, message or token is validated where
+    # it is parsed, and refused there as InvalidInput; one raised anywhere else is the
+    # server's own data failing its schema, a bug answered 500 and logged.
     return None
 
 

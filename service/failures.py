@@ -21,6 +21,8 @@ failure. The hierarchy, httpx-style::
     │   └── Overloaded            the server sheds this request (in-flight or queue bound)
     └── NonFiniteOutput           422 · INVALID_ARGUMENT: the model gave NaN or infinity
 
+    ClientGone                    (499 in the access log) the client left before its answer
+
 ``code`` is the machine-readable name (``model_not_found``,
 ``sequence_unknown`` …), ``field`` names what was wrong in the request,
 ``allowed`` lists accepted values where there is a short list.
@@ -105,6 +107,11 @@ class Overloaded(Unavailable):
 
 class NonFiniteOutput(ServiceError):
     default_code = "non_finite_output"
+
+
+class ClientGone(Exception):
+    """The client left before its answer (while its request waited for a turn): there is
+    nobody to tell, so no transport answers it; HTTP logs it as 499, as nginx does."""
 
 
 def version_not_found(name: str, version: int, versions: Sequence[int]) -> NotFound:

@@ -81,8 +81,8 @@ def direct_route(scope: Scope, echo: bool) -> DirectRoute | None:
     if (found := _V2.fullmatch(path)) is not None:
         name, text = found.groups()
         version = _version(text)
-        if _NAME.fullmatch(name) is None or version is False:
-            return None
+        if _NAME.fullmatch(name) is None or version is False or scope.get("query_string"):
+            return None  # the v2 route takes no query: whatever came, FastAPI answers it
         route = _ROUTES["infer" if text is None else "infer-version"]
         return DirectRoute(route, "infer", name, version or None)
     if (found := _V1.fullmatch(path)) is None:
@@ -101,7 +101,9 @@ def direct_route(scope: Scope, echo: bool) -> DirectRoute | None:
 
 
 def inflated(raw: bytes, encoding: str, limit: int) -> bytes:
-    """The body as sent, inflated if the client compressed it (gzip or deflate)."""
+    """The body as sent, inflated if the client compressed it (gzip or deflate); the HTTP
+    entry inflates every model request's body before its turn (its cost is its
+    inflated size), so the routes below it see plain bodies."""
     encoding = encoding.strip().lower()
     if encoding in ("", "identity"):
         return raw
@@ -183,13 +185,9 @@ async def answer(
     """Answer ``route`` for ``caller``'s body ``raw``, already read and admitted."""
     scope["route"] = route.route
     try:
-        if route.operation == "infer":
-            limit = service.settings.max_body_bytes
-            body = inflated(raw, header(scope, b"content-encoding") or "", limit)
+        if route.operation == "infer":  # a compressed body came inflated (http_entry.py)
             length = header(scope, b"inference-header-content-length")
-            response = await infer_response(
-                service, route.name, route.version, body, length, caller
-            )
+            response = await infer_response(service, route.name, route.version, raw, length, caller)
         else:
             response = await _v1_response(service, route, raw, scope)
     except Exception as error:

@@ -15,11 +15,14 @@ import re
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.dataplane.admission import Admission, cost_of_bytes
+from service.assembly import Service
+from service.dataplane.admission import cost_of_bytes
 from service.dataplane.callers import KEY_HEADER, Callers
+from service.dataplane.recording import note_client_gone
 from service.errors import ApiError, as_api_error, error_response
-from service.failures import Overloaded, QuotaExceeded, ServiceError
-from service.http_direct import answer, direct_route
+from service.failures import ClientGone, Overloaded, QuotaExceeded, ServiceError
+from service.http_direct import answer, direct_route, inflated
+from service.middleware import header
 
 # The POST routes that run a model: refused from their headers when they cannot be
 # admitted, and admitted against GNET_MAX_INFLIGHT only once their body is complete.
@@ -34,15 +37,18 @@ KEY_HEADER_BYTES = KEY_HEADER.encode()
 
 class HttpEntry:
     """Model work in this order: the caller identified from its headers (401 before
-    anything else, so an unauthenticated request resolves no model), refused from its
-    headers when its caller or the server is at its in-flight limit; a caller over its
-    byte rate waits on itself (its declared length charged, its body unread meanwhile),
-    refused only past ``GNET_CALLER_MAX_WAIT_S``; then its body read whole (a chunked
-    body charged to the byte rate as it arrives), and only then an in-flight place
-    taken, its turn given fairly by cost among the callers waiting
-    (:mod:`service.dataplane.admission`). A slow body so holds a connection (which
-    ``service/connection_guard.py`` times out), never a place. 431 for headers past
-    ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
+    anything else, so an unauthenticated request resolves no model) and one of its
+    places taken, refused from its headers when the caller or the server is at its
+    in-flight limit; a caller over its byte rate waits on itself in that place (its
+    declared length charged, its body unread meanwhile), refused only past
+    ``GNET_CALLER_MAX_WAIT_S``; then its body read whole (a chunked body charged to the
+    byte rate as it arrives) and inflated if compressed (charged on its inflated
+    size), and only then one of the server's places taken, its turn given fairly by
+    cost among the callers waiting (:mod:`service.dataplane.admission`), the request
+    leaving the queue if its client goes. A slow body so holds a connection (which
+    ``service/connection_guard.py`` times out) and its own caller's place, never one of
+    the server's. A client gone before its answer is logged as 499. 431 for headers
+    past ``GNET_MAX_HEADER_BYTES`` (HTTP and WebSocket alike)."""
 
     def __init__(self, app: ASGIApp, max_header_bytes: int, echo: bool = False) -> None:
         self.app = app
@@ -73,41 +79,63 @@ class HttpEntry:
         if not MODEL_WORK.match(scope.get("path", "")):
             await self.app(scope, receive, send)
             return
-        service = scope["app"].state.gnet  # Starlette puts the app in the scope
+        service: Service = scope["app"].state.gnet  # Starlette puts the app in the scope
+        with contextlib.ExitStack() as place:
+            try:
+                caller, wait = self._placed(service, scope, place)
+            except ServiceError as error:
+                await self._refuse_unread(scope, receive, send, as_api_error(error))
+                return
+            await self._model_work(service, caller, wait, scope, receive, send)
+
+    @staticmethod
+    def _placed(service: Service, scope: Scope, place: contextlib.ExitStack) -> tuple[str, float]:
+        """The caller, one of its places held in ``place``, and how long it waits on its
+        byte rate (its declared length charged before its body is read)."""
         client = scope.get("client")
-        admission: Admission = service.admission
-        declared = next(iter(header_values(scope, b"content-length")), None)
-        wait = 0.0
-        try:
-            caller = service.callers.identify(
-                header_values(scope, KEY_HEADER_BYTES), client and client[0]
-            )
-            admission.check(caller)  # refused from the headers: its body is never read
-            if declared is not None and declared.isdigit():  # charged before it is read
-                wait = service.callers.bytes_wait(caller, int(declared))
-        except ServiceError as error:
-            await self._refuse_unread(scope, receive, send, as_api_error(error))
-            return
-        if wait > 0:  # over its byte rate: it waits on itself, its body unread meanwhile
+        caller = service.callers.identify(
+            header_values(scope, KEY_HEADER_BYTES), client and client[0]
+        )
+        place.enter_context(service.admission.place(caller))  # refused from the headers
+        declared = header(scope, b"content-length")
+        if declared is not None and declared.isdigit():
+            return caller, service.callers.bytes_wait(caller, int(declared))
+        return caller, 0.0
+
+    async def _model_work(
+        self, service: Service, caller: str, wait: float, scope: Scope, receive: Receive, send: Send
+    ) -> None:
+        if wait > 0:  # over its byte rate: it waits on itself, in its own place, body unread
             await asyncio.sleep(wait)
+        declared = header(scope, b"content-length")
         chunked = declared is None or not declared.isdigit()
         body, over_quota = await _read_body(receive, service.callers, caller if chunked else None)
         if body is None:
-            return  # the client went away before its body was complete
-        if over_quota is not None:  # read to its end (bounded by the body limit), not parsed
-            await error_response(as_api_error(over_quota))(scope, receive, send)
+            note_client_gone()  # went away before its body was complete
             return
-        async with contextlib.AsyncExitStack() as held:
-            try:  # a place now, and the turn its cost earns among the callers waiting
-                await held.enter_async_context(admission.admit(caller, cost_of_bytes(len(body))))
-            except Overloaded as error:
-                await error_response(as_api_error(error))(scope, receive, send)
-                return
-            direct = direct_route(scope, self.echo)
-            if direct is not None:
-                await answer(service, direct, body, caller, scope, receive, send)
-            else:
-                await self.app(scope, _replay(body, receive), send)
+        try:
+            if over_quota is not None:  # read to its end (bounded by the body limit), not parsed
+                raise over_quota
+            body = await _decoded(service, caller, scope, body)
+        except (ServiceError, ApiError) as error:
+            refused = error if isinstance(error, ApiError) else as_api_error(error)
+            await error_response(refused)(scope, receive, send)
+            return
+        gone = asyncio.ensure_future(_disconnected(receive))
+        try:  # a place of the server's now, and the turn its cost earns among those waiting
+            async with service.admission.turn(caller, cost_of_bytes(len(body)), gone):
+                gone.cancel()  # from here the app reads receive() itself
+                direct = direct_route(scope, self.echo)
+                if direct is not None:
+                    await answer(service, direct, body, caller, scope, receive, send)
+                else:
+                    await self.app(scope, _replay(body, receive), send)
+        except Overloaded as error:
+            await error_response(as_api_error(error))(scope, receive, send)
+        except ClientGone:
+            note_client_gone()  # left while queued: it never ran
+        finally:
+            gone.cancel()
 
     @staticmethod
     async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:
@@ -149,6 +177,31 @@ async def _read_body(
                 refusal, chunks = error, []
         if not message.get("more_body", False):
             return b"".join(chunks), refusal
+
+
+async def _decoded(service: Service, caller: str, scope: Scope, raw: bytes) -> bytes:
+    """The body inflated when it came compressed, its inflated bytes what it costs: the
+    extra over what was sent is charged to the caller's byte rate (a wait, as for a
+    declared length), and the request goes on as if sent plain."""
+    encoding = header(scope, b"content-encoding")
+    if encoding is None or encoding.strip().lower() in ("", "identity"):
+        return raw
+    body = inflated(raw, encoding, service.settings.max_body_bytes)
+    wait = service.callers.bytes_wait(caller, len(body) - len(raw))
+    if wait > 0:
+        await asyncio.sleep(wait)
+    scope["headers"] = [
+        (k, v)
+        for k, v in scope["headers"]
+        if k.lower() not in (b"content-encoding", b"content-length")
+    ] + [(b"content-length", str(len(body)).encode())]
+    return body
+
+
+async def _disconnected(receive: Receive) -> None:
+    """Returns once the client has gone (the body is whole: nothing else can come)."""
+    while (await receive())["type"] != "http.disconnect":
+        pass
 
 
 def _replay(body: bytes, receive: Receive) -> Receive:

@@ -61,6 +61,8 @@ class RequestContextMiddleware:
 
         try:
             await self.app(scope, receive, send_with_id)
+            if not started_response and info.client_gone:
+                status = 499  # nobody to answer: nginx's word for it, not a server error
         except Exception as error:
             # Answer here rather than in Starlette's outermost handler, so that even
             # a 500 carries the request id; re-raise only if a response had started.

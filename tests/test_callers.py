@@ -146,13 +146,14 @@ def test_admission_bounds_all_callers_and_each() -> None:
         async with admission.admit("c"):
             pass
 
-    asyncio.run(scenario())
+    asyncio.run(asyncio.wait_for(scenario(), 10))  # a broken queue fails, never hangs
 
 
 def test_turns_go_fairly_by_cost_not_by_arrival() -> None:
     """One place: a heavy caller queues ten requests of 100 units, then a light caller
-    three of 1 unit. The light ones go next (after the one running), each ahead of the
-    heavy queue, though they came last; the heavy ones keep their own order."""
+    five of 1 unit. The light ones all go next (after the one running), ahead of the heavy
+    queue though they came last; the heavy ones keep their own order. In arrival order
+    (FIFO) the light ones would go last; with every cost equal, the two would alternate."""
 
     async def scenario() -> list[str]:
         admission = Admission(limit=64, per_caller=32, running=1)
@@ -166,17 +167,40 @@ def test_turns_go_fairly_by_cost_not_by_arrival() -> None:
 
         tasks = [asyncio.create_task(request("heavy", 100, f"h{i}")) for i in range(10)]
         await asyncio.sleep(0)
-        tasks += [asyncio.create_task(request(f"light{i}", 1, f"l{i}")) for i in range(3)]
+        tasks += [asyncio.create_task(request("light", 1, f"l{i}")) for i in range(5)]
         await asyncio.sleep(0)
-        assert admission.running == 1 and admission.waiting() == 12
+        assert admission.running == 1 and admission.waiting() == 14
         gate.set()
         await asyncio.gather(*tasks)
         assert admission.inflight == admission.running == admission.waiting() == 0
         return order
 
-    order = asyncio.run(scenario())
-    assert order[:4] == ["h0", "l0", "l1", "l2"], order
-    assert order[4:] == [f"h{i}" for i in range(1, 10)]
+    order = asyncio.run(asyncio.wait_for(scenario(), 10))
+    assert order[:6] == ["h0", "l0", "l1", "l2", "l3", "l4"], order
+    assert order[6:] == [f"h{i}" for i in range(1, 10)]
+
+
+def test_each_caller_waiting_gets_an_equal_share_of_the_turns_by_cost() -> None:
+    """Two callers with 60 requests each queued, of 1 and of 2 units: over the first 30
+    turns the cheap caller gets twice the turns of the dear one (20 and 10)."""
+
+    async def scenario() -> list[str]:
+        admission = Admission(limit=256, per_caller=128, running=1)
+        order: list[str] = []
+
+        async def request(caller: str, cost: float) -> None:
+            async with admission.admit(caller, cost):
+                order.append(caller)
+                await asyncio.sleep(0)
+
+        tasks = [asyncio.create_task(request(c, w)) for c, w in (("dear", 2), ("cheap", 1))]
+        tasks += [asyncio.create_task(request("dear", 2)) for _ in range(59)]
+        tasks += [asyncio.create_task(request("cheap", 1)) for _ in range(59)]
+        await asyncio.gather(*tasks)
+        return order
+
+    first = asyncio.run(asyncio.wait_for(scenario(), 10))[:30]
+    assert abs(first.count("cheap") - 20) <= 1 and abs(first.count("dear") - 10) <= 1, first
 
 
 def test_a_request_that_leaves_while_waiting_hands_nothing_on_twice() -> None:
@@ -206,7 +230,7 @@ def test_a_request_that_leaves_while_waiting_hands_nothing_on_twice() -> None:
         async with admission.admit("b"):  # the place is free again
             assert admission.running == 1
 
-    asyncio.run(scenario())
+    asyncio.run(asyncio.wait_for(scenario(), 10))  # a broken queue fails, never hangs
 
 
 def test_a_caller_over_its_byte_rate_waits_on_itself_up_to_the_bound(tmp_path: Path) -> None:
@@ -301,20 +325,22 @@ def test_objects_are_counted_from_the_bytes_and_strings_do_not_count() -> None:
 
 
 def test_a_turn_is_lent_while_its_request_waits_on_the_model() -> None:
-    """One place: A holds it, then waits for its micro-batch (no CPU of its own); B, which
-    waited for a turn, runs meanwhile; A takes a place back when its answer comes, and
-    every count is back to zero at the end."""
-    from service.dataplane.admission import waiting_on_model
+    """One place: A holds it while B waits for a turn; then A waits for its micro-batch
+    (no CPU of its own) and lends its turn: B runs meanwhile, before A's answer comes; A
+    takes a place back when it does, and every count is back to zero at the end. Without
+    the lend B would wait for A, and the scenario fails on its timeout."""
+    from service.dataplane.admission import turn_lent
 
     async def scenario() -> list[str]:
         admission = Admission(limit=8, per_caller=8, running=1)
         order: list[str] = []
-        answer = asyncio.Event()
+        b_queued, answer = asyncio.Event(), asyncio.Event()
 
         async def a() -> None:
             async with admission.admit("a"):
                 order.append("a runs")
-                with waiting_on_model():
+                await b_queued.wait()
+                with turn_lent():
                     await answer.wait()
                 order.append(f"a answered, running {admission.running}")
 
@@ -324,12 +350,19 @@ def test_a_turn_is_lent_while_its_request_waits_on_the_model() -> None:
                 answer.set()
                 await asyncio.sleep(0)
 
+        async def b_queued_first() -> None:
+            task = asyncio.create_task(b())
+            while admission.waiting() == 0:
+                await asyncio.sleep(0)
+            b_queued.set()  # B is queued before A lends: only the lend can let it in
+            await task
+
         first = asyncio.create_task(a())
         await asyncio.sleep(0)
-        await asyncio.gather(first, b())
+        await asyncio.gather(first, b_queued_first())
         assert admission.inflight == admission.running == admission.waiting() == 0
         return order
 
-    order = asyncio.run(scenario())
+    order = asyncio.run(asyncio.wait_for(scenario(), 5))
     assert order[:2] == ["a runs", "b runs"], order
     assert order[2].startswith("a answered"), order

@@ -18,6 +18,7 @@ import pytest
 from model_store import ModelStore, copy_version
 from scene_graph import InputSpec, Sequence, featurize_last_window
 from service import v2
+from service.http_direct import direct_route
 from service.settings import Settings
 from tests.service_fixtures import Server, copy_store, error_of, in_process_client, trained_store
 from training.data.maniac import ACTIONS, load_maniac
@@ -81,7 +82,11 @@ def test_model_work_answers_alike_directly_and_through_fastapi(
     gnet_server: Server, frames: list[dict[str, Any]], trained_store: Path
 ) -> None:
     """An unknown query parameter is not a direct route: FastAPI answers it. Both answer
-    the same, right or wrong, and both are counted under the route's template."""
+    the same, right or wrong, and both are counted under the route's template. That the
+    two really are two paths is asserted first, for v1 and v2 alike."""
+    for path in ("/v1/models/maniac/predict", "/v2/models/maniac/infer"):
+        assert direct_route({"path": path, "query_string": b""}, echo=False) is not None
+        assert direct_route({"path": path, "query_string": b"unknown=1"}, echo=False) is None
     base = f"{gnet_server.url}/v1/models/maniac/predict"
     before = _route_count(gnet_server, "/v1/models/{name}/predict")
     bodies: list[Any] = [

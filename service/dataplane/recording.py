@@ -17,6 +17,7 @@ class RequestInfo:
 
     model: str = ""
     version: str = ""
+    client_gone: bool = False  # it left before its answer: logged as 499, not 500
 
 
 _info: ContextVar[RequestInfo | None] = ContextVar("gnet_request_info", default=None)
@@ -37,3 +38,10 @@ def note_model(name: str, version: int) -> None:
     info = _info.get()
     if info is not None:
         info.model, info.version = name, str(version)
+
+
+def note_client_gone() -> None:
+    """The current request's client left before it could be answered."""
+    info = _info.get()
+    if info is not None:
+        info.client_gone = True

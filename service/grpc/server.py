@@ -29,6 +29,7 @@ import grpc
 from google.protobuf.message import DecodeError
 from grpc import aio
 
+from scene_graph import FeaturizationError
 from service import v2
 from service.assembly import Service
 from service.dataplane.admission import cost_of_bytes
@@ -156,7 +157,7 @@ class _Call:
         failure: Exception | None = None
         try:
             result = await work()
-        except (ServiceError, ValueError) as error:
+        except (ServiceError, FeaturizationError) as error:  # the client's; else a bug
             failure = error
         except Exception as error:
             access_log.error("unhandled error in gRPC %s", self.method, exc_info=error)

@@ -46,6 +46,7 @@ from service.dataplane.recording import note_model
 from service.deps import AliasQuery, CallerDep, ModelName, StateDep, VersionQuery
 from service.errors import ApiError, api_error_of, error_body, responses
 from service.failures import InvalidInput, ServiceError
+from service.fields import invalid_input_of
 from service.runtime import LoadedModel
 from service.schemas import SequenceEnded, StepRequest, StepResponse, head_result
 from service.sequences.steps import StepAnswer
@@ -191,7 +192,10 @@ class _Stream:
             raise InvalidInput(
                 f"unknown control {control!r}"[:200], field="control", allowed=["resume", "end"]
             )
-        keyframe = Keyframe.model_validate(document)
+        try:
+            keyframe = Keyframe.model_validate(document)
+        except ValidationError as error:  # the client's message: refused, not a bug
+            raise invalid_input_of(error) from None
         self.state.limits.keyframes([keyframe])
         answer = await engine.step(
             self.name,
@@ -273,7 +277,7 @@ async def _serve(ws: WebSocket, stream: _Stream) -> None:
                 service.callers.charge_bytes(stream.caller, len(text))
                 async with service.admission.admit(stream.caller, cost_of_bytes(len(text))):
                     method, reply = await stream.answer(text)
-            except (ServiceError, ApiError, FeaturizationError, ValidationError) as error:
+            except (ServiceError, ApiError, FeaturizationError) as error:
                 api = api_error_of(error)
                 assert api is not None
                 reply, outcome = error_body(api), api.code

@@ -22,7 +22,7 @@ from service import oip, v2
 from service.deps import CallerDep, ModelName, StateDep
 from service.errors import ApiError, responses
 from service.failures import version_not_found
-from service.http_direct import infer_response, inflated
+from service.http_direct import infer_response
 from service.v2 import ModelMetadata, ServerMetadata
 
 router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"])
@@ -106,11 +106,7 @@ async def _infer(
 ) -> Response:
     """What the data plane's HTTP entry answers directly (``service/http_direct.py``),
     for a request it left to FastAPI."""
-    raw = inflated(
-        await request.body(),
-        request.headers.get("content-encoding", "identity"),
-        state.settings.max_body_bytes,
-    )
+    raw = await request.body()  # inflated already, if it came compressed (http_entry.py)
     length = request.headers.get("inference-header-content-length")
     return await infer_response(state, name, version, raw, length, caller)
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 
 import numpy as np
 
@@ -76,8 +77,10 @@ class SequenceEngine:
         max_sequence_bytes: int,
         memory_bytes: int,
         clock: Callable[[], float] = time.monotonic,
+        lend_turn: Callable[[], AbstractContextManager[None]] = nullcontext,
     ) -> None:
         self.registry = registry
+        self.lend_turn = lend_turn  # while a step waits on its sequence's lock
         self.batcher = batcher
         self.metrics = metrics
         self.tokens = tokens
@@ -185,7 +188,7 @@ class SequenceEngine:
                 entry, created = self.table.admit(key, model, state), True
         elif entry is None:
             raise self.table.unknown(key)
-        async with entry.lock:
+        async with entry.held(self.lend_turn):
             if entry.gone is not None:  # ended or expired while this step waited
                 raise SequenceUnknown(name, sequence_id, entry.gone)
             if not start:
@@ -259,7 +262,7 @@ class SequenceEngine:
         if entry is None:
             self.table.admit(key, model, state)
         else:
-            async with entry.lock:
+            async with entry.held(self.lend_turn):
                 self.table.grow(key, entry, state)
                 entry.model, entry.state = model, state
                 self.table.touched(key, entry)
@@ -273,7 +276,7 @@ class SequenceEngine:
         entry = self.table.lookup(key)
         if entry is None:
             raise self.table.unknown(key)
-        async with entry.lock:
+        async with entry.held(self.lend_turn):
             if entry.gone is not None:
                 raise SequenceUnknown(name, sequence_id, entry.gone)
             self.table.forget(key, entry, "ended")

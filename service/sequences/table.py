@@ -18,7 +18,8 @@ from __future__ import annotations
 import asyncio
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from contextlib import AbstractContextManager, asynccontextmanager, nullcontext
 from dataclasses import dataclass, field
 
 from service.failures import SequenceUnknown, TooManySequences
@@ -40,6 +41,23 @@ class LiveSequence:
     bytes: int = 0
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     gone: str | None = None  # why it stopped being live, once it has
+
+    @asynccontextmanager
+    async def held(
+        self, lend: Callable[[], AbstractContextManager[None]] = nullcontext
+    ) -> AsyncIterator[None]:
+        """The sequence's lock for the block; a step that must wait for an earlier step of
+        the same sequence lends its turn meanwhile (``lend``: the admission's), so steps
+        queued on one sequence do not hold every turn while one of them runs."""
+        if self.lock.locked():
+            with lend():
+                await self.lock.acquire()
+        else:
+            await self.lock.acquire()
+        try:
+            yield
+        finally:
+            self.lock.release()
 
 
 class SequenceTable:
