@@ -53,6 +53,10 @@ class AliasOps(StoreBase, AliasQueries):
         """The set aliases of ``name`` (``latest`` is computed, so not included)."""
         return read_aliases(self._model_dir(name) / ALIASES, name)
 
+    def aliases_from_history(self, name: str) -> dict[str, int]:
+        """The alias map replayed from ``history.jsonl`` (``IntegrityError`` if it is bad)."""
+        return replay(read_history(self._model_dir(name) / HISTORY, name))
+
     def history(self, name: str, alias: str | None = None) -> list[AliasChange]:
         """Every alias change of ``name`` (or of one alias), oldest first."""
         model_dir = self._model_dir(name)

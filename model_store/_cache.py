@@ -116,6 +116,11 @@ class CachingStore:
         self.cache.remember(name, aliases, self._seen.get(name, []))
         return aliases
 
+    def aliases_from_history(self, name: str) -> dict[str, int]:
+        # no fallback on the cache: asked only after aliases() had an answer (a garbled
+        # one) from the source, so the source is up
+        return self._ask(self.source.aliases_from_history, name)
+
     def version_of(self, name: str, alias: str) -> int:
         try:
             return self._ask(self.source.version_of, name, alias)

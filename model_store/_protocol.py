@@ -48,6 +48,13 @@ class Store(Protocol):
 
     def aliases(self, name: str) -> dict[str, int]: ...
 
+    def aliases_from_history(self, name: str) -> dict[str, int]:
+        """The alias map the history replays to, for a reader that cannot read ``aliases()``.
+
+        The history is the source of truth and outlives a garbled alias map;
+        ``IntegrityError`` when it cannot be read either.
+        """
+
     def history(self, name: str, alias: str | None = None) -> list[AliasChange]: ...
 
     def alias_at(self, name: str, alias: str, when: datetime) -> int | None: ...

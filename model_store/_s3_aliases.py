@@ -12,7 +12,9 @@ change, created with ``If-None-Match: *`` right after the alias object
 moved. A writer killed between the two leaves the change in ``last``; the
 next change (and every reader) fills the gap from there, as the folder
 store heals ``aliases.json`` from its log. Entries are read by exact key
-(1 … seq), never by listing.
+(1 … seq), never by listing. With the alias object garbled, ``seq`` is
+unknown: the last entry is found by probing exact keys (``_last_seq``), and
+the entries replay to the alias map (``aliases_from_history``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
+from pydantic import ValidationError
+
 from model_store._alias_queries import AliasQueries, rollback_target
 from model_store._aliases import default_who
 from model_store._exceptions import (
@@ -33,12 +37,13 @@ from model_store._exceptions import (
     ConflictError,
     IntegrityError,
 )
-from model_store._history import ALIASES, AliasChange
+from model_store._history import ALIASES, AliasChange, replay
 from model_store._manifest import utc_now
 from model_store._names import LATEST, PRODUCTION, validate_alias, validate_name, validate_version
 from model_store._s3_objects import Objects, PreconditionFailed
 
 RETRIES = 20
+MAX_SEQ = 10**12 - 1  # what 12 digits hold: the probe for the last entry stops there
 
 
 @dataclass
@@ -83,7 +88,17 @@ class S3AliasOps(AliasQueries):
                 {validate_alias(a): validate_version(v) for a, v in body["aliases"].items()},
                 AliasChange.model_validate(last) if last else None,
             )
-        except (ValueError, KeyError, TypeError, AttributeError) as error:
+        # RecursionError: json's answer to a deeply nested body (``[`` × 100 000);
+        # OverflowError: int() of a seq of 1e999. Garbage all the same, to be refused as
+        # such, not to stop the caller.
+        except (
+            ValueError,
+            KeyError,
+            TypeError,
+            AttributeError,
+            RecursionError,
+            OverflowError,
+        ) as error:
             raise IntegrityError(
                 f"{name}: {ALIASES} is not a valid alias object: {error}", name=name, file=ALIASES
             ) from error
@@ -100,10 +115,47 @@ class S3AliasOps(AliasQueries):
         found = self.objects.get(f"{name}/{ALIASES}")
         return found.etag if found else None
 
+    def aliases_from_history(self, name: str) -> dict[str, int]:
+        """The alias map the history objects replay to, read without the alias object."""
+        self._require_model(name)
+        return replay(self._entries(name, AliasState(self._last_seq(name))))
+
+    def _last_seq(self, name: str) -> int:
+        """The number of history entries, found by exact keys alone (2·log2 n GETs).
+
+        Entries are written in order and a missing last one is healed by the next
+        change, so they are 1 … n without a gap: double until one is missing, then
+        halve the interval between the last found and the first missing.
+        """
+
+        def there(seq: int) -> bool:
+            return self.objects.get(history_key(name, seq)) is not None
+
+        if not there(1):
+            return 0
+        found, missing = 1, 2
+        while missing <= MAX_SEQ and there(missing):
+            found, missing = missing, missing * 2
+        missing = min(missing, MAX_SEQ + 1)
+        while missing - found > 1:
+            middle = (found + missing) // 2
+            found, missing = (middle, missing) if there(middle) else (found, middle)
+        return found
+
     def _entries(self, name: str, state: AliasState) -> list[AliasChange]:
         def one(seq: int) -> AliasChange | None:
             found = self.objects.get(history_key(name, seq))
-            return AliasChange.model_validate_json(found.data) if found else None
+            if found is None:
+                return None
+            try:
+                return AliasChange.model_validate_json(found.data)
+            except ValidationError as error:
+                raise IntegrityError(
+                    f"{name}: history entry {seq} is not a valid change: "
+                    f"{error.errors()[0]['msg']}",
+                    name=name,
+                    file=history_key(name, seq),
+                ) from error
 
         with ThreadPoolExecutor(8) as pool:
             entries = list(pool.map(one, range(1, state.seq + 1)))

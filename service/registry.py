@@ -39,7 +39,7 @@ from service.model_memory import ModelMemory
 from service.runtime import LoadedModel
 from service.served import Served, keep, make_room
 from service.settings import Settings
-from service.snapshot import note_aliases, read_snapshot
+from service.snapshot import needs_history, note_aliases, read_snapshot
 from service.version_loader import VersionLoader
 
 log = logging.getLogger("gnet.registry")
@@ -102,15 +102,22 @@ class ModelRegistry:
                 else:
                     self._store_errors.pop("*", None)
         for name in names:
-            await self.refresh(name)
+            try:
+                await self.refresh(name)
+            except Exception as error:  # one model's bad store must not stop the others'
+                self._note_store_error(name, error)
         self.initialised = True
         self.metrics.ready.set(1 if self.ready else 0)
 
-    def _note_store_error(self, name: str, error: StoreError) -> None:
-        """Logged once with its text; /readyz says only its kind (``failures.public``)."""
+    def _note_store_error(self, name: str, error: Exception) -> None:
+        """Logged once with its text (an unexpected one as an error, with its traceback);
+        /readyz says only its kind (``failures.public``)."""
         if self._store_errors.get(name) != public(error):
             self._store_errors[name] = public(error)
-            log.warning("cannot read %s from the store: %s", name, error)
+            if isinstance(error, StoreError):
+                log.warning("cannot read %s from the store: %s", name, error)
+            else:
+                log.error("cannot refresh %s: %r", name, error, exc_info=error)
 
     async def refresh(self, name: str) -> None:
         """Re-read one model; load its new default outside the lock, swap it in under it.
@@ -155,7 +162,9 @@ class ModelRegistry:
         served = self.models.get(name)
         known = served.manifests if served else {}
         try:
-            snap = await anyio.to_thread.run_sync(read_snapshot, self.store, name, known)
+            snap = await anyio.to_thread.run_sync(
+                read_snapshot, self.store, name, known, needs_history(served)
+            )
         except StoreError as error:
             # Not (or no longer) in the store, or its aliases are unreadable: keep what is
             # loaded, and say so once rather than every tick.
@@ -166,8 +175,7 @@ class ModelRegistry:
         if served is None:
             served = self.models[name] = Served(name)
         served.versions, served.manifests = snap.versions, snap.manifests
-        served.aliases = served.aliases if snap.aliases is None else snap.aliases
-        note_aliases(served, snap.unreadable)
+        note_aliases(served, snap)
         target = served.target
         if target is None or (served.default is not None and served.default.version == target):
             return None
@@ -236,7 +244,7 @@ class ModelRegistry:
                 )
             return served.default
         if alias is not None:
-            version = self._alias_version(served, alias)
+            version = served.alias_version(alias)
         assert version is not None
         if served.default is not None and served.default.version == version:
             return served.default
@@ -283,15 +291,3 @@ class ModelRegistry:
             return self.store.versions(name)
         except StoreError:
             return []
-
-    def _alias_version(self, served: Served, alias: str) -> int:
-        if alias == LATEST and served.versions:
-            return served.versions[-1]
-        if alias in served.aliases:
-            return served.aliases[alias]
-        raise NotFound(
-            f"model {served.name!r} has no alias {alias!r}",
-            code="alias_not_found",
-            field="alias",
-            allowed=[*sorted(served.aliases), LATEST],
-        )

@@ -15,7 +15,8 @@ from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from model_store import PRODUCTION, Manifest
+from model_store import LATEST, PRODUCTION, Manifest
+from service.failures import NotFound
 from service.model_memory import ModelMemory
 from service.runtime import LoadedModel
 
@@ -36,6 +37,8 @@ class Served:
     failed: dict[int, tuple[float, str]] = field(default_factory=dict)
     problem: str | None = None
     """Why it is served degraded (its aliases.json cannot be read), if it is."""
+    aliases_from: str | None = None
+    """Where ``aliases`` were last read: ``aliases.json``, the store's history, or nowhere yet."""
 
     @property
     def target(self) -> int | None:
@@ -48,6 +51,19 @@ class Served:
         if target is None or target not in self.failed:
             return None
         return f"refused {self.name}:{target} ({self.failed[target][1]})"
+
+    def alias_version(self, alias: str) -> int:
+        """The version ``alias`` names in the snapshot (404 ``alias_not_found`` if none)."""
+        if alias == LATEST and self.versions:
+            return self.versions[-1]
+        if alias in self.aliases:
+            return self.aliases[alias]
+        raise NotFound(
+            f"model {self.name!r} has no alias {alias!r}",
+            code="alias_not_found",
+            field="alias",
+            allowed=[*sorted(self.aliases), LATEST],
+        )
 
     def loaded(self) -> list[int]:
         held = list(self.others)

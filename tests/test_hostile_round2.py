@@ -490,8 +490,10 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
 ) -> None:
     """maniac without an alias, its latest version (2) corrupt: maniac:1 serves from the
     start. msrc9 with a garbage aliases.json (issue 30: before, 404 while /readyz stayed
-    200): its latest verified version serves, and why is said in /v1/models, in
-    /readyz's ``degraded`` and in the log; GNET_REQUIRED_MODELS naming it is met."""
+    200) and a garbage history.jsonl (issue 35: else the aliases the history replays to
+    answer, tests/test_alias_recovery.py): its latest verified version serves, and why is
+    said in /v1/models, in /readyz's ``degraded`` and in the log; GNET_REQUIRED_MODELS
+    naming it is met."""
     import shutil
 
     store = tmp_path / "store"
@@ -501,6 +503,8 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
     _more_versions(store, "maniac", 1)
     _flip_last_byte(store / "maniac" / "versions" / "2" / "model.onnx")
     (store / "msrc9" / "aliases.json").write_text("garbage {")
+    history = store / "msrc9" / "history.jsonl"
+    history.write_text("garbage\n" + history.read_text())
     server = Server(store, wait=False)
     try:
         server.wait_for_log(lambda line: "serving maniac:1" in line.get("message", ""), 90)
@@ -511,6 +515,7 @@ def test_9_readiness_is_per_model_and_a_corrupt_latest_falls_back(
         assert body["models"] == {"maniac": 1, "msrc9": 1}, body
         assert body["unready"] == {}, body
         assert "aliases.json cannot be read" in body["degraded"]["msrc9"], body
+        assert "nor its history" in body["degraded"]["msrc9"], body
         assert "latest verified" in body["degraded"]["msrc9"], body
         info = httpx.get(f"{server.url}/v1/models/msrc9", timeout=10).json()
         assert info["serving"] == 1 and "aliases.json" in info["problem"], info

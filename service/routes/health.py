@@ -41,7 +41,8 @@ class Readiness(BaseModel):
     degraded: dict[str, str] = Field(
         default_factory=dict,
         description="Models served, but not as the store says, and why (e.g. an unreadable "
-        "aliases.json: the aliases last read, or the latest verified version, answer).",
+        "aliases.json: the aliases last read, else those the store's history replays to, "
+        "else the latest verified version, answer; the text says which).",
     )
 
 

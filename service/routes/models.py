@@ -20,6 +20,7 @@ from fastapi import APIRouter, Path, Query
 from model_store import (
     AliasChange,
     AliasError,
+    ConflictError,
     IntegrityError,
     InvalidNameError,
     NotFoundError,
@@ -145,7 +146,8 @@ async def alias_history(
     "/{name}/aliases/{alias}",
     summary="Point an alias at a version (admin)",
     description="Requires `Authorization: Bearer <GNET_ADMIN_TOKEN>`; answers 403 while no "
-    "token is configured. The version is re-verified first (409 if it fails). Moving "
+    "token is configured. The version is re-verified first (409 if it fails; 409 too when the "
+    "store's alias map cannot be read, or other writers kept moving it). Moving "
     "`production` makes the service load, verify and warm up that version before the "
     "answer; `serving` then names the version answering by default.",
     dependencies=[AdminDep],
@@ -189,6 +191,12 @@ async def set_alias(
         raise ApiError(422, "invalid_alias", str(error), field="alias") from error
     except NotFoundError as error:
         raise ApiError(404, "not_found", str(error), field="version") from error
+    except IntegrityError as error:
+        # the S3 store moves an alias from what its alias object says: garbled, it cannot
+        # move it (the folder store rewrites aliases.json from its history instead)
+        raise ApiError(409, "integrity_error", f"alias not set: {error}") from error
+    except ConflictError as error:  # other writers kept moving it: nothing was changed
+        raise ApiError(409, "conflict", f"alias not set: {error}", field="alias") from error
     except (OSError, StoreUnavailableError) as error:
         # A read-only volume (the container), or an object-store identity that may only
         # read (deploy/k8s serves with one): the write is refused, the service says so.
