@@ -10,7 +10,7 @@ any model-work request whose path or query the direct routes do not recognise.
 from __future__ import annotations
 
 import asyncio
-import contextlib
+import functools
 import re
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -80,27 +80,34 @@ class HttpEntry:
             await self.app(scope, receive, send)
             return
         service: Service = scope["app"].state.gnet  # Starlette puts the app in the scope
-        with contextlib.ExitStack() as place:
-            try:
-                caller, wait = self._placed(service, scope, place)
-            except ServiceError as error:
-                await self._refuse_unread(scope, receive, send, as_api_error(error))
-                return
+        try:
+            caller, wait = self._placed(service, scope)
+        except ServiceError as error:
+            await self._refuse_unread(scope, receive, send, as_api_error(error))
+            return
+        try:
             await self._model_work(service, caller, wait, scope, receive, send)
+        finally:
+            service.admission.release_place(caller)
 
     @staticmethod
-    def _placed(service: Service, scope: Scope, place: contextlib.ExitStack) -> tuple[str, float]:
-        """The caller, one of its places held in ``place``, and how long it waits on its
-        byte rate (its declared length charged before its body is read)."""
+    def _placed(service: Service, scope: Scope) -> tuple[str, float]:
+        """The caller, one of its places taken (refused from the headers), and how long
+        it waits on its byte rate (its declared length charged before its body is read)."""
         client = scope.get("client")
         caller = service.callers.identify(
             header_values(scope, KEY_HEADER_BYTES), client and client[0]
         )
-        place.enter_context(service.admission.place(caller))  # refused from the headers
+        service.admission.take_place(caller)
         declared = header(scope, b"content-length")
-        if declared is not None and declared.isdigit():
-            return caller, service.callers.bytes_wait(caller, int(declared))
-        return caller, 0.0
+        try:  # no declared length: the body is charged as it comes (_read_body)
+            wait = 0.0
+            if declared is not None and declared.isdigit():
+                wait = service.callers.bytes_wait(caller, int(declared))
+        except BaseException:
+            service.admission.release_place(caller)
+            raise
+        return caller, wait
 
     async def _model_work(
         self, service: Service, caller: str, wait: float, scope: Scope, receive: Receive, send: Send
@@ -121,10 +128,9 @@ class HttpEntry:
             refused = error if isinstance(error, ApiError) else as_api_error(error)
             await error_response(refused)(scope, receive, send)
             return
-        gone = asyncio.ensure_future(_disconnected(receive))
+        gone = functools.partial(_disconnected, receive)  # only listened to while queued
         try:  # a place of the server's now, and the turn its cost earns among those waiting
             async with service.admission.turn(caller, cost_of_bytes(len(body)), gone):
-                gone.cancel()  # from here the app reads receive() itself
                 direct = direct_route(scope, self.echo)
                 if direct is not None:
                     await answer(service, direct, body, caller, scope, receive, send)
@@ -134,8 +140,6 @@ class HttpEntry:
             await error_response(as_api_error(error))(scope, receive, send)
         except ClientGone:
             note_client_gone()  # left while queued: it never ran
-        finally:
-            gone.cancel()
 
     @staticmethod
     async def _refuse_unread(scope: Scope, receive: Receive, send: Send, error: ApiError) -> None:

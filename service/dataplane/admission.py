@@ -30,7 +30,7 @@ from __future__ import annotations
 import asyncio
 import heapq
 import itertools
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from contextvars import ContextVar
 from typing import Any
@@ -106,30 +106,38 @@ class Admission:
 
     @contextmanager
     def place(self, caller: str) -> Iterator[None]:
-        """One of ``caller``'s places, held for the block: from its headers (its wait on
-        the byte rate, its body's reading) to its answer; :class:`Overloaded` at once if
-        the caller has none free, or the server is full now."""
-        mine = self._caller_refusal(caller)
-        self._server_refusal()
-        self._by_caller[caller] = mine + 1
+        """One of ``caller``'s places, held for the block (:meth:`take_place`)."""
+        self.take_place(caller)
         try:
             yield
         finally:
-            left = self._by_caller[caller] - 1
-            if left:
-                self._by_caller[caller] = left
-            else:
-                del self._by_caller[caller]
-                self.tags.idle(caller)
+            self.release_place(caller)
+
+    def take_place(self, caller: str) -> None:
+        """One of ``caller``'s places, from its headers (its wait on the byte rate, its
+        body's reading) to its answer; :class:`Overloaded` at once if the caller has none
+        free, or the server is full now. :meth:`release_place` gives it back."""
+        mine = self._caller_refusal(caller)
+        self._server_refusal()
+        self._by_caller[caller] = mine + 1
+
+    def release_place(self, caller: str) -> None:
+        left = self._by_caller[caller] - 1
+        if left:
+            self._by_caller[caller] = left
+        else:
+            del self._by_caller[caller]
+            self.tags.idle(caller)
 
     @asynccontextmanager
     async def turn(
-        self, caller: str, cost: float = 1.0, gone: asyncio.Future[Any] | None = None
+        self, caller: str, cost: float = 1.0, gone: Callable[[], Awaitable[Any]] | None = None
     ) -> AsyncIterator[None]:
         """Within :meth:`place`: one of the server's places, then the block once this
         request's turn has come (``cost`` work units long). :class:`Overloaded` at once if
-        the server is full; :class:`ClientGone` if ``gone`` completes while it waits (its
-        client left: it never runs, and its cost is given back)."""
+        the server is full; :class:`ClientGone` if ``gone()`` returns while it waits (its
+        client left: it never runs, and its cost is given back). ``gone`` is only called
+        when the request has to wait, so a turn given at once costs no watcher."""
         self._server_refusal()  # no await between test and increment: no lock needed
         self.inflight += 1
         cost = max(cost, 0.0)
@@ -198,6 +206,10 @@ class Admission:
             )
 
 
-async def _first(turn: asyncio.Future[None], gone: asyncio.Future[Any]) -> None:
+async def _first(turn: asyncio.Future[None], gone: Callable[[], Awaitable[Any]]) -> None:
     """Until the turn comes or the client has gone, whichever is first."""
-    await asyncio.wait({turn, gone}, return_when=asyncio.FIRST_COMPLETED)
+    watcher = asyncio.ensure_future(gone())
+    try:
+        await asyncio.wait({turn, watcher}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        watcher.cancel()
