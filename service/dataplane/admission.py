@@ -94,12 +94,6 @@ class Admission:
         self._queue: list[tuple[float, int, asyncio.Future[None]]] = []
         self._order = itertools.count()
 
-    def check(self, caller: str) -> None:
-        """:class:`Overloaded` if ``caller`` could not be admitted now (a request refused
-        from its headers, before its body is read); takes nothing."""
-        self._caller_refusal(caller)
-        self._server_refusal()
-
     def waiting(self) -> int:
         """Admitted requests waiting for their turn."""
         return sum(1 for _, _, future in self._queue if not future.done())
