@@ -80,18 +80,20 @@ class HttpEntry:
             await self.app(scope, receive, send)
             return
         service: Service = scope["app"].state.gnet  # Starlette puts the app in the scope
+        declared = header(scope, b"content-length")
         try:
-            caller, wait = self._placed(service, scope)
+            caller, wait = self._placed(service, scope, declared)
         except ServiceError as error:
             await self._refuse_unread(scope, receive, send, as_api_error(error))
             return
         try:
-            await self._model_work(service, caller, wait, scope, receive, send)
+            chunked = declared is None or not declared.isdigit()
+            await self._model_work(service, caller, wait, chunked, scope, receive, send)
         finally:
             service.admission.release_place(caller)
 
     @staticmethod
-    def _placed(service: Service, scope: Scope) -> tuple[str, float]:
+    def _placed(service: Service, scope: Scope, declared: str | None) -> tuple[str, float]:
         """The caller, one of its places taken (refused from the headers), and how long
         it waits on its byte rate (its declared length charged before its body is read)."""
         client = scope.get("client")
@@ -99,7 +101,6 @@ class HttpEntry:
             header_values(scope, KEY_HEADER_BYTES), client and client[0]
         )
         service.admission.take_place(caller)
-        declared = header(scope, b"content-length")
         try:  # no declared length: the body is charged as it comes (_read_body)
             wait = 0.0
             if declared is not None and declared.isdigit():
@@ -110,12 +111,17 @@ class HttpEntry:
         return caller, wait
 
     async def _model_work(
-        self, service: Service, caller: str, wait: float, scope: Scope, receive: Receive, send: Send
+        self,
+        service: Service,
+        caller: str,
+        wait: float,
+        chunked: bool,
+        scope: Scope,
+        receive: Receive,
+        send: Send,
     ) -> None:
         if wait > 0:  # over its byte rate: it waits on itself, in its own place, body unread
             await asyncio.sleep(wait)
-        declared = header(scope, b"content-length")
-        chunked = declared is None or not declared.isdigit()
         body, over_quota = await _read_body(receive, service.callers, caller if chunked else None)
         if body is None:
             note_client_gone()  # went away before its body was complete

@@ -131,16 +131,21 @@ def test_a_deeply_nested_s3_aliases_json_stops_neither_the_other_models_nor_a_pu
         assert ready["models"] == {"maniac": 1, "msrc9": 1}, ready
         assert list(ready["degraded"]) == ["maniac"], ready
         assert _model(server, "msrc9")["serving"] == 1
-        put = httpx.put(
-            f"{server.url}/v1/models/maniac/aliases/production",
-            json={"version": 1},
-            headers=ADMIN,
-            timeout=30,
-        )
+        put = _promote(server, 1)
         assert put.status_code == 409, put.text
         assert "aliases.json is not a valid alias object" in error_of(put)["message"], put.text
     finally:
         server.stop()
+
+
+def _promote(server: Server, version: int) -> httpx.Response:
+    """PUT production of maniac to ``version``, as an admin."""
+    return httpx.put(
+        f"{server.url}/v1/models/maniac/aliases/production",
+        json={"version": version},
+        headers=ADMIN,
+        timeout=30,
+    )
 
 
 def test_moving_an_alias_over_a_garbage_s3_aliases_json_answers_409_not_500(
@@ -151,12 +156,7 @@ def test_moving_an_alias_over_a_garbage_s3_aliases_json_answers_409_not_500(
     backend.put(store, "maniac/aliases.json", GARBAGE)
     server = Server(store.url, models="maniac")
     try:
-        put = httpx.put(
-            f"{server.url}/v1/models/maniac/aliases/production",
-            json={"version": 2},
-            headers=ADMIN,
-            timeout=30,
-        )
+        put = _promote(server, 2)
         assert put.status_code == 409, put.text
         detail = error_of(put)
         assert detail["code"] == "integrity_error", detail
