@@ -36,6 +36,7 @@ import httptools
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from service.logs import request_id_from
+from service.whole_answers import hold_heads
 
 PROBES = frozenset({"/healthz", "/readyz", "/v2/health/live", "/v2/health/ready"})
 BODY_CHECK_S = 0.5  # how often a body's rate is looked at
@@ -184,6 +185,7 @@ def guarded_protocol(limits: ConnectionLimits) -> type[asyncio.Protocol]:
                 super().on_headers_complete()
             finally:
                 self.app = app
+            hold_heads(self.cycle)
             self._body_started, self._body_bytes, self._paused_s = time.monotonic(), 0, 0.0
             self._body_timer = self.loop.call_later(BODY_CHECK_S, self._check_body_rate)
 

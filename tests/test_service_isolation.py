@@ -195,6 +195,7 @@ HTTP_LAYER = {
     "http_direct",
     "bodies",
     "connection_guard",
+    "whole_answers",
     "deps",
     "errors",
     "middleware",
