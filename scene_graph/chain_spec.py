@@ -12,6 +12,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from scene_graph.segments import SegmentDecoding
 from scene_graph.spec import InputSpec
 
 ROLES = ("hand", "tool", "manipulated", "support", "other")
@@ -71,6 +72,12 @@ class ChainSpec(BaseModel):
         ge=1,
         description="A track absent this many keyframes is let go with its pairs' counters "
         "(None: kept until its slot is needed).",
+    )
+    segments: SegmentDecoding | None = Field(
+        default=None,
+        description="The recognition head's answer decoded into segments "
+        "(scene_graph.segments): steady inside a segment, its start and the last ended one "
+        "in every answer (None: the answer is each keyframe's most probable action).",
     )
     near: float = Field(default=0.6, gt=0)
     level: float = Field(default=0.25, gt=0)

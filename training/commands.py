@@ -179,7 +179,9 @@ def _cv(args: argparse.Namespace) -> int:
     if args.epochs is not None:
         options = {"temporal": {"epochs": args.epochs}, "gnet": {"epochs": args.epochs}}
     if args.trees is not None:
-        options.update({m: {"trees": args.trees} for m in ("chain", "chain-roles", "stream")})
+        options.update(
+            {m: {"trees": args.trees} for m in ("chain", "chain-roles", "stream", "segments")}
+        )
     source = _sequences(args, graphs=True)
     if source.test_folds is not None:
         declared = len(source.test_folds)

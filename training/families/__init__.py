@@ -17,6 +17,7 @@ from training.families.chain import ChainFamily
 from training.families.gnet import GNetFamily
 from training.families.protocol import Family
 from training.families.sec import SECFamily
+from training.families.segments import SEGMENT_OPTIONS
 from training.families.stream import STREAM_OPTIONS
 from training.families.temporal import TemporalFamily
 from training.families.wl import WLFamily
@@ -53,6 +54,7 @@ FAMILIES: dict[str, Entry] = {
     "chain": Entry(ChainFamily),
     "chain-roles": Entry(ChainFamily, {"object_classes": False}),
     "stream": Entry(ChainFamily, STREAM_OPTIONS),
+    "segments": Entry(ChainFamily, SEGMENT_OPTIONS),
     "temporal": Entry(TemporalFamily),
     "gnet": Entry(GNetFamily),
     "wl": Entry(WLFamily),

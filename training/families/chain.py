@@ -23,6 +23,7 @@ import numpy as np
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
+from scene_graph.segments import SegmentDecoder, SegmentDecoding
 from training.data.dataset import Dataset, Vocabulary, maniac_dataset
 from training.data.labelled import LabelledSequence
 from training.data.maniac import OBJECT_LABELS
@@ -49,6 +50,7 @@ def chain_spec(recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
         decay=recipe.decay,
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
+        segments=segment_decoding(recipe),
     )
 
 
@@ -66,7 +68,24 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         decay=recipe.decay,
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
+        segments=segment_decoding(recipe),
     )
+
+
+def segment_decoding(recipe: ChainRecipe) -> SegmentDecoding | None:
+    if recipe.switch_cost is None:
+        return None
+    return SegmentDecoding(switch_cost=recipe.switch_cost)
+
+
+def step_classes(spec: ChainSpec, proba: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each head's answer after every keyframe: the recognition head decoded into segments
+    when the spec says so (what the service answers), else every head's argmax."""
+    out = {h: proba[h].argmax(axis=1) for h in HEADS}
+    if spec.segments is not None:
+        decoder = SegmentDecoder(spec.segments, proba["recognition"].shape[1])
+        out["recognition"] = decoder.decode(proba["recognition"])[0]
+    return out
 
 
 def featurize(featurizer: ChainFeaturizer, demos: Sequence[LabelledSequence]) -> list[np.ndarray]:
@@ -138,7 +157,7 @@ def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[De
             sequence_answers(
                 demo.name,
                 trained.classes.index(demo.label),
-                {h: proba[h].argmax(axis=1) for h in HEADS},
+                step_classes(trained.spec, proba),
             )
         )
     return out

@@ -52,6 +52,9 @@ class ChainRecipe:
     training_streams: int = 0
     """Streams of each boundary kind (``cut``, ``carried``) chained from the training demos
     and trained on beside them (:mod:`training.streams.chained`)."""
+    switch_cost: float | None = None
+    """The recognition answer decoded into segments with this switch cost
+    (:mod:`scene_graph.segments`); None: each keyframe's argmax."""
 
     def with_overrides(self, **overrides: Any) -> ChainRecipe:
         return replace(self, **{k: v for k, v in overrides.items() if v is not None})

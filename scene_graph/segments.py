@@ -1,0 +1,151 @@
+"""The answer as segments: a sticky online decoder over a model's per-keyframe probabilities.
+
+A per-keyframe answer flickers: a stream model's argmax breaks a true segment
+into pieces, and a robot acting on "the action just changed" acts on noise.
+The decoder keeps, for each class k, the score of the best labelling of the
+keyframes so far that ends in k, where every change of label costs
+``switch_cost`` (in nats)::
+
+    s_k(t) = log p̃_k(t) + max(s_k(t-1), max_{j≠k} s_j(t-1) - C),
+    p̃ = floor + (1 - floor) · p
+
+and answers ``argmax_k s_k(t)``: the max-product filter of a "sticky" hidden
+Markov model. Inside a segment the answer is the class with the most evidence
+since the segment began, so a single demo is answered from all of it; a new
+class takes over once its evidence since the boundary beats the incumbent's by
+C. The segment's start is the keyframe where the winning class's best
+labelling entered it, so a boundary found three keyframes late is still placed
+where it happened. ``floor`` bounds what one keyframe's zero can cost.
+
+The state is a float32 vector of ``2 K + 6`` values (scores, each class's entry
+keyframe, and the keyframes read, the current action and its start, the last
+ended segment's action, start and end), carried in a sequence's state like the
+chain's counters; indices are exact up to 2^24 keyframes. Training and the
+service fold the same :meth:`SegmentDecoder.step`, so what ``gnet cv`` scores
+is what a stream is answered.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+HEADER = 6  # keyframes read, current action, its start, ended action, start, end
+NONE = -1.0
+
+
+class SegmentDecoding(BaseModel):
+    """The decoder's parameters, stored with the model (``ChainSpec.segments``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    switch_cost: float = Field(
+        gt=0,
+        le=100,
+        description="Evidence (nats) a new action must gain over the current one since it "
+        "began before the answer changes: higher is steadier and later.",
+    )
+    floor: float = Field(
+        default=0.02,
+        gt=0,
+        lt=1,
+        description="Probabilities are read as floor + (1 - floor) p: what a keyframe's zero "
+        "costs is bounded by -log(floor).",
+    )
+
+
+@dataclass(frozen=True)
+class Segment:
+    action: int
+    start: int
+    """Keyframe index (from 0, the sequence's first) where the segment began."""
+    end: int | None = None
+    """Its last keyframe, once it has ended; None for the current one."""
+
+
+@dataclass(frozen=True)
+class SegmentAnswer:
+    current: Segment
+    ended: Segment | None
+    """The segment that ended last, once a boundary was found."""
+
+
+class SegmentDecoder:
+    """The decoder of :mod:`scene_graph.segments` over ``num_classes`` classes."""
+
+    def __init__(self, decoding: SegmentDecoding, num_classes: int) -> None:
+        if num_classes < 2:
+            raise ValueError(f"a segment decoder needs at least 2 classes, got {num_classes}")
+        self.decoding = decoding
+        self.num_classes = num_classes
+        self.state_size = 2 * num_classes + HEADER
+        self._cost = np.float32(decoding.switch_cost)
+        self._floor = np.float32(decoding.floor)
+
+    def initial_state(self) -> np.ndarray:
+        state = np.zeros(self.state_size, dtype=np.float32)
+        state[-3:] = NONE  # no segment has ended
+        return state
+
+    def check_state(self, state: np.ndarray, where: str = "state") -> None:
+        if state.shape != (self.state_size,) or state.dtype != np.float32:
+            raise ValueError(
+                f"{where}: a segment decoder's state is float32 [{self.state_size}], "
+                f"got {state.dtype} {list(state.shape)}"
+            )
+        if not np.all(np.isfinite(state)):
+            raise ValueError(f"{where}: a segment decoder's state holds non-finite values")
+        seen, current = state[-HEADER], state[-HEADER + 1]
+        if seen < 0 or seen != np.floor(seen) or not 0 <= current < self.num_classes:
+            raise ValueError(f"{where}: not a segment decoder's state (keyframes {seen:g})")
+
+    def step(self, state: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
+        """The state after one more keyframe whose probabilities are ``probabilities`` [K]."""
+        k = self.num_classes
+        p = np.asarray(probabilities, dtype=np.float32)
+        if p.shape != (k,):
+            raise ValueError(f"a segment decoder step needs [{k}] probabilities, got {p.shape}")
+        log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
+        out = state.copy()
+        scores, entered = out[:k], out[k : 2 * k]
+        t = int(state[-HEADER])
+        if t == 0:
+            scores[:] = log_p
+            entered[:] = 0
+        else:
+            order = np.argsort(scores, kind="stable")
+            other = np.full(k, scores[order[-1]], dtype=np.float32)
+            other[order[-1]] = scores[order[-2]]  # the best score among the other classes
+            switched = other - self._cost > scores
+            scores[:] = log_p + np.where(switched, other - self._cost, scores)
+            entered[switched] = t
+        scores -= scores.max()
+        best = int(np.argmax(scores))
+        header = out[-HEADER:]
+        if t == 0:
+            header[1], header[2] = best, 0
+        elif best != int(header[1]):
+            since = max(int(entered[best]), int(header[2]) + 1)
+            header[3:6] = (header[1], header[2], since - 1)
+            header[1], header[2] = best, since
+        header[0] = t + 1
+        return out
+
+    def answer(self, state: np.ndarray) -> SegmentAnswer:
+        header = state[-HEADER:]
+        if header[0] == 0:
+            raise ValueError("a segment decoder has read no keyframe yet")
+        ended = Segment(int(header[3]), int(header[4]), int(header[5])) if header[3] >= 0 else None
+        return SegmentAnswer(Segment(int(header[1]), int(header[2])), ended)
+
+    def decode(self, probabilities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The answer and its segment's start after each keyframe of [T, K] probabilities."""
+        state = self.initial_state()
+        actions = np.empty(len(probabilities), dtype=np.int64)
+        starts = np.empty(len(probabilities), dtype=np.int64)
+        for t, row in enumerate(probabilities):
+            state = self.step(state, row)
+            actions[t], starts[t] = int(state[-HEADER + 1]), int(state[-HEADER + 2])
+        return actions, starts

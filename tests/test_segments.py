@@ -1,0 +1,113 @@
+"""The segment decoder (scene_graph/segments.py): steady inside a segment, boundaries placed
+where they happened, one step folded the same way by training and the service."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.segments import Segment, SegmentDecoder, SegmentDecoding
+
+K = 4
+
+
+def rows(*runs: tuple[int, int], sure: float = 0.85) -> np.ndarray:
+    """Probabilities [T, K]: ``(action, keyframes)`` runs, each keyframe favouring its action."""
+    out = []
+    for action, length in runs:
+        row = np.full(K, (1 - sure) / (K - 1), dtype=np.float32)
+        row[action] = sure
+        out += [row] * length
+    return np.stack(out)
+
+
+def decoder(cost: float = 3.0) -> SegmentDecoder:
+    return SegmentDecoder(SegmentDecoding(switch_cost=cost), K)
+
+
+def fold(dec: SegmentDecoder, p: np.ndarray) -> list[np.ndarray]:
+    states, state = [], dec.initial_state()
+    for row in p:
+        state = dec.step(state, row)
+        states.append(state)
+    return states
+
+
+def test_one_action_is_one_segment_from_the_first_keyframe() -> None:
+    dec = decoder()
+    states = fold(dec, rows((2, 12)))
+    answers = [dec.answer(s) for s in states]
+    assert {a.current for a in answers} == {Segment(2, 0)}
+    assert all(a.ended is None for a in answers)
+
+
+def test_a_boundary_found_late_is_placed_where_it_happened() -> None:
+    dec = decoder()
+    p = rows((1, 10), (3, 10))
+    actions, starts = dec.decode(p)
+    switched = int(np.flatnonzero(actions == 3)[0])
+    assert 10 < switched <= 13  # needs evidence: C = 3 nats over log(0.85/0.05) ≈ 2.8 each
+    assert list(actions[:switched]) == [1] * switched and set(actions[switched:]) == {3}
+    assert set(starts[switched:]) == {10}  # the segment began at keyframe 10, not when seen
+    last = dec.answer(fold(dec, p)[-1])
+    assert last.current == Segment(3, 10) and last.ended == Segment(1, 0, 9)
+
+
+def test_a_flicker_does_not_change_the_answer_but_argmax_would() -> None:
+    p = rows((0, 8), (2, 1), (0, 8))
+    actions, starts = decoder().decode(p)
+    assert set(actions) == {0} and set(starts) == {0}
+    assert set(p.argmax(axis=1)) == {0, 2}
+
+
+def test_a_higher_switch_cost_switches_later_never_earlier() -> None:
+    p = rows((1, 10), (3, 10), sure=0.6)
+    firsts = [int(np.flatnonzero(decoder(c).decode(p)[0] == 3)[0]) for c in (0.5, 2, 4, 8)]
+    assert firsts == sorted(firsts) and firsts[0] < firsts[-1]
+
+
+def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport() -> None:
+    dec = decoder()
+    rng = np.random.default_rng(3)
+    p = rng.dirichlet(np.ones(K) * 0.5, size=40).astype(np.float32)
+    actions, starts = dec.decode(p)
+    state = dec.initial_state()
+    for t, row in enumerate(p):
+        state = np.frombuffer(dec.step(state, row).tobytes(), dtype=np.float32).copy()
+        dec.check_state(state)
+        answer = dec.answer(state)
+        assert (answer.current.action, answer.current.start) == (actions[t], starts[t])
+        if answer.ended is not None:  # segments are ordered and touch
+            assert answer.ended.end == answer.current.start - 1
+            assert answer.ended.start <= answer.ended.end
+
+
+def test_bad_states_and_rows_are_refused_by_name() -> None:
+    dec = decoder()
+    with pytest.raises(ValueError, match="float32 \\[14\\]"):
+        dec.check_state(np.zeros(13, dtype=np.float32), "sequence state")
+    nan = dec.initial_state()
+    nan[0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        dec.check_state(nan)
+    bad = dec.initial_state()
+    bad[-6] = 2.5
+    with pytest.raises(ValueError, match="not a segment decoder's state"):
+        dec.check_state(bad)
+    with pytest.raises(ValueError, match="\\[4\\] probabilities"):
+        dec.step(dec.initial_state(), np.ones(3))
+    with pytest.raises(ValueError, match="no keyframe yet"):
+        dec.answer(dec.initial_state())
+
+
+def test_the_decoding_is_part_of_the_stored_spec() -> None:
+    spec = ChainSpec(
+        object_labels=["Hand", "Knife"],
+        relations=["touching"],
+        segments=SegmentDecoding(switch_cost=2.5),
+    )
+    again = ChainSpec.model_validate_json(spec.model_dump_json())
+    assert again.segments == SegmentDecoding(switch_cost=2.5, floor=0.02)
+    with pytest.raises(ValueError, match="switch_cost"):
+        ChainSpec.model_validate({**spec.model_dump(), "segments": {"switch_cost": 0}})

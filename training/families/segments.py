@@ -1,0 +1,30 @@
+"""The segment model (``gnet cv --models segments``): the stream model, compact, answering
+in segments.
+
+The stream model answers each keyframe by itself, so its answer breaks a true
+segment into pieces, and at 300 trees a head it loads ~930 MB, over the
+service's default budget. This model is the ``chain`` family again
+(``family: chain``, exported, gated and served as the chain model is) with:
+
+* the stream model's featurisation (:data:`~training.families.stream.STREAM_OPTIONS`:
+  counters fading by 0.8 beside a 0.97 context chain, tracks let go after 3
+  keyframes, trees grown on chained streams beside the demos);
+* compact forests: ``trees`` and ``min_samples_leaf`` chosen on the folds'
+  validation demos against size (``scripts/decode_study.py``);
+* the recognition answer decoded into segments (``switch_cost``, stored in the
+  spec as ``segments``; :mod:`scene_graph.segments`): steady inside a segment,
+  each answer saying where its segment began and which one ended last.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from training.families.stream import STREAM_OPTIONS
+
+SEGMENT_OPTIONS: dict[str, Any] = {
+    **STREAM_OPTIONS,
+    "trees": 30,
+    "min_samples_leaf": 5,
+    "switch_cost": 2.5,
+}
