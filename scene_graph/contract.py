@@ -37,6 +37,10 @@ GRAPH_INPUTS = ("x", "edge_index", "edge_type", "graph_sizes")
 HEAD_OUTPUTS = {"recognition": "recognition_probs", "prediction": "prediction_probs"}
 EMBEDDING = "embedding"
 STATE_INPUT, STATE_OUTPUT = "state", "state_out"
+SEGMENT_OUTPUT = "segment"
+"""A model answering in segments (``ChainSpec.segments``): beside the heads' probabilities,
+each answer's segment as int64 [B, 5] of ``SEGMENT_COLUMNS`` (-1 where no segment ended)."""
+SEGMENT_COLUMNS = ("action", "since", "ended_action", "ended_start", "ended_end")
 DTYPES = {"float32": np.float32, "int64": np.int64}
 
 Dim = int | str

@@ -140,6 +140,12 @@ class SegmentDecoder:
         ended = Segment(int(header[3]), int(header[4]), int(header[5])) if header[3] >= 0 else None
         return SegmentAnswer(Segment(int(header[1]), int(header[2])), ended)
 
+    def columns(self, state: np.ndarray) -> np.ndarray:
+        """The answer as int64 [5]: action, since, ended action, start, end (-1: none)."""
+        if state[-HEADER] == 0:
+            raise ValueError("a segment decoder has read no keyframe yet")
+        return state[-HEADER + 1 :].astype(np.int64)
+
     def decode(self, probabilities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The answer and its segment's start after each keyframe of [T, K] probabilities."""
         state = self.initial_state()

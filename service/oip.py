@@ -104,6 +104,11 @@ def parse_request(
     return request, raw[size:]
 
 
+def wire_datatype(array: np.ndarray) -> str:
+    """An output's datatype on the wire: INT64 for integers (a segment), else FP32."""
+    return "INT64" if np.issubdtype(array.dtype, np.integer) else "FP32"
+
+
 def select_outputs(request: InferenceRequest, available: list[str]) -> list[tuple[str, bool]]:
     """Which outputs to return, and whether each goes as binary data."""
     binary_default = bool((request.parameters or {}).get("binary_data_output", False))
@@ -140,12 +145,15 @@ def response_body(
     """The JSON header and the binary part (empty when everything went as JSON)."""
     outputs, binary = [], []
     for name, as_binary in chosen:
-        array = np.ascontiguousarray(arrays[name], dtype=WIRE["FP32"])
-        entry = TensorOutput(name=name, datatype="FP32", shape=list(array.shape))
+        datatype = wire_datatype(arrays[name])
+        array = np.ascontiguousarray(arrays[name], dtype=WIRE[datatype])
+        entry = TensorOutput(name=name, datatype=datatype, shape=list(array.shape))
         if as_binary:
             raw = array.tobytes()
             entry.parameters = {"binary_data_size": len(raw)}
             binary.append(raw)
+        elif datatype == "INT64":
+            entry.data = [int(v) for v in array.ravel()]
         else:
             entry.data = [float(v) for v in array.ravel()]
         outputs.append(entry)

@@ -34,6 +34,8 @@ from scene_graph.chain_spec import ChainSpec, parse_spec
 from scene_graph.contract import (
     EMBEDDING,
     HEAD_OUTPUTS,
+    SEGMENT_COLUMNS,
+    SEGMENT_OUTPUT,
     GraphContract,
     read_contract,
 )
@@ -207,7 +209,15 @@ def warm_up_graph(spec: InputSpec | ChainSpec) -> GraphArrays:
 
 def _warm_up(model: LoadedModel) -> None:
     sequence = warm_up_sequence(model.spec)
-    for head, probs in model.predict_sequences([sequence]).items():
+    answer = model.predict_sequences([sequence])
+    segment = answer.pop(SEGMENT_OUTPUT, None)
+    if (segment is not None) != (model.predictor.segments is not None):
+        raise ModelLoadError(
+            f"warm-up: segment output {'given' if segment is not None else 'missing'}"
+        )
+    if segment is not None and segment.shape != (1, len(SEGMENT_COLUMNS)):
+        raise ModelLoadError(f"warm-up: segment gave shape {segment.shape}")
+    for head, probs in answer.items():
         expected = (1, len(model.classes[head]))
         if probs.shape != expected or not np.all(np.isfinite(probs)):
             raise ModelLoadError(f"warm-up: {head} gave shape {probs.shape}, expected {expected}")

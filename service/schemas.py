@@ -18,12 +18,40 @@ from model_store import Manifest
 from scene_graph import InputSpec, Keyframe, Sequence
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec, parse_spec
+from scene_graph.contract import SEGMENT_OUTPUT
 from service.runtime import LoadedModel
 
 
 class HeadResult(BaseModel):
-    label: str = Field(description="The most probable class.")
-    probabilities: dict[str, float] = Field(description="Class name → probability (sums to 1).")
+    label: str = Field(
+        description="The most probable class (the recognition head of a model answering in "
+        "segments: the current segment's action)."
+    )
+    probabilities: dict[str, float] = Field(
+        description="Class name → probability (sums to 1), of the newest keyframe alone."
+    )
+
+
+class EndedSegment(BaseModel):
+    action: str
+    start: int = Field(description="Its first keyframe (0: the sequence's first).")
+    end: int = Field(description="Its last keyframe.")
+
+
+class SegmentResult(BaseModel):
+    """Where the answer's segment began, and the segment before it once one has ended."""
+
+    action: str = Field(description="The current segment's action (= recognition.label).")
+    since: int = Field(description="The keyframe it began at (0: the sequence's first).")
+    ended: EndedSegment | None = Field(
+        description="The segment that ended last; null while the first one lasts."
+    )
+
+
+SEGMENT_DESCRIPTION = (
+    "The answer in segments (a model whose spec has `segments`; null for others): the "
+    "current action since which keyframe, and which action ended where."
+)
 
 
 class Prediction(BaseModel):
@@ -32,6 +60,7 @@ class Prediction(BaseModel):
     prediction: HeadResult | None = Field(
         default=None, description="The next action; null for a recognition-only model."
     )
+    segment: SegmentResult | None = Field(default=None, description=SEGMENT_DESCRIPTION)
 
 
 class PredictResponse(BaseModel):
@@ -42,6 +71,7 @@ class PredictResponse(BaseModel):
     prediction: HeadResult | None = Field(
         default=None, description="The next action; null for a recognition-only model."
     )
+    segment: SegmentResult | None = Field(default=None, description=SEGMENT_DESCRIPTION)
 
 
 class BatchRequest(BaseModel):
@@ -204,15 +234,36 @@ def head_result(classes: list[str], probabilities: np.ndarray) -> HeadResult:
     )
 
 
+def answer_fields(classes: dict[str, list[str]], answer: dict[str, np.ndarray]) -> dict[str, Any]:
+    """One answer's heads (``answer``: head → [C], and a segment model's
+    :data:`SEGMENT_OUTPUT` → [5]) as the fields of a prediction or a step."""
+    fields: dict[str, Any] = {
+        h: head_result(classes[h], p) for h, p in answer.items() if h != SEGMENT_OUTPUT
+    }
+    columns = answer.get(SEGMENT_OUTPUT)
+    if columns is not None:
+        names = classes["recognition"]
+        action, since, ended, start, end = (int(c) for c in columns)
+        fields["recognition"].label = names[action]
+        fields["segment"] = SegmentResult(
+            action=names[action],
+            since=since,
+            ended=EndedSegment(action=names[ended], start=start, end=end) if ended >= 0 else None,
+        )
+    return fields
+
+
 def predictions(
     model: LoadedModel, probabilities: dict[str, np.ndarray], sequences: list[Sequence]
 ) -> list[Prediction]:
     """One :class:`Prediction` per sequence of a batch."""
-    results = []
-    for i, sequence in enumerate(sequences):
-        heads = {h: head_result(model.classes[h], p[i]) for h, p in probabilities.items()}
-        results.append(Prediction(keyframes=len(sequence.keyframes), **heads))
-    return results
+    return [
+        Prediction(
+            keyframes=len(sequence.keyframes),
+            **answer_fields(model.classes, {h: p[i] for h, p in probabilities.items()}),
+        )
+        for i, sequence in enumerate(sequences)
+    ]
 
 
 class StepRequest(BaseModel):
@@ -242,6 +293,7 @@ class StepResponse(BaseModel):
     step: int = Field(description="Keyframes of the sequence read so far, this one included.")
     recognition: HeadResult
     prediction: HeadResult | None = None
+    segment: SegmentResult | None = Field(default=None, description=SEGMENT_DESCRIPTION)
     state: str = Field(description="Opaque, signed state token: resume from here.")
     ended: bool = False
 

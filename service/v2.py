@@ -24,7 +24,14 @@ from pydantic import BaseModel, Field
 
 from model_store import Manifest
 from scene_graph import GraphArrays, Keyframe
-from scene_graph.contract import GRAPH_INPUTS, HEAD_OUTPUTS, TensorSpec
+from scene_graph.chain_spec import ChainSpec, parse_spec
+from scene_graph.contract import (
+    GRAPH_INPUTS,
+    HEAD_OUTPUTS,
+    SEGMENT_COLUMNS,
+    SEGMENT_OUTPUT,
+    TensorSpec,
+)
 from service import oip
 from service.assembly import Service
 from service.failures import InvalidInput, Unavailable, public
@@ -100,8 +107,32 @@ def model_metadata(name: str, manifest: Manifest, versions: list[int]) -> ModelM
         platform="onnxruntime_onnx",
         inputs=listed(contract.inputs),
         outputs=listed(contract.outputs),
-        parameters={"family": manifest.family, "state": [st.model_dump() for st in contract.state]},
+        parameters={
+            "family": manifest.family,
+            "state": [st.model_dump() for st in contract.state],
+            **_segments_parameter(manifest),
+        },
     )
+
+
+def _segments_parameter(manifest: Manifest) -> dict[str, Any]:
+    """A model answering in segments: what a sequence step's ``segment`` output holds."""
+    try:
+        spec = parse_spec(manifest.family, manifest.input_spec)
+    except ValueError:
+        return {}
+    if not isinstance(spec, ChainSpec) or spec.segments is None:
+        return {}
+    return {
+        "segments": {
+            "output": SEGMENT_OUTPUT,
+            "datatype": "INT64",
+            "shape": [1, len(SEGMENT_COLUMNS)],
+            "columns": list(SEGMENT_COLUMNS),
+            "in": "sequence steps (parameters.sequence_id); -1 where no segment has ended",
+            "switch_cost": spec.segments.switch_cost,
+        }
+    }
 
 
 @dataclass(frozen=True)
@@ -118,7 +149,8 @@ def outputs_of(model: LoadedModel, in_sequence: bool) -> list[str]:
     """The outputs a request may ask for: in a sequence the state stays on the server."""
     if not in_sequence:
         return model.output_names
-    return [HEAD_OUTPUTS[head] for head in model.classes]
+    heads = [HEAD_OUTPUTS[head] for head in model.classes]
+    return heads + ([SEGMENT_OUTPUT] if model.predictor.segments is not None else [])
 
 
 def _decoded(
@@ -201,5 +233,5 @@ async def _sequence_step(
         # The token travels as a request parameter here, not as a body field.
         field = f"parameters.{STATE_PARAMETER}"
         raise type(error)(error.message, code=error.code, field=field) from error
-    arrays = {HEAD_OUTPUTS[h]: p[np.newaxis] for h, p in answer.probabilities.items()}
+    arrays = {HEAD_OUTPUTS.get(h, h): p[np.newaxis] for h, p in answer.probabilities.items()}
     return answer.model, arrays, answer.token

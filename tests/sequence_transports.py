@@ -1,8 +1,10 @@
 """One demo streamed keyframe by keyframe over each transport, as a client would.
 
 Each driver returns the answer after every keyframe as head → probabilities
-(class order of the manifest), so the tests compare transports with one
-another and with ``POST /v1/models/{name}/predict`` on the prefix.
+(class order of the manifest), and for a model answering in segments also
+``segment`` → its five columns (:data:`scene_graph.contract.SEGMENT_COLUMNS`), so
+the tests compare transports with one another and with
+``POST /v1/models/{name}/predict`` on the prefix.
 """
 
 from __future__ import annotations
@@ -25,11 +27,25 @@ HEADS = {"recognition": "recognition_probs", "prediction": "prediction_probs"}
 
 
 def probabilities(result: dict[str, Any], classes: dict[str, list[str]]) -> Answer:
-    return {
+    answer = {
         head: np.array([result[head]["probabilities"][c] for c in names])
         for head, names in classes.items()
         if result.get(head) is not None
     }
+    segment = result.get("segment")
+    if segment is not None:
+        names = classes["recognition"]
+        ended = segment["ended"] or {"action": None, "start": -1, "end": -1}
+        answer["segment"] = np.array(
+            [
+                names.index(segment["action"]),
+                segment["since"],
+                names.index(ended["action"]) if ended["action"] is not None else -1,
+                ended["start"],
+                ended["end"],
+            ]
+        )
+    return answer
 
 
 def keyframes_of(demo: Sequence) -> list[dict[str, Any]]:
@@ -108,7 +124,11 @@ def step_inputs(demo: Sequence, spec: InputSpec | None, module: Any) -> list[lis
 
 
 def _arrays(result: Any, classes: dict[str, list[str]]) -> Answer:
-    return {head: result.as_numpy(HEADS[head])[0] for head in classes}
+    answer = {head: result.as_numpy(HEADS[head])[0] for head in classes}
+    segment = result.as_numpy("segment")
+    if segment is not None:
+        answer["segment"] = segment[0]
+    return answer
 
 
 def stream_v2_http(

@@ -31,8 +31,10 @@ METHODS = ("fit", "answers", "exports", "describe")
 @pytest.mark.parametrize("name", sorted(FAMILIES))
 def test_every_family_has_the_protocols_shape(name: str) -> None:
     family = FAMILIES[name].build(maniac_vocabulary(), {})
-    # Variants of the chain family: without object classes, and the one that lets go.
-    assert family.name == {"chain-roles": "chain", "stream": "chain"}.get(name, name)
+    # Variants of the chain family: without object classes, the one that lets go, and the
+    # one answering in segments.
+    variants = {"chain-roles": "chain", "stream": "chain", "segments": "chain"}
+    assert family.name == variants.get(name, name)
     for method in METHODS:
         assert callable(getattr(family, method))
     assert isinstance(family.reads, str) and family.reads

@@ -73,12 +73,14 @@ def _family_recipe(args: argparse.Namespace) -> Any:
         return TEMPORAL_DEFAULT.with_overrides(
             epochs=args.epochs, lr=args.lr, batch_size=args.batch_size
         )
-    if args.model in ("chain", "stream"):
+    if args.model in ("chain", "stream", "segments"):
         from training.families.chain import CHAIN_DEFAULT
+        from training.families.segments import SEGMENT_OPTIONS
         from training.families.stream import STREAM_OPTIONS
 
-        # The stream model is a chain model that lets go (training/families/stream.py).
-        options = STREAM_OPTIONS if args.model == "stream" else {}
+        # The stream model is a chain model that lets go (training/families/stream.py), the
+        # segment model a compact stream model answering in segments (…/segments.py).
+        options = {"stream": STREAM_OPTIONS, "segments": SEGMENT_OPTIONS}.get(args.model, {})
         return CHAIN_DEFAULT.with_overrides(**options).with_overrides(trees=args.trees)
     return _recipe(args)
 
@@ -251,10 +253,12 @@ def register(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     _add_recipe_options(train)
     train.add_argument(
         "--model",
-        choices=("gnet", "temporal", "chain", "stream", "wl", "sec"),
+        choices=("gnet", "temporal", "chain", "stream", "segments", "wl", "sec"),
         default="gnet",
         help="gnet: the windowed GNet (default recipe); temporal: the sequence model; "
-        "chain: the event-chain model (trees over role events); wl, sec: the baselines "
+        "chain: the event-chain model (trees over role events); stream: the chain model "
+        "that lets go; segments: a compact stream model answering in segments; wl, sec: the "
+        "baselines "
         "(fit on training + validation, not servable)",
     )
     train.add_argument("--trees", type=POSITIVE, help="trees per head of a chain model")

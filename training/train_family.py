@@ -103,7 +103,13 @@ def _chain(request: TrainRequest) -> TrainedRun:
     from training.families.chain import publish_chain, train_chain
 
     assert request.source is not None
-    kind = "stream" if request.recipe.training_streams else "chain"
+    kind = (
+        "segments"
+        if request.recipe.switch_cost is not None
+        else "stream"
+        if request.recipe.training_streams
+        else "chain"
+    )
     out = request.out or Path("runs") / f"{request.source.name}-{kind}-seed{request.seed}"
     trained, sequences, metrics = train_chain(
         request.data_root, request.recipe, request.seed, out, request.source
@@ -223,11 +229,12 @@ TRAINERS: dict[str, Callable[[TrainRequest], TrainedRun]] = {
     "temporal": _temporal,
     "chain": _chain,
     "stream": _chain,  # a chain model that lets go (training/families/stream.py)
+    "segments": _chain,  # the stream model, compact, answering in segments (…/segments.py)
     "wl": _through_protocol("wl"),
     "sec": _through_protocol("sec"),
 }
-SERVABLE = ("gnet", "temporal", "chain", "stream")
-SEQUENCES_ONLY = ("temporal", "chain", "stream", "wl", "sec")
+SERVABLE = ("gnet", "temporal", "chain", "stream", "segments")
+SEQUENCES_ONLY = ("temporal", "chain", "stream", "segments", "wl", "sec")
 """Families ``gnet train`` trains on sequence datasets only (MSRC-9: ``gnet cv`` or
 ``gnet reproduce``)."""
 

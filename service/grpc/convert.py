@@ -29,7 +29,7 @@ from service.failures import (
 )
 from service.fields import field_from_loc
 from service.grpc import grpc_predict_v2_pb2 as pb
-from service.oip import InferenceRequest
+from service.oip import WIRE, InferenceRequest, wire_datatype
 
 STATUS: dict[type[ServiceError], grpc.StatusCode] = {
     NotFound: grpc.StatusCode.NOT_FOUND,
@@ -119,12 +119,14 @@ def infer_response(
     arrays: dict[str, np.ndarray],
     parameters: dict[str, str] | None = None,
 ) -> pb.ModelInferResponse:
-    """Outputs as raw little-endian FP32 (what Triton answers and its client reads)."""
+    """Outputs as raw little-endian FP32 (what Triton answers and its client reads); a
+    segment model's ``segment`` as INT64."""
     response = pb.ModelInferResponse(model_name=name, model_version=str(version), id=request_id)
     for key, value in (parameters or {}).items():
         response.parameters[key].string_param = value
     for output, array in arrays.items():
-        data = np.ascontiguousarray(array, dtype="<f4")
-        response.outputs.add(name=output, datatype="FP32", shape=list(data.shape))
+        datatype = wire_datatype(array)
+        data = np.ascontiguousarray(array, dtype=WIRE[datatype])
+        response.outputs.add(name=output, datatype=datatype, shape=list(data.shape))
         response.raw_output_contents.append(data.tobytes())
     return response

@@ -39,10 +39,12 @@ from scene_graph import (
 )
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import HEAD_OUTPUTS
+from scene_graph.segments import SegmentDecoder
 from service import failures
 
 Probabilities = dict[str, np.ndarray]
-"""Head → probabilities, [B, C] for a batch or [C] for one step."""
+"""Head → probabilities, [B, C] for a batch or [C] for one step; a model answering in
+segments adds :data:`~scene_graph.contract.SEGMENT_OUTPUT` → int64 [B, 5] or [5]."""
 
 
 # The model gave NaN or infinity: nothing it said may be returned. The domain error
@@ -109,6 +111,8 @@ class Predictor(Protocol):
     windows (``/predict``, v2 infer) meet in the micro-batcher."""
     steps_read_keyframes: bool
     """A v2 sequence step sends the keyframe (the server featurizes), not its tensors."""
+    segments: SegmentDecoder | None
+    """The model answers in segments: every answer carries ``SEGMENT_OUTPUT``."""
     classes: dict[str, list[str]]
 
     @property

@@ -7,6 +7,13 @@ into it and reads the features on the caller's thread; ``run`` makes one
 onnxruntime call for the features of many sequences. ``predict_sequences``
 folds the same update over each whole sequence, so ``/predict`` equals the
 stream's last answer.
+
+A model whose spec has ``segments`` answers in segments (:mod:`scene_graph.segments`):
+the decoder's state follows the featurization's in the same tensor, ``run`` folds
+each step's recognition probabilities into it, and every answer carries
+:data:`~scene_graph.contract.SEGMENT_OUTPUT` beside the heads. ``predict_sequences``
+then reads the heads after every keyframe (the decoder needs each one), in one
+onnxruntime call per chunk of rows.
 """
 
 from __future__ import annotations
@@ -19,7 +26,8 @@ import onnxruntime as ort
 from scene_graph import Keyframe, Sequence
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
-from scene_graph.contract import CHAIN_INPUT
+from scene_graph.contract import CHAIN_INPUT, SEGMENT_OUTPUT
+from scene_graph.segments import HEADER, SegmentDecoder
 from service.predictors.base import (
     CHAIN_KEYFRAME_WORK,
     PreparedStep,
@@ -53,16 +61,35 @@ class ChainPredictor:
         self.where = where
         self.featurizer = ChainFeaturizer(spec)
         self._outputs = head_outputs(classes)
+        self.segments = (
+            SegmentDecoder(spec.segments, len(classes["recognition"]))
+            if spec.segments is not None
+            else None
+        )
+        self._split = self.featurizer.state_size
 
     def initial_state(self) -> SequenceState:
-        return SequenceState(tensor=self.featurizer.initial_state())
+        tensor = self.featurizer.initial_state()
+        if self.segments is not None:
+            tensor = np.concatenate([tensor, self.segments.initial_state()])
+        return SequenceState(tensor=tensor)
 
     def prepare(self, state: SequenceState, keyframe: Keyframe) -> PreparedStep:
         if state.tensor is None:
             raise ValueError(f"{self.where}: a chain model's step needs its state")
-        self.featurizer.check_state(state.tensor, f"{self.where} state")
-        after = self.featurizer.step(state.tensor, keyframe)
+        chain, decoder = state.tensor[: self._split], state.tensor[self._split :]
+        self.featurizer.check_state(chain, f"{self.where} state")
+        if self.segments is not None:
+            self.segments.check_state(decoder, f"{self.where} state")
+            if int(decoder[-HEADER]) != state.steps:
+                raise ValueError(
+                    f"{self.where} state: its segment decoder has read {int(decoder[-HEADER])} "
+                    f"keyframes, the sequence {state.steps}"
+                )
+        after = self.featurizer.step(chain, keyframe)
         features = self.featurizer.features(after)
+        if self.segments is not None:
+            after = np.concatenate([after, decoder])  # the decoder steps in run()
         return PreparedStep(graph=None, window=(), before=state, features=features, after=after)
 
     def predict_features(self, features: np.ndarray) -> Probabilities:
@@ -87,17 +114,25 @@ class ChainPredictor:
         if len(rows) != len(steps):
             raise ValueError(f"{self.where}: a chain step without features")
         probabilities = self.predict_features(np.stack(rows).astype(np.float32, copy=False))
-        return [
-            StepResult(
-                probabilities={head: p[i] for head, p in probabilities.items()},
-                state=SequenceState(tensor=step.after, steps=step.before.steps + 1),
-            )
-            for i, step in enumerate(steps)
-        ]
+        results = []
+        for i, step in enumerate(steps):
+            answer = {head: p[i] for head, p in probabilities.items()}
+            after = step.after
+            if after is None:
+                raise ValueError(f"{self.where}: a chain step without its state")
+            if self.segments is not None:
+                decoder = self.segments.step(after[self._split :], answer["recognition"])
+                after = np.concatenate([after[: self._split], decoder])
+                answer[SEGMENT_OUTPUT] = self.segments.columns(decoder)
+            state = SequenceState(tensor=after, steps=step.before.steps + 1)
+            results.append(StepResult(probabilities=answer, state=state))
+        return results
 
     def predict_sequences(
         self, sequences: SequenceOf[Sequence], batch: bool = False
     ) -> Probabilities:
+        if self.segments is not None:
+            return self._segments_of(sequences, batch)
         rows = []
         for i, sequence in enumerate(sequences):
             with naming_instance(i if batch else None):
@@ -106,3 +141,28 @@ class ChainPredictor:
                     state = self.featurizer.step(state, keyframe)
             rows.append(self.featurizer.features(state))
         return self.predict_features(np.stack(rows))
+
+    def _segments_of(self, sequences: SequenceOf[Sequence], batch: bool) -> Probabilities:
+        """Every keyframe's features, the heads over all of them, the decoder over each
+        sequence's recognition rows: each sequence's last answer, with its segment."""
+        assert self.segments is not None
+        rows: list[np.ndarray] = []
+        ends: list[int] = []
+        for i, sequence in enumerate(sequences):
+            with naming_instance(i if batch else None):
+                state = self.featurizer.initial_state()
+                for keyframe in sequence.keyframes:
+                    state = self.featurizer.step(state, keyframe)
+                    rows.append(self.featurizer.features(state))
+            ends.append(len(rows))
+        every = self.predict_features(np.stack(rows))
+        out = {head: p[[end - 1 for end in ends]] for head, p in every.items()}
+        columns, start = [], 0
+        for end in ends:
+            decoder = self.segments.initial_state()
+            for row in every["recognition"][start:end]:
+                decoder = self.segments.step(decoder, row)
+            columns.append(self.segments.columns(decoder))
+            start = end
+        out[SEGMENT_OUTPUT] = np.stack(columns)
+        return out

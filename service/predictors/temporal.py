@@ -16,6 +16,7 @@ import onnxruntime as ort
 
 from scene_graph import InputSpec, Keyframe, Sequence
 from scene_graph.contract import StateSpec
+from scene_graph.segments import SegmentDecoder
 from service.predictors.base import (
     KEYFRAME_WORK,
     PreparedStep,
@@ -37,6 +38,7 @@ class TemporalPredictor:
     keyframe_work = KEYFRAME_WORK
     joins_window_batch = False
     steps_read_keyframes = False
+    segments: SegmentDecoder | None = None
 
     def __init__(
         self,

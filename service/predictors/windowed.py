@@ -11,6 +11,7 @@ from collections.abc import Sequence as SequenceOf
 import onnxruntime as ort
 
 from scene_graph import GraphArrays, InputSpec, Keyframe, Sequence, featurize_last_window
+from scene_graph.segments import SegmentDecoder
 from service.predictors.base import (
     KEYFRAME_WORK,
     PreparedStep,
@@ -32,6 +33,7 @@ class WindowedPredictor:
     keyframe_work = KEYFRAME_WORK
     joins_window_batch = True
     steps_read_keyframes = False
+    segments: SegmentDecoder | None = None
 
     def __init__(
         self,

@@ -48,7 +48,7 @@ from service.errors import ApiError, api_error_of, error_body, responses
 from service.failures import InvalidInput, ServiceError
 from service.fields import invalid_input_of
 from service.runtime import LoadedModel
-from service.schemas import SequenceEnded, StepRequest, StepResponse, head_result
+from service.schemas import SequenceEnded, StepRequest, StepResponse, answer_fields
 from service.sequences.steps import StepAnswer
 from service.settings import Settings
 
@@ -89,7 +89,7 @@ ServedDep = Annotated[None, Depends(require_served)]
 
 def step_response(answer: StepAnswer) -> StepResponse:
     model = answer.model
-    heads = {h: head_result(model.classes[h], p) for h, p in answer.probabilities.items()}
+    heads = answer_fields(model.classes, answer.probabilities)
     return StepResponse(
         model=model.name,
         version=model.version,
