@@ -110,11 +110,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         except LookupError as error:  # the server went away, or refused a request
             print(f"gnet evaluate: error: {' '.join(str(error).split())}", file=sys.stderr)
             return 2
-        answers.append(sequence_answers(demo.name, classes.index(demo.label), steps))
+        heads = {h: steps[h] for h in HEADS}
+        answers.append(sequence_answers(demo.name, classes.index(demo.label), heads))
         listed[demo.name] = {
             "action": demo.label,
             **{h: [classes[int(i)] for i in steps[h]] for h in HEADS},
         }
+        segments = scoring.segments_of(steps, classes)
+        if segments is not None:  # a model answering in segments: what it declared
+            listed[demo.name]["segments"] = segments
     metrics: dict[str, Any] = {
         "model": where,
         "family": served.family,

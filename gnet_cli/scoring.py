@@ -6,7 +6,10 @@ version, onnxruntime runs its graphs) and its predictor's step fold, which by
 construction equals ``predict_sequences`` on each prefix (what ``POST
 /v1/models/{name}/predict`` runs); with ``--url``, that very endpoint of a
 running server, once per prefix. Each gives, per sequence, both heads' class
-index after every keyframe, in the model's class order.
+index after every keyframe, in the model's class order: the class the service
+answers (for a model answering in segments, the recognition head's is the
+decoded action), and for such a model the keyframe its segment began at
+(``since``).
 """
 
 from __future__ import annotations
@@ -18,9 +21,11 @@ from typing import Any
 import numpy as np
 
 from scene_graph import Sequence
+from scene_graph.contract import SEGMENT_OUTPUT
 
 Steps = dict[str, np.ndarray]
-"""Head → class index after each keyframe [T]."""
+"""Head → class index after each keyframe [T]; ``since`` → the segment's first keyframe
+after each keyframe [T], for a model answering in segments."""
 
 
 @dataclass(frozen=True)
@@ -36,16 +41,42 @@ class Served:
     answer: Callable[[Sequence], Steps]
 
 
-def _steps(classes: dict[str, list[str]], answers: Iterable[dict[str, Any]]) -> Steps:
-    """Head → indices from per-keyframe probabilities or labels; a model with one head answers
-    for the prediction head with its recognition, as ``gnet train`` scores such a model."""
+def _steps(answers: Iterable[dict[str, int]]) -> Steps:
+    """Head (and ``since``) → indices from each keyframe's answer; a model with one head
+    answers for the prediction head with its recognition, as ``gnet train`` scores it."""
     rows = list(answers)
-    out = {
-        head: np.array([int(np.argmax(r[head])) for r in rows], dtype=np.int64)
-        for head in classes
-        if head in rows[0]
-    }
+    out = {key: np.array([r[key] for r in rows], dtype=np.int64) for key in rows[0]}
     out.setdefault("prediction", out["recognition"])
+    return out
+
+
+def _offline_row(probabilities: dict[str, np.ndarray]) -> dict[str, int]:
+    row = {h: int(np.argmax(p)) for h, p in probabilities.items() if h != SEGMENT_OUTPUT}
+    segment = probabilities.get(SEGMENT_OUTPUT)
+    if segment is not None:  # the decoded answer, as the service gives it
+        row["recognition"], row["since"] = int(segment[0]), int(segment[1])
+    return row
+
+
+def _http_row(reply: dict[str, Any], classes: dict[str, list[str]]) -> dict[str, int]:
+    row = {h: names.index(reply[h]["label"]) for h, names in classes.items() if reply.get(h)}
+    if reply.get("segment"):
+        row["since"] = int(reply["segment"]["since"])
+    return row
+
+
+def segments_of(steps: Steps, classes: list[str]) -> list[dict[str, Any]] | None:
+    """The segments a stream of answers declared, as the service declares them: one begins
+    at each new ``since``, the one before ending the keyframe before it."""
+    if "since" not in steps:
+        return None
+    out: list[dict[str, Any]] = []
+    for t, (action, since) in enumerate(zip(steps["recognition"], steps["since"], strict=True)):
+        if not out or since != out[-1]["start"]:
+            if out:
+                out[-1]["end"] = int(since) - 1
+            out.append({"action": classes[int(action)], "start": int(since), "end": t})
+        out[-1]["action"], out[-1]["end"] = classes[int(action)], t
     return out
 
 
@@ -61,9 +92,9 @@ def offline(store: Any, name: str, version: int | None, alias: str | None) -> Se
         state, rows = predictor.initial_state(), []
         for keyframe in sequence.keyframes:
             (result,) = predictor.run([predictor.prepare(state, keyframe)])
-            rows.append(result.probabilities)
+            rows.append(_offline_row(result.probabilities))
             state = result.state
-        return _steps(model.classes, rows)
+        return _steps(rows)
 
     spec = model.spec
     relations = list(spec.relations) + list(spec.null_relations)
@@ -122,14 +153,8 @@ def over_http(
         rows = []
         for t in range(1, len(keyframes) + 1):
             reply = predict({"keyframes": keyframes[:t]})
-            rows.append(
-                {
-                    head: [reply[head]["probabilities"][c] for c in names]
-                    for head, names in classes.items()
-                    if reply.get(head)
-                }
-            )
-        return _steps(classes, rows)
+            rows.append(_http_row(reply, classes))
+        return _steps(rows)
 
     return Served(
         name,

@@ -29,17 +29,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import segment_design as sd
 
 PROBS = Path("/tmp/seg36/probs")
+OWN: int | None = None
+"""Stream features kept: None, both chains; else the first (decay 0.8) chain's only."""
 OUT = Path("/tmp/seg36/decode")
 
 
 def probabilities(fd: sd.FoldData, trees: int, leaf: int) -> dict[str, list[np.ndarray]]:
     PROBS.mkdir(parents=True, exist_ok=True)
-    path = PROBS / f"stream-{trees}-{leaf}-f{fd.fold}s{fd.seed}.json"
+    own = "-own" if OWN else ""
+    path = PROBS / f"stream{own}-{trees}-{leaf}-f{fd.fold}s{fd.seed}.json"
     if path.exists():
         raw = json.loads(path.read_text())
         return {k: [np.asarray(p) for p in v] for k, v in raw.items()}
     tag = f"f{fd.fold}s{fd.seed}"
-    sd.STREAM_WIDTH = None
+    sd.STREAM_WIDTH = OWN
     xs = sd.stream_feats(f"{tag}-train", fd.train_seqs)
     forest, _ = sd.fit(xs, fd.train_seqs, fd.classes, trees, leaf, fd.seed)
     out = {
@@ -164,7 +167,10 @@ def main() -> None:
     parser.add_argument("--switch", default="2,3,4,6,8")
     parser.add_argument("--two", default="", help="C,reach,ramp,smooth;... (two-model design)")
     parser.add_argument("--chain", default="60-3")
+    parser.add_argument("--own", action="store_true", help="the 0.8 chain only, no context")
     args = parser.parse_args()
+    global OWN
+    OWN = sd.OWN_WIDTH if args.own else None
     OUT.mkdir(parents=True, exist_ok=True)
     rows: dict[str, list[dict]] = {}
     for fold in [int(f) for f in args.folds.split(",")]:
@@ -194,7 +200,8 @@ def main() -> None:
             for name, decode in decoders.items():
                 result = score(decode, probs, fd)
                 rows.setdefault(name, []).append(result)
-                (OUT / f"{name.replace(' ', '_')}@f{fold}.json").write_text(json.dumps(result))
+                safe = ("own-" if OWN else "") + name.replace(" ", "_")
+                (OUT / f"{safe}@f{fold}.json").write_text(json.dumps(result))
             print(f"fold {fold} {spec} done", flush=True)
     table(rows)
 

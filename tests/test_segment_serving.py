@@ -10,6 +10,8 @@ training demos: the size and footprint tested are the real ones.
 
 from __future__ import annotations
 
+import itertools
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ import httpx
 import numpy as np
 import pytest
 
+from gnet_cli import main
 from model_store import ModelStore
 from scene_graph import Sequence
 from scene_graph.chain import ChainFeaturizer
@@ -64,7 +67,14 @@ def setup(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> dict[str
         chain_demos("carried-0", picked[:3], "carried", ("Hand", "Arm", "Body")),
         chain_demos("cut-1", picked[3:6], "cut", ("Hand", "Arm", "Body")),
     ]
-    return {"trained": trained, "store": store, "manifests": manifests, "streams": streams}
+    return {
+        "trained": trained,
+        "store": store,
+        "manifests": manifests,
+        "streams": streams,
+        "test": sequences["test"],
+        "picked": [d.name for d in picked[:3]],
+    }
 
 
 @pytest.fixture(scope="module")
@@ -178,3 +188,40 @@ def test_four_versions_run_live_sequences_side_by_side_in_the_default_budget(
     print(f"footprints of the four versions: {loads} MB (model.onnx: "
           f"{setup['manifests'][0].files['model.onnx'].size / MB:.1f} MB)")  # fmt: skip
     assert len(loads) == 4 and sum(loads) <= 384
+
+
+def test_gnet_evaluate_reports_the_segments_offline_and_over_the_api(
+    setup: dict[str, Any], server: Server, client: httpx.Client, tmp_path: Path
+) -> None:
+    data = tmp_path / "demos"
+    data.mkdir()
+    picked = [d for d in setup["test"] if d.name in setup["picked"]]  # the first stream's
+    assert len(picked) == 3
+    for demo in picked:
+        body = demo.sequence.model_dump(mode="json")
+        body["source"] = {"dataset": "maniac", "demo": demo.name, "action": demo.label}
+        (data / f"{demo.name}.json").write_text(json.dumps(body))
+    reports = {}
+    for way, where in (
+        ("offline", ["--store", str(setup["store"].root)]),
+        ("url", ["--url", server.url]),
+    ):
+        out = tmp_path / way
+        assert (
+            main(
+                ["evaluate", "--model", "segments", "--data", str(data), *where, "--out", str(out)]
+            )
+            == 0
+        )
+        reports[way] = json.loads((out / "answers.json").read_text())
+    assert reports["offline"] == reports["url"]  # the same decoded answers both ways
+    for demo in picked:
+        listed = reports["offline"][demo.name]
+        segments = listed["segments"]
+        keyframes = len(demo.sequence.keyframes)
+        assert segments[0]["start"] == 0 and segments[-1]["end"] == keyframes - 1
+        for before, after in itertools.pairwise(segments):
+            assert after["start"] == before["end"] + 1
+        assert listed["recognition"][-1] == segments[-1]["action"]
+        served = stream_rest(client, "segments", demo.sequence, HEADS, f"seg-eval-{demo.name}")
+        assert listed["recognition"] == [CLASSES[int(a["segment"][0])] for a in served]

@@ -1,0 +1,116 @@
+"""The segment model against today's stream model, in the service's own predictor: one
+streamed step and one whole-demo ``/predict``, with each one's size and footprint.
+
+Both models are fitted here on MANIAC's training demos (seed 0) by their ``gnet cv``
+recipes (``training/families/stream.py``, ``training/families/segments.py``),
+exported by the publisher's path behind the parity gate, and run by
+``ChainPredictor`` in an onnxruntime session of one intra-op thread, one after the
+other in this process, so the ratio is of one run on one machine:
+
+``step``: ``prepare`` + ``run`` of one keyframe, each fed the state its
+predecessor gave, over every keyframe of every test demo, cycled (the segment
+model's decoder step included); ``predict``: ``predict_sequences`` of one whole
+test demo, cycled over the test demos (the segment model reads its heads after
+every keyframe, the stream model after the last); ``model_onnx_mb``: the file.
+(The loaded footprint is what ``gnet serve`` measures as a version loads, in a
+process of its own: ``tests/test_segment_serving.py`` prints it; measured here,
+one model after the other, the second reuses what the first freed.)
+
+The machine must be quiet: the load at the start is printed and saved, and above 1
+nothing is saved unless ``--force``.
+
+    .venv/bin/python -m benchmarks.segment_step
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from benchmarks.common import cycling, data_root, guard, median_seconds, save, table
+from scene_graph.chain import ChainFeaturizer
+from scene_graph.contract import chain_contract
+from service.predictors import ChainPredictor
+from service.runtime import _session
+from training.data.maniac import ACTIONS, load_maniac
+from training.families.chain import CHAIN_DEFAULT, chain_spec, fit
+from training.families.chain_export import check_prefixes, export_forests
+from training.families.segments import SEGMENT_OPTIONS
+from training.families.stream import STREAM_OPTIONS
+
+MB = 2**20
+MODELS = {"stream": STREAM_OPTIONS, "segments": SEGMENT_OPTIONS}
+
+
+def measured(name: str, options: dict[str, Any], sequences: Any, reps: int) -> dict[str, Any]:
+    classes = list(ACTIONS)
+    recipe = CHAIN_DEFAULT.with_overrides(**options)
+    spec = chain_spec(recipe)
+    trained = fit(recipe, spec, classes, sequences["training"], seed=0)
+    featurizer = ChainFeaturizer(spec)
+    heads = {"recognition": classes, "prediction": classes}
+    contract = chain_contract(featurizer.num_features, heads)
+    demos = [d.sequence for d in sequences["test"]]
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "model.onnx"
+        export_forests(trained.forests, path, contract)
+        rows = [featurizer.sequence_features(d.keyframes) for d in demos]
+        gate = check_prefixes(trained.forests, path, contract, rows)
+        assert gate.passed, gate
+        raw = path.read_bytes()
+    session = _session(raw, threads=1)
+    predictor = ChainPredictor(session, spec, heads, 16, name)
+    steps = []
+    for demo in demos:
+        state = predictor.initial_state()
+        for keyframe in demo.keyframes:
+            steps.append((state, keyframe))
+            (result,) = predictor.run([predictor.prepare(state, keyframe)])
+            state = result.state
+    step = cycling(lambda item: predictor.run([predictor.prepare(*item)]), steps)
+    predict = cycling(lambda demo: predictor.predict_sequences([demo]), demos)
+    return {
+        "trees": recipe.trees,
+        "min_samples_leaf": recipe.min_samples_leaf,
+        "model_onnx_mb": len(raw) / MB,
+        "step_ms": 1000 * median_seconds(step, reps),
+        "predict_ms": 1000 * median_seconds(predict, max(100, reps // 10)),
+        "median_demo_keyframes": statistics.median(len(d.keyframes) for d in demos),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=2000, help="steps timed per model")
+    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
+    args = parser.parse_args()
+    at_start = guard(args.force)
+    sequences = load_maniac(data_root())
+    figures = {
+        name: measured(name, options, sequences, args.reps) for name, options in MODELS.items()
+    }
+    ratios = {
+        "step_segments_over_stream": figures["segments"]["step_ms"] / figures["stream"]["step_ms"],
+        "predict_segments_over_stream": figures["segments"]["predict_ms"]
+        / figures["stream"]["predict_ms"],
+    }
+    keys = ["trees", "model_onnx_mb", "step_ms", "predict_ms"]
+    print(
+        table(
+            ["model", *keys],
+            [[name, *(f"{f[k]:.3g}" for k in keys)] for name, f in figures.items()],
+        )
+    )
+    print({k: round(v, 3) for k, v in ratios.items()})
+    save(
+        "segment_step",
+        {"ort_intra_op_threads": 1, "models": figures, "ratios": ratios},
+        at_start,
+    )
+
+
+if __name__ == "__main__":
+    main()
