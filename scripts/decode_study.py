@@ -223,5 +223,60 @@ def table(rows: dict[str, list[dict]]) -> None:
         print(f"| {name} | {len(results)} | {c} | {u} | {s} |", flush=True)
 
 
-if __name__ == "__main__":
+if __name__ == "__main__" and "--spurious-study" not in sys.argv:
     main()
+
+
+def spurious_study(folds: list[int], trees: int, leaf: int, switch: float) -> None:
+    """One spurious object in every keyframe of the validation demos (as ``gnet cv``'s
+    robustness): its cost to the decoded single-demo answer, with the training streams
+    as they are and with a spurious copy of each training stream added."""
+    from scene_graph.segments import SegmentDecoder, SegmentDecoding
+    from training.perturb import add_spurious_object
+
+    decoder = None
+    rows: dict[str, list[float]] = {}
+    for fold in folds:
+        fd = sd.load_fold(fold, 0)
+        tag = f"f{fold}s0"
+        sd.STREAM_WIDTH = None
+        rng = np.random.default_rng([99, fold])
+        labels, relation = list(sd.STREAM_FZ.spec.object_labels), sd.STREAM_FZ.spec.relations[0]
+        spurious = [add_spurious_object(d, rng, labels, relation) for d in fd.single]
+        x_clean = sd.stream_feats(f"{tag}-val-single", fd.single)
+        x_spur = sd.stream_feats(f"{tag}-val-single-spur", spurious)
+        streams = fd.train_seqs[-2 * 40 :]  # the training streams (40 of each boundary kind)
+        rng = np.random.default_rng([98, fold])
+        extra = [add_spurious_object(s, rng, labels, relation) for s in streams]
+        xs = sd.stream_feats(f"{tag}-train", fd.train_seqs)
+        x_extra = sd.stream_feats(f"{tag}-train-streams-spur", extra)
+        index = {c: i for i, c in enumerate(fd.classes)}
+        truth = np.array([index[d.label] for d in fd.single])
+        decoder = decoder or SegmentDecoder(SegmentDecoding(switch_cost=switch), len(fd.classes))
+        for kind, (rows_x, seqs) in {
+            "as trained": (xs, fd.train_seqs),
+            "+ spurious streams": (xs + x_extra, fd.train_seqs + extra),
+        }.items():
+            forest, _ = sd.fit(rows_x, seqs, fd.classes, trees, leaf, 0)
+            for name, x in (("clean", x_clean), ("spurious", x_spur)):
+                final = np.array([decoder.decode(sd.proba(forest, r))[0][-1] for r in x])
+                rows.setdefault(f"{kind}: {name}", []).append(float(np.mean(final == truth)))
+            answers = {
+                b: [
+                    decoder.decode(sd.proba(forest, x))[0]
+                    for x in sd.stream_feats(f"{tag}-val-{b}", fd.streams[b])
+                ]
+                for b in sd.BOUNDARIES
+            }
+            single = [decoder.decode(sd.proba(forest, r))[0] for r in x_clean]
+            got = sd.figures(answers, single, fd)
+            for b in sd.BOUNDARIES:
+                for key in ("keyframe", "edit", "f1@25", "segment_end"):
+                    rows.setdefault(f"{kind}: {b} {key}", []).append(got[b][key])
+        print(f"fold {fold}: " + ", ".join(f"{k} {100 * v[-1]:.1f}" for k, v in rows.items()))
+    for key, values in rows.items():
+        print(f"| {key} | {100 * np.mean(values):.1f} ± {100 * np.std(values, ddof=1):.1f} |")
+
+
+if __name__ == "__main__" and "--spurious-study" in sys.argv:
+    spurious_study([0, 1, 2, 3, 4], 30, 5, 2.5)

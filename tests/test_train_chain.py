@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -57,3 +58,37 @@ def test_a_baseline_cannot_be_published(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "--model wl cannot be served" in err and err.count("\n") == 1
+
+
+def test_spurious_streams_add_a_copy_of_each_training_stream_with_one_more_track(
+    data_root: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import training.families.chain as chain_family
+
+    seen: list[list[Any]] = []  # the sequences each fit featurises
+    real = chain_family.featurize
+
+    def recording(featurizer: Any, demos: Any) -> Any:
+        seen.append(list(demos))
+        return real(featurizer, demos)
+
+    monkeypatch.setattr(chain_family, "featurize", recording)
+    dataset = maniac_dataset(data_root)
+    by_action = {
+        c: [d for d in dataset.splits["training"] if d.label == c] for c in dataset.classes
+    }
+    training = [d for demos in by_action.values() for d in demos[:2]]  # two of each action
+    base = CHAIN_DEFAULT.with_overrides(trees=2, training_streams=2, augment=())
+    for spurious in (False, True):
+        recipe = base.with_overrides(spurious_streams=spurious)
+        fit(recipe, chain_spec_for(dataset.vocabulary, recipe), dataset.classes, training, 0)
+    plain, augmented = seen
+    streams = plain[len(training) :]  # 2 streams of each boundary kind
+    assert len(streams) == 4 and augmented[: len(plain)] == plain
+    copies = augmented[len(plain) :]
+    assert len(copies) == len(streams)
+    for stream, copy in zip(streams, copies, strict=True):
+        assert copy.labels == stream.labels
+        ids = [{n.id for n in k.nodes} for k in stream.sequence.keyframes]
+        for before, after in zip(ids, copy.sequence.keyframes, strict=True):
+            assert len({n.id for n in after.nodes} - before) == 1  # one spurious track more

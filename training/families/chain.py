@@ -137,10 +137,16 @@ def fit(
     demos = augmented(training, recipe, spec, seed)
     if recipe.training_streams:
         rng = np.random.default_rng(seed + 1000)
+        streams: list[LabelledSequence] = []
         for boundary in BOUNDARIES:
-            demos += make_streams(
+            streams += make_streams(
                 training, boundary, recipe.training_streams, rng, spec.hand_labels
             )
+        demos += streams
+        if recipe.spurious_streams:  # a copy of each with one spurious object
+            rng = np.random.default_rng(seed + 2000)
+            labels, relation = spec.object_labels, spec.relations[0]
+            demos += [add_spurious_object(s, rng, labels, relation) for s in streams]
     rows = featurize(ChainFeaturizer(spec), demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
     forests = fit_forests(recipe, samples, len(classes), seed)

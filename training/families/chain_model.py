@@ -52,6 +52,9 @@ class ChainRecipe:
     training_streams: int = 0
     """Streams of each boundary kind (``cut``, ``carried``) chained from the training demos
     and trained on beside them (:mod:`training.streams.chained`)."""
+    spurious_streams: bool = False
+    """Each training stream also seen with one spurious object (as ``augment`` does for
+    the demos); off for every family (training/families/segments.py says why)."""
     switch_cost: float | None = None
     """The recognition answer decoded into segments with this switch cost
     (:mod:`scene_graph.segments`); None: each keyframe's argmax."""

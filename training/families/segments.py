@@ -11,6 +11,10 @@ service's default budget. This model is the ``chain`` family again
   keyframes, trees grown on chained streams beside the demos);
 * compact forests: ``trees`` and ``min_samples_leaf`` chosen on the folds'
   validation demos against size (``scripts/decode_study.py``);
+* not ``spurious_streams``: a spurious copy of each training stream took the
+  spurious object's cost on validation demos from 5.0 points to -1.3, but lost
+  5 keyframe and 6 edit points on the validation streams
+  (``decode_study.py --spurious-study``);
 * the recognition answer decoded into segments (``switch_cost``, stored in the
   spec as ``segments``; :mod:`scene_graph.segments`): steady inside a segment,
   each answer saying where its segment began and which one ended last.
