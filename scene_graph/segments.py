@@ -27,8 +27,6 @@ is what a stream is answered.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -56,22 +54,6 @@ class SegmentDecoding(BaseModel):
     )
 
 
-@dataclass(frozen=True)
-class Segment:
-    action: int
-    start: int
-    """Keyframe index (from 0, the sequence's first) where the segment began."""
-    end: int | None = None
-    """Its last keyframe, once it has ended; None for the current one."""
-
-
-@dataclass(frozen=True)
-class SegmentAnswer:
-    current: Segment
-    ended: Segment | None
-    """The segment that ended last, once a boundary was found."""
-
-
 class SegmentDecoder:
     """The decoder of :mod:`scene_graph.segments` over ``num_classes`` classes."""
 
@@ -89,7 +71,8 @@ class SegmentDecoder:
         state[-3:] = NONE  # no segment has ended
         return state
 
-    def check_state(self, state: np.ndarray, where: str = "state") -> None:
+    def check_state(self, state: np.ndarray, where: str = "state", read: int | None = None) -> None:
+        """``state`` is a decoder's state (that has read ``read`` keyframes, when given)."""
         if state.shape != (self.state_size,) or state.dtype != np.float32:
             raise ValueError(
                 f"{where}: a segment decoder's state is float32 [{self.state_size}], "
@@ -100,6 +83,10 @@ class SegmentDecoder:
         seen, current = state[-HEADER], state[-HEADER + 1]
         if seen < 0 or seen != np.floor(seen) or not 0 <= current < self.num_classes:
             raise ValueError(f"{where}: not a segment decoder's state (keyframes {seen:g})")
+        if read is not None and seen != read:
+            raise ValueError(
+                f"{where}: its segment decoder has read {seen:g} keyframes, the sequence {read}"
+            )
 
     def step(self, state: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
         """The state after one more keyframe whose probabilities are ``probabilities`` [K]."""
@@ -133,25 +120,18 @@ class SegmentDecoder:
         header[0] = t + 1
         return out
 
-    def answer(self, state: np.ndarray) -> SegmentAnswer:
-        header = state[-HEADER:]
-        if header[0] == 0:
-            raise ValueError("a segment decoder has read no keyframe yet")
-        ended = Segment(int(header[3]), int(header[4]), int(header[5])) if header[3] >= 0 else None
-        return SegmentAnswer(Segment(int(header[1]), int(header[2])), ended)
-
     def columns(self, state: np.ndarray) -> np.ndarray:
-        """The answer as int64 [5]: action, since, ended action, start, end (-1: none)."""
+        """The answer as int64 [5] (``contract.SEGMENT_COLUMNS``): action, since, ended
+        action, its start and end (-1 while no segment has ended)."""
         if state[-HEADER] == 0:
             raise ValueError("a segment decoder has read no keyframe yet")
         return state[-HEADER + 1 :].astype(np.int64)
 
-    def decode(self, probabilities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The answer and its segment's start after each keyframe of [T, K] probabilities."""
+    def decode(self, probabilities: np.ndarray) -> np.ndarray:
+        """:meth:`columns` after each keyframe of [T, K] probabilities: int64 [T, 5]."""
         state = self.initial_state()
-        actions = np.empty(len(probabilities), dtype=np.int64)
-        starts = np.empty(len(probabilities), dtype=np.int64)
+        out = np.empty((len(probabilities), HEADER - 1), dtype=np.int64)
         for t, row in enumerate(probabilities):
             state = self.step(state, row)
-            actions[t], starts[t] = int(state[-HEADER + 1]), int(state[-HEADER + 2])
-        return actions, starts
+            out[t] = self.columns(state)
+        return out

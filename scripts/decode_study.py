@@ -259,16 +259,16 @@ def spurious_study(folds: list[int], trees: int, leaf: int, switch: float) -> No
         }.items():
             forest, _ = sd.fit(rows_x, seqs, fd.classes, trees, leaf, 0)
             for name, x in (("clean", x_clean), ("spurious", x_spur)):
-                final = np.array([decoder.decode(sd.proba(forest, r))[0][-1] for r in x])
+                final = np.array([decoder.decode(sd.proba(forest, r))[-1, 0] for r in x])
                 rows.setdefault(f"{kind}: {name}", []).append(float(np.mean(final == truth)))
             answers = {
                 b: [
-                    decoder.decode(sd.proba(forest, x))[0]
+                    decoder.decode(sd.proba(forest, x))[:, 0]
                     for x in sd.stream_feats(f"{tag}-val-{b}", fd.streams[b])
                 ]
                 for b in sd.BOUNDARIES
             }
-            single = [decoder.decode(sd.proba(forest, r))[0] for r in x_clean]
+            single = [decoder.decode(sd.proba(forest, r))[:, 0] for r in x_clean]
             got = sd.figures(answers, single, fd)
             for b in sd.BOUNDARIES:
                 for key in ("keyframe", "edit", "f1@25", "segment_end"):

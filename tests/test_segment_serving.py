@@ -123,6 +123,18 @@ def test_every_transport_answers_the_segments_of_predict_on_every_prefix(
         _same(stream_grpc(f"127.0.0.1:{grpc}", "segments", demo, None, HEADS, 8100 + i), want)
 
 
+def test_a_batch_answers_each_sequence_as_its_own_predict(
+    setup: dict[str, Any], client: httpx.Client
+) -> None:
+    demos = [stream.sequence for stream in setup["streams"]]
+    bodies = [{"keyframes": keyframes_of(demo)} for demo in demos]
+    alone = [client.post("/v1/models/segments/predict", json=b).json()["segment"] for b in bodies]
+    reply = client.post("/v1/models/segments/predict/batch", json={"instances": bodies})
+    assert reply.status_code == 200, reply.text
+    assert [r["segment"] for r in reply.json()["results"]] == alone
+    assert alone[0] != alone[1]  # the streams end in different segments: the rows are each's
+
+
 def test_the_segments_are_the_decoders_fold_and_what_training_scores(
     setup: dict[str, Any], client: httpx.Client
 ) -> None:

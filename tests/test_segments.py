@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from scene_graph.chain_spec import ChainSpec
-from scene_graph.segments import Segment, SegmentDecoder, SegmentDecoding
+from scene_graph.segments import SegmentDecoder, SegmentDecoding
 
 K = 4
+NO_END = [-1, -1, -1]  # the columns of the ended segment while none has ended
 
 
 def rows(*runs: tuple[int, int], sure: float = 0.85) -> np.ndarray:
@@ -37,33 +38,30 @@ def fold(dec: SegmentDecoder, p: np.ndarray) -> list[np.ndarray]:
 def test_one_action_is_one_segment_from_the_first_keyframe() -> None:
     dec = decoder()
     states = fold(dec, rows((2, 12)))
-    answers = [dec.answer(s) for s in states]
-    assert {a.current for a in answers} == {Segment(2, 0)}
-    assert all(a.ended is None for a in answers)
+    assert all(list(dec.columns(s)) == [2, 0, *NO_END] for s in states)
 
 
 def test_a_boundary_found_late_is_placed_where_it_happened() -> None:
     dec = decoder()
     p = rows((1, 10), (3, 10))
-    actions, starts = dec.decode(p)
+    actions, starts = dec.decode(p)[:, :2].T
     switched = int(np.flatnonzero(actions == 3)[0])
     assert 10 < switched <= 13  # needs evidence: C = 3 nats over log(0.85/0.05) ≈ 2.8 each
     assert list(actions[:switched]) == [1] * switched and set(actions[switched:]) == {3}
     assert set(starts[switched:]) == {10}  # the segment began at keyframe 10, not when seen
-    last = dec.answer(fold(dec, p)[-1])
-    assert last.current == Segment(3, 10) and last.ended == Segment(1, 0, 9)
+    assert list(dec.columns(fold(dec, p)[-1])) == [3, 10, 1, 0, 9]  # 1 ended at 9, 3 since 10
 
 
 def test_a_flicker_does_not_change_the_answer_but_argmax_would() -> None:
     p = rows((0, 8), (2, 1), (0, 8))
-    actions, starts = decoder().decode(p)
+    actions, starts = decoder().decode(p)[:, :2].T
     assert set(actions) == {0} and set(starts) == {0}
     assert set(p.argmax(axis=1)) == {0, 2}
 
 
 def test_a_higher_switch_cost_switches_later_never_earlier() -> None:
     p = rows((1, 10), (3, 10), sure=0.6)
-    firsts = [int(np.flatnonzero(decoder(c).decode(p)[0] == 3)[0]) for c in (0.5, 2, 4, 8)]
+    firsts = [int(np.flatnonzero(decoder(c).decode(p)[:, 0] == 3)[0]) for c in (0.5, 2, 4, 8)]
     assert firsts == sorted(firsts) and firsts[0] < firsts[-1]
 
 
@@ -71,16 +69,15 @@ def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport() -
     dec = decoder()
     rng = np.random.default_rng(3)
     p = rng.dirichlet(np.ones(K) * 0.5, size=40).astype(np.float32)
-    actions, starts = dec.decode(p)
+    decoded = dec.decode(p)
     state = dec.initial_state()
     for t, row in enumerate(p):
         state = np.frombuffer(dec.step(state, row).tobytes(), dtype=np.float32).copy()
-        dec.check_state(state)
-        answer = dec.answer(state)
-        assert (answer.current.action, answer.current.start) == (actions[t], starts[t])
-        if answer.ended is not None:  # segments are ordered and touch
-            assert answer.ended.end == answer.current.start - 1
-            assert answer.ended.start <= answer.ended.end
+        dec.check_state(state, read=t + 1)
+        action, since, ended, start, end = dec.columns(state)
+        assert list(decoded[t]) == [action, since, ended, start, end]
+        if ended >= 0:  # segments are ordered and touch
+            assert end == since - 1 and start <= end
 
 
 def test_bad_states_and_rows_are_refused_by_name() -> None:
@@ -98,7 +95,9 @@ def test_bad_states_and_rows_are_refused_by_name() -> None:
     with pytest.raises(ValueError, match="\\[4\\] probabilities"):
         dec.step(dec.initial_state(), np.ones(3))
     with pytest.raises(ValueError, match="no keyframe yet"):
-        dec.answer(dec.initial_state())
+        dec.columns(dec.initial_state())
+    with pytest.raises(ValueError, match="has read 1 keyframes, the sequence 2"):
+        dec.check_state(dec.step(dec.initial_state(), np.full(K, 0.25)), "state", read=2)
 
 
 def test_the_decoding_is_part_of_the_stored_spec() -> None:

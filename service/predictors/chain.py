@@ -13,7 +13,7 @@ the decoder's state follows the featurization's in the same tensor, ``run`` fold
 each step's recognition probabilities into it, and every answer carries
 :data:`~scene_graph.contract.SEGMENT_OUTPUT` beside the heads. ``predict_sequences``
 then reads the heads after every keyframe (the decoder needs each one), in one
-onnxruntime call per chunk of rows.
+onnxruntime call per chunk of rows, and decodes each sequence's rows.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from scene_graph import Keyframe, Sequence
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import CHAIN_INPUT, SEGMENT_OUTPUT
-from scene_graph.segments import HEADER, SegmentDecoder
+from scene_graph.segments import SegmentDecoder
 from service.predictors.base import (
     CHAIN_KEYFRAME_WORK,
     PreparedStep,
@@ -80,12 +80,7 @@ class ChainPredictor:
         chain, decoder = state.tensor[: self._split], state.tensor[self._split :]
         self.featurizer.check_state(chain, f"{self.where} state")
         if self.segments is not None:
-            self.segments.check_state(decoder, f"{self.where} state")
-            if int(decoder[-HEADER]) != state.steps:
-                raise ValueError(
-                    f"{self.where} state: its segment decoder has read {int(decoder[-HEADER])} "
-                    f"keyframes, the sequence {state.steps}"
-                )
+            self.segments.check_state(decoder, f"{self.where} state", read=state.steps)
         after = self.featurizer.step(chain, keyframe)
         features = self.featurizer.features(after)
         if self.segments is not None:
@@ -131,21 +126,26 @@ class ChainPredictor:
     def predict_sequences(
         self, sequences: SequenceOf[Sequence], batch: bool = False
     ) -> Probabilities:
-        if self.segments is not None:
-            return self._segments_of(sequences, batch)
-        rows = []
-        for i, sequence in enumerate(sequences):
-            with naming_instance(i if batch else None):
-                state = self.featurizer.initial_state()
-                for keyframe in sequence.keyframes:
-                    state = self.featurizer.step(state, keyframe)
-            rows.append(self.featurizer.features(state))
-        return self.predict_features(np.stack(rows))
+        if self.segments is None:
+            return self.predict_features(self._features(sequences, batch, every=False)[0])
+        # The decoder needs the recognition head after every keyframe of each sequence.
+        rows, ends = self._features(sequences, batch, every=True)
+        every = self.predict_features(rows)
+        out = {head: p[[end - 1 for end in ends]] for head, p in every.items()}
+        starts = [0, *ends[:-1]]
+        out[SEGMENT_OUTPUT] = np.stack(
+            [
+                self.segments.decode(every["recognition"][start:end])[-1]
+                for start, end in zip(starts, ends, strict=True)
+            ]
+        )
+        return out
 
-    def _segments_of(self, sequences: SequenceOf[Sequence], batch: bool) -> Probabilities:
-        """Every keyframe's features, the heads over all of them, the decoder over each
-        sequence's recognition rows: each sequence's last answer, with its segment."""
-        assert self.segments is not None
+    def _features(
+        self, sequences: SequenceOf[Sequence], batch: bool, every: bool
+    ) -> tuple[np.ndarray, list[int]]:
+        """The features after each sequence's last keyframe, or after ``every`` keyframe,
+        as rows [N, F], and where each sequence's rows end."""
         rows: list[np.ndarray] = []
         ends: list[int] = []
         for i, sequence in enumerate(sequences):
@@ -153,16 +153,9 @@ class ChainPredictor:
                 state = self.featurizer.initial_state()
                 for keyframe in sequence.keyframes:
                     state = self.featurizer.step(state, keyframe)
-                    rows.append(self.featurizer.features(state))
+                    if every:
+                        rows.append(self.featurizer.features(state))
+            if not every:
+                rows.append(self.featurizer.features(state))
             ends.append(len(rows))
-        every = self.predict_features(np.stack(rows))
-        out = {head: p[[end - 1 for end in ends]] for head, p in every.items()}
-        columns, start = [], 0
-        for end in ends:
-            decoder = self.segments.initial_state()
-            for row in every["recognition"][start:end]:
-                decoder = self.segments.step(decoder, row)
-            columns.append(self.segments.columns(decoder))
-            start = end
-        out[SEGMENT_OUTPUT] = np.stack(columns)
-        return out
+        return np.stack(rows), ends

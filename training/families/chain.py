@@ -84,7 +84,7 @@ def step_classes(spec: ChainSpec, proba: dict[str, np.ndarray]) -> dict[str, np.
     out = {h: proba[h].argmax(axis=1) for h in HEADS}
     if spec.segments is not None:
         decoder = SegmentDecoder(spec.segments, proba["recognition"].shape[1])
-        out["recognition"] = decoder.decode(proba["recognition"])[0]
+        out["recognition"] = decoder.decode(proba["recognition"])[:, 0]
     return out
 
 
