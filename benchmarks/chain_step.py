@@ -25,18 +25,56 @@ import os
 import sys
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks.common import data_root, median_seconds, save, table
 from scene_graph.chain import ChainFeaturizer
-from scene_graph.contract import CHAIN_INPUT, chain_contract
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.contract import CHAIN_INPUT, GraphContract, chain_contract
 from service.predictors import ChainPredictor, PreparedStep
 from service.runtime import _session
+from training.data.labelled import LabelledSequence
 from training.data.maniac import ACTIONS, load_maniac
 from training.families.chain import CHAIN_DEFAULT, chain_spec, fit
 from training.families.chain_export import check_prefixes, export_forests
+from training.families.chain_model import ChainRecipe
+
+
+@dataclass(frozen=True)
+class GatedChain:
+    """A chain model fitted on MANIAC's training demos (seed 0), exported and gated as the
+    publisher does, ready for the service's predictor."""
+
+    spec: ChainSpec
+    heads: dict[str, list[str]]
+    contract: GraphContract
+    featurizer: ChainFeaturizer
+    onnx: bytes
+
+    def predictor(self, name: str) -> ChainPredictor:
+        """The service's predictor over an onnxruntime session of one intra-op thread."""
+        return ChainPredictor(_session(self.onnx, threads=1), self.spec, self.heads, 16, name)
+
+
+def gated_chain(recipe: ChainRecipe, sequences: dict[str, list[LabelledSequence]]) -> GatedChain:
+    """``recipe`` fitted on the training demos, behind the parity gate on every prefix of
+    every test demo."""
+    classes = list(ACTIONS)
+    spec = chain_spec(recipe)
+    trained = fit(recipe, spec, classes, sequences["training"], seed=0)
+    featurizer = ChainFeaturizer(spec)
+    heads = {"recognition": classes, "prediction": classes}
+    contract = chain_contract(featurizer.num_features, heads)
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "model.onnx"
+        export_forests(trained.forests, path, contract)
+        rows = [featurizer.sequence_features(d.sequence.keyframes) for d in sequences["test"]]
+        gate = check_prefixes(trained.forests, path, contract, rows)
+        assert gate.passed, gate
+        return GatedChain(spec, heads, contract, featurizer, path.read_bytes())
 
 
 def main() -> None:
@@ -49,22 +87,11 @@ def main() -> None:
     if load > 1 and not args.force:
         sys.exit(f"the machine is busy (load {load:.2f} > 1): nothing measured (--force to)")
     sequences = load_maniac(data_root())
-    classes = list(ACTIONS)
-    spec = chain_spec(CHAIN_DEFAULT)
-    trained = fit(CHAIN_DEFAULT, spec, classes, sequences["training"], seed=0)
-    featurizer = ChainFeaturizer(spec)
-    heads = {"recognition": classes, "prediction": classes}
-    contract = chain_contract(featurizer.num_features, heads)
+    model = gated_chain(CHAIN_DEFAULT, sequences)
+    featurizer, contract, model_bytes = model.featurizer, model.contract, len(model.onnx)
     demos = [d.sequence for d in sequences["test"]]
-    with tempfile.TemporaryDirectory() as scratch:
-        path = Path(scratch) / "model.onnx"
-        export_forests(trained.forests, path, contract)
-        rows = [featurizer.sequence_features(d.keyframes) for d in demos]
-        gate = check_prefixes(trained.forests, path, contract, rows)
-        assert gate.passed, gate
-        model_bytes = path.stat().st_size
-        session = _session(path.read_bytes(), threads=1)
-    predictor = ChainPredictor(session, spec, heads, 16, "bench")
+    predictor = model.predictor("bench")
+    session = predictor.session
 
     prepared: list[PreparedStep] = []
     keyframes = []

@@ -26,18 +26,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import tempfile
-from pathlib import Path
 from typing import Any
 
+from benchmarks.chain_step import gated_chain
 from benchmarks.common import cycling, data_root, guard, median_seconds, save, table
-from scene_graph.chain import ChainFeaturizer
-from scene_graph.contract import chain_contract
-from service.predictors import ChainPredictor
-from service.runtime import _session
-from training.data.maniac import ACTIONS, load_maniac
-from training.families.chain import CHAIN_DEFAULT, chain_spec, fit
-from training.families.chain_export import check_prefixes, export_forests
+from training.data.maniac import load_maniac
+from training.families.chain import CHAIN_DEFAULT
 from training.families.segments import SEGMENT_OPTIONS
 from training.families.stream import STREAM_OPTIONS
 
@@ -46,23 +40,10 @@ MODELS = {"stream": STREAM_OPTIONS, "segments": SEGMENT_OPTIONS}
 
 
 def measured(name: str, options: dict[str, Any], sequences: Any, reps: int) -> dict[str, Any]:
-    classes = list(ACTIONS)
     recipe = CHAIN_DEFAULT.with_overrides(**options)
-    spec = chain_spec(recipe)
-    trained = fit(recipe, spec, classes, sequences["training"], seed=0)
-    featurizer = ChainFeaturizer(spec)
-    heads = {"recognition": classes, "prediction": classes}
-    contract = chain_contract(featurizer.num_features, heads)
+    model = gated_chain(recipe, sequences)
+    predictor = model.predictor(name)
     demos = [d.sequence for d in sequences["test"]]
-    with tempfile.TemporaryDirectory() as scratch:
-        path = Path(scratch) / "model.onnx"
-        export_forests(trained.forests, path, contract)
-        rows = [featurizer.sequence_features(d.keyframes) for d in demos]
-        gate = check_prefixes(trained.forests, path, contract, rows)
-        assert gate.passed, gate
-        raw = path.read_bytes()
-    session = _session(raw, threads=1)
-    predictor = ChainPredictor(session, spec, heads, 16, name)
     steps = []
     for demo in demos:
         state = predictor.initial_state()
@@ -75,7 +56,7 @@ def measured(name: str, options: dict[str, Any], sequences: Any, reps: int) -> d
     return {
         "trees": recipe.trees,
         "min_samples_leaf": recipe.min_samples_leaf,
-        "model_onnx_mb": len(raw) / MB,
+        "model_onnx_mb": len(model.onnx) / MB,
         "step_ms": 1000 * median_seconds(step, reps),
         "predict_ms": 1000 * median_seconds(predict, max(100, reps // 10)),
         "median_demo_keyframes": statistics.median(len(d.keyframes) for d in demos),
