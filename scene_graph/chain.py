@@ -65,6 +65,8 @@ from scene_graph.chain_spec import ROLES, ChainSpec
 from scene_graph.schema import Keyframe
 from scene_graph.spec import FeaturizationError
 
+DECAYED_PAIR_RUNS = (("onsets", "at_start"), ("vertical_moves", "motion_moves"))
+"""The pair counters that fade (:data:`DECAYED_PAIR`), as runs of the layout."""
 FADED = np.float32(1e-3)
 """A decayed counter below this is zero."""
 
@@ -113,6 +115,9 @@ class ChainFeaturizer(ChainReadout):
                 ("motion_moves", (len(transitions(MOTION)), p)),
             ]
         )
+        runs = [self._layout.run_of(first, last) for first, last in DECAYED_PAIR_RUNS]
+        if [name for run in runs for name in run] != list(DECAYED_PAIR):
+            raise RuntimeError(f"the fading runs {runs} are not the counters {DECAYED_PAIR}")
         self._own_size = self._layout.size
         self._context: ChainFeaturizer | None = (
             None
@@ -165,10 +170,22 @@ class ChainFeaturizer(ChainReadout):
         return np.concatenate([own, self._context.step(state[self._own_size :], keyframe)])
 
     def features(self, state: np.ndarray) -> np.ndarray:
-        own = super().features(state)  # reads the first chain's fields only
+        """The feature vector [F] float32 of the prefix the state has read."""
+        self.check_state(state)
+        return self.features_many(state[None])[0]
+
+    def features_many(self, states: np.ndarray) -> np.ndarray:
+        """The features [N, F] of N states [N, state_size], read in one pass; each row is
+        what :meth:`features` gives for that state alone."""
+        if states.ndim != 2 or states.shape[1] != self.state_size or states.dtype != np.float32:
+            raise ValueError(
+                f"states: {states.dtype} of shape {states.shape}, expected "
+                f"float32 [N, {self.state_size}]"
+            )
+        own = self._features(states[:, : self._own_size])
         if self._context is None:
             return own
-        return np.concatenate([own, self._context.features(state[self._own_size :])])
+        return np.concatenate([own, self._context.features_many(states[:, self._own_size :])], 1)
 
     def _step_own(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         new = state.copy()
@@ -187,7 +204,7 @@ class ChainFeaturizer(ChainReadout):
 
         col = COLUMN
         if self.spec.decay < 1:
-            self._fade(v)
+            self._fade(new, v)
         slots[present, col["last_seen"]] = steps
         if steps > 0:
             slots[:, col["births"]] += present & ~alive
@@ -195,30 +212,33 @@ class ChainFeaturizer(ChainReadout):
         unseen = present & (slots[:, col["cls"]] < 0)
         slots[unseen, col["cls"]] = classes[unseen]
 
+        # Only the pairs seen together now change: the others keep their last relations.
         i, j = self._pairs
-        together = present[i] & present[j]
-        first = together & (v["met"] == 0)
+        together = np.flatnonzero(present[i] & present[j])
+        ti, tj = i[together], j[together]
+        first = v["met"][together] == 0
         v["met"][together] = 1
-        touching = np.zeros(len(i), dtype=bool)
+        touching = np.zeros(len(together), dtype=bool)
         for r in range(len(self.spec.relations)):
-            now = contact[r][i, j] & together
-            before = v["contact"][r] > 0
-            v["onsets"][r] += together & now & ~before
-            v["offsets"][r] += together & before & ~now
-            v["in_contact"][r] += now
-            v["initial"][r] += first & now
+            now = contact[r, ti, tj]
+            before = v["contact"][r, together] > 0
+            v["onsets"][r, together] += now & ~before
+            v["offsets"][r, together] += before & ~now
+            v["in_contact"][r, together] += now
+            v["initial"][r, together] += first & now
             if steps == 0:
-                v["at_start"][r] += now
-            v["contact"][r] = np.where(together, now, before)
+                v["at_start"][r, together] += now
+            v["contact"][r, together] = now
             touching |= now
-        new_touch = touching & (v["first_touch"] == 0)
+        new_touch = together[touching & (v["first_touch"][together] == 0)]
         v["first_touch"][new_touch] = steps + 1
 
         if self.spec.positions and bool(header[HEADER.index("has_scale")]):
             scale = float(header[HEADER.index("scale")])
             was_pos = alive & (slots[:, col["has_pos"]] > 0)
             last = np.stack([slots[:, col["x"]], slots[:, col["y"]]], axis=1).astype(np.float64)
-            self._geometry(v, together & has_pos[i] & has_pos[j], was_pos, positions, last, scale)
+            measured = together[has_pos[ti] & has_pos[tj]]
+            self._geometry(v, measured, was_pos, positions, last, scale)
 
         slots[:, col["alive"]] = present
         slots[:, col["has_pos"]] = present & has_pos
@@ -240,13 +260,17 @@ class ChainFeaturizer(ChainReadout):
                 self._release(v, int(slot))
         return new
 
-    def _fade(self, v: dict[str, np.ndarray]) -> None:
+    def _fade(self, state: np.ndarray, v: dict[str, np.ndarray]) -> None:
         """Every event counter times ``decay``; where a track started drifts to where it is,
         so its net motion too is that of the recent keyframes."""
         decay = np.float32(self.spec.decay)
-        for name in DECAYED_PAIR:
-            v[name] *= decay
-            v[name][v[name] < FADED] = 0  # gone, not a denormal that keeps the state dense
+        met = np.flatnonzero(v["met"])  # a pair never seen together has nothing to fade
+        p = len(self._pairs[0])
+        for first, last in DECAYED_PAIR_RUNS:
+            counters = self._layout.span(state, first, last, p)
+            faded = counters[:, met] * decay
+            faded[faded < FADED] = 0  # gone, not a denormal that keeps the state dense
+            counters[:, met] = faded
         slots = v["slots"]
         col = COLUMN
         for name in DECAYED_SLOT:
@@ -383,7 +407,9 @@ class ChainFeaturizer(ChainReadout):
         last: np.ndarray,
         scale: float,
     ) -> None:
-        i, j = self._pairs
+        """The geometric relations of the ``measured`` pairs (indices: both present and
+        positioned now), and their transitions since the pair was last measured."""
+        i, j = self._pairs[0][measured], self._pairs[1][measured]
         xy = positions.astype(np.float64) / scale
         before = last / scale
         delta = xy[i] - xy[j]
@@ -391,7 +417,7 @@ class ChainFeaturizer(ChainReadout):
         vertical = np.where(dy < -self.spec.level, 0, np.where(dy > self.spec.level, 2, 1))
         dist = np.hypot(delta[:, 0], delta[:, 1])
         distance = (dist < self.spec.near).astype(np.int64)
-        both_before = measured & was_pos[i] & was_pos[j]
+        both_before = was_pos[i] & was_pos[j]
         old = before[i] - before[j]
         change = dist - np.hypot(old[:, 0], old[:, 1])
         step = np.hypot(*(xy - before).T)
@@ -401,23 +427,25 @@ class ChainFeaturizer(ChainReadout):
             0,
             np.where(change > self.spec.still, 1, np.where(moving, 2, 3)),
         )
+        everywhere = np.ones(len(measured), dtype=bool)
         for name, states, now, valid in (
-            ("vertical", VERTICAL, vertical, measured),
-            ("distance", DISTANCE, distance, measured),
+            ("vertical", VERTICAL, vertical, everywhere),
+            ("distance", DISTANCE, distance, everywhere),
             ("motion", MOTION, motion, both_before),
         ):
-            last_state = v[name]
-            before_now = last_state.astype(np.int64)
+            before_now = v[name][measured].astype(np.int64)
             changed = np.flatnonzero(valid & (before_now >= 0) & (before_now != now))
             code = before_now[changed] * len(states) + now[changed]
-            v[f"{name}_moves"][TRANSITION_ROW[len(states)][code], changed] += 1
-            last_state[:] = np.where(valid, now, last_state)
+            v[f"{name}_moves"][TRANSITION_ROW[len(states)][code], measured[changed]] += 1
+            v[name][measured[valid]] = now[valid]
 
     def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
         """The features after each keyframe, [T, F] float32."""
         state = self.initial_state()
-        rows = []
+        states = []
         for keyframe in keyframes:
             state = self.step(state, keyframe)
-            rows.append(self.features(state))
-        return np.stack(rows) if rows else np.zeros((0, self.num_features), dtype=np.float32)
+            states.append(state)
+        if not states:
+            return np.zeros((0, self.num_features), dtype=np.float32)
+        return self.features_many(np.stack(states))

@@ -81,3 +81,19 @@ class Layout:
 
     def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {name: state[where].reshape(shape) for name, where, shape in self._fields}
+
+    def run_of(self, first: str, last: str) -> list[str]:
+        """The fields from ``first`` to ``last``, in their order in the state."""
+        names = [name for name, _, _ in self._fields]
+        return names[names.index(first) : names.index(last) + 1]
+
+    def span(self, state: np.ndarray, first: str, last: str, width: int) -> np.ndarray:
+        """One view [rows, width] of the fields from ``first`` to ``last`` (laid out in a run,
+        each ``width`` wide), so one operation reaches them all."""
+        where = {name: place for name, place, _ in self._fields}
+        return state[where[first].start : where[last].stop].reshape(-1, width)
+
+    def views_many(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """The same views of many states [N, size]: each field [N, *shape]."""
+        n = len(states)
+        return {name: states[:, where].reshape(n, *shape) for name, where, shape in self._fields}

@@ -14,7 +14,8 @@ from scene_graph.chain_spec import ChainSpec
 from tests.chain_reference import reference_features
 from training.data.labelled import LabelledSequence
 from training.data.maniac import load_maniac
-from training.families.chain import chain_spec
+from training.families.chain import CHAIN_DEFAULT, MANIAC_HANDS, chain_spec
+from training.families.stream import STREAM_OPTIONS
 from training.perturb import (
     add_spurious_object,
     renumber_tracks,
@@ -23,6 +24,7 @@ from training.perturb import (
     shuffle_lists,
     without_positions,
 )
+from training.streams.chained import make_streams
 
 
 @pytest.fixture(scope="module")
@@ -165,6 +167,42 @@ def test_track_ids_and_list_order_change_nothing(
         for variant in (renumber_tracks(demo, rng), shuffle_lists(demo, rng)):
             got = featurizer.sequence_features(variant.sequence.keyframes)
             _assert_same_reading(got, base, featurizer.feature_names, demo.name)
+
+
+def _states(featurizer: ChainFeaturizer, keyframes: list[Keyframe]) -> np.ndarray:
+    state, states = featurizer.initial_state(), []
+    for keyframe in keyframes:
+        state = featurizer.step(state, keyframe)
+        states.append(state)
+    return np.stack(states)
+
+
+@pytest.mark.parametrize("options", [{}, STREAM_OPTIONS], ids=["chain", "stream"])
+def test_a_state_reads_the_same_alone_and_among_others(
+    demos: list[LabelledSequence], options: dict[str, object]
+) -> None:
+    """``/predict`` reads every keyframe's state of a sequence in one pass, training reads a
+    whole demo's: each row must be what the state alone gives, bit for bit (a tree's split
+    sees the last bit), whatever else is read beside it. Over every demo (some hold eight
+    tools and more) and carried streams (decaying counters, a context chain, tracks let
+    go), each sequence's rows alone, and the rows of many sequences together."""
+    featurizer = ChainFeaturizer(chain_spec(CHAIN_DEFAULT.with_overrides(**options)))
+    rng = np.random.default_rng(11)
+    sequences = [d.sequence.keyframes for d in demos]
+    sequences += [
+        s.sequence.keyframes for s in make_streams(demos, "carried", 8, rng, MANIAC_HANDS)
+    ]
+    every = [_states(featurizer, keyframes) for keyframes in sequences]
+    alone = np.stack([featurizer.features(state) for states in every for state in states])
+    apart = np.concatenate([featurizer.features_many(states) for states in every])
+    np.testing.assert_array_equal(apart, alone)
+    starts = np.cumsum([0, *map(len, every)])
+    picked = range(0, len(every), 7)
+    together = featurizer.features_many(np.concatenate([every[i] for i in picked]))
+    want = np.concatenate([alone[starts[i] : starts[i + 1]] for i in picked])
+    np.testing.assert_array_equal(together, want)
+    with pytest.raises(ValueError, match=r"expected float32 \[N, "):
+        featurizer.features_many(every[0][:, :-1])
 
 
 def test_a_keyframe_sent_twice_is_no_event(

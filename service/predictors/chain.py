@@ -39,6 +39,9 @@ from service.predictors.base import (
     naming_instance,
 )
 
+READ_TOGETHER = 64
+"""States read in one pass by ``predict_sequences`` (a state is tens of kB)."""
+
 
 class ChainPredictor:
     family = "chain"
@@ -145,17 +148,24 @@ class ChainPredictor:
         self, sequences: SequenceOf[Sequence], batch: bool, every: bool
     ) -> tuple[np.ndarray, list[int]]:
         """The features after each sequence's last keyframe, or after ``every`` keyframe,
-        as rows [N, F], and where each sequence's rows end."""
+        as rows [N, F], and where each sequence's rows end: the states are folded, then
+        read :data:`READ_TOGETHER` or so at a time (each row as the state alone gives it)."""
         rows: list[np.ndarray] = []
         ends: list[int] = []
+        states: list[np.ndarray] = []
         for i, sequence in enumerate(sequences):
             with naming_instance(i if batch else None):
                 state = self.featurizer.initial_state()
                 for keyframe in sequence.keyframes:
                     state = self.featurizer.step(state, keyframe)
                     if every:
-                        rows.append(self.featurizer.features(state))
+                        states.append(state)
             if not every:
-                rows.append(self.featurizer.features(state))
-            ends.append(len(rows))
-        return np.stack(rows), ends
+                states.append(state)
+            ends.append(sum(map(len, rows)) + len(states))
+            if len(states) >= READ_TOGETHER:
+                rows.append(self.featurizer.features_many(np.stack(states)))
+                states = []
+        if states:
+            rows.append(self.featurizer.features_many(np.stack(states)))
+        return np.concatenate(rows), ends
