@@ -28,20 +28,22 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
-# Train and publish a MANIAC model when the store holds none (the stream model: the
-# event chain that lets go of finished actions, best on continuous streams and single
-# demos together in cross-validation, results/cv-streams; was: the event-chain model,
-# best on whole-demo accuracy in cross-validation: results/cv), write every
+# Train and publish a MANIAC model when the store holds none (the segments model: the
+# event chain that lets go of finished actions, in compact forests, its answer decoded
+# into segments: steadier on continuous streams and right on more single demos than the
+# stream model before it, and 4-5 MB, so four versions share the default memory budget,
+# results/cv-streams; MAKE_RUN_MODEL=stream or chain for the others), write every
 # MANIAC demo as an example for the /demo page, then serve the store on
 # 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change) with the keyframe images.
 DEMO_EXAMPLES ?= runs/demo-examples
+MAKE_RUN_MODEL ?= segments
 DATA_DIR ?= $(or $(GNET_DATA_DIR),../shared/datasets)
 run: install
 	@if [ -n "$$(ls -A "$(GNET_STORE)/maniac/versions" 2>/dev/null)" ]; then \
 		echo "store $(GNET_STORE) already holds a MANIAC model:"; \
 		$(GNET) store list maniac; \
 	else \
-		$(GNET) train --dataset maniac --model stream --out runs/maniac --publish maniac --alias production; \
+		$(GNET) train --dataset maniac --model $(MAKE_RUN_MODEL) --out runs/maniac --publish maniac --alias production; \
 	fi
 	@[ -n "$$(ls -A "$(DEMO_EXAMPLES)" 2>/dev/null)" ] || \
 		$(GNET) export-demo --all --out "$(DEMO_EXAMPLES)" --data-dir "$(DATA_DIR)"
@@ -123,20 +125,23 @@ bench: $(VENV)/.bench-installed
 	$(PY) -m benchmarks.report
 
 # Issue 30's figures: the request path with the windowed GNet and with the model
-# `make run` publishes (the stream model, trained into its own store when missing).
-BENCH_STREAM_STORE ?= $(CURDIR)/benchmarks/.work/store-stream
+# `make run` publishes (MAKE_RUN_MODEL, trained into its own store when missing).
+BENCH_RUN_STORE ?= $(CURDIR)/benchmarks/.work/store-$(MAKE_RUN_MODEL)
 .PHONY: bench-request-path
 bench-request-path: $(VENV)/.bench-installed
 	@$(ENSURE) $(BENCH_PACKAGES)
-	@[ -n "$$(ls -A "$(BENCH_STREAM_STORE)/maniac/versions" 2>/dev/null)" ] || \
-		$(GNET) train --dataset maniac --model stream --no-progress --out benchmarks/.work/run-stream \
-			--publish maniac --alias production --store "$(BENCH_STREAM_STORE)"
+	@[ -n "$$(ls -A "$(BENCH_RUN_STORE)/maniac/versions" 2>/dev/null)" ] || \
+		$(GNET) train --dataset maniac --model $(MAKE_RUN_MODEL) --no-progress \
+			--out benchmarks/.work/run-$(MAKE_RUN_MODEL) \
+			--publish maniac --alias production --store "$(BENCH_RUN_STORE)"
 	$(PY) -m benchmarks.profile_server --name profile-gnet
-	$(PY) -m benchmarks.profile_server --store "$(BENCH_STREAM_STORE)" --name profile-stream
+	$(PY) -m benchmarks.profile_server --store "$(BENCH_RUN_STORE)" --name profile-$(MAKE_RUN_MODEL)
 	$(PY) -m benchmarks.noisy_neighbour --name noisy-gnet
-	$(PY) -m benchmarks.noisy_neighbour --store "$(BENCH_STREAM_STORE)" --name noisy-stream
-	$(PY) -m benchmarks.refused_work --store "$(BENCH_STREAM_STORE)" --name refused_work-stream
-	$(PY) -m benchmarks.sequences --store "$(BENCH_STREAM_STORE)" --rounds 2 --name sequences-stream
+	$(PY) -m benchmarks.noisy_neighbour --store "$(BENCH_RUN_STORE)" --name noisy-$(MAKE_RUN_MODEL)
+	$(PY) -m benchmarks.refused_work --store "$(BENCH_RUN_STORE)" \
+		--name refused_work-$(MAKE_RUN_MODEL)
+	$(PY) -m benchmarks.sequences --store "$(BENCH_RUN_STORE)" --rounds 2 \
+		--name sequences-$(MAKE_RUN_MODEL)
 
 # The same ONNX model under MLServer and KServe (each in its own venv under
 # benchmarks/.peers-venv, made on first use and kept), side by side with this service.

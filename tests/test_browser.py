@@ -30,7 +30,7 @@ from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.support.ui import Select, WebDriverWait
 
-from tests.service_fixtures import REPO, Server, gnet, trained_store  # noqa: F401
+from tests.service_fixtures import REPO, Server, copy_store, gnet, trained_store  # noqa: F401
 
 pytestmark = pytest.mark.browser
 
@@ -58,14 +58,33 @@ def examples(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def demo_server(
+def store(
     trained_store: Path,  # noqa: F811
-    examples: Path,
+    tmp_path_factory: pytest.TempPathFactory,
     data_root: Path,
-) -> Iterator[Server]:
+) -> Path:
+    """The service tests' store, and beside it the segments model as `make run` trains it."""
+    root = tmp_path_factory.mktemp("browser")
+    store = copy_store(trained_store, root / "store")
+    subprocess.run(
+        gnet(
+            "train",
+            *("--dataset", "maniac", "--model", "segments", "--no-progress"),
+            *("--data-dir", str(data_root), "--out", str(root / "run-segments")),
+            *("--publish", "segments", "--store", str(store)),
+        ),
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+    )
+    return store
+
+
+@pytest.fixture(scope="module")
+def demo_server(store: Path, examples: Path, data_root: Path) -> Iterator[Server]:
     # GNET_BROWSER_STORE serves another store (a fully trained model: the README's screenshot)
     server = Server(
-        os.environ.get("GNET_BROWSER_STORE") or trained_store,
+        os.environ.get("GNET_BROWSER_STORE") or store,
         demo_examples=str(examples),
         demo_images=str(data_root / "maniac_keyframes"),
     )
@@ -144,8 +163,22 @@ def press(driver: webdriver.Chrome, key: str) -> None:
     ActionChains(driver).send_keys(key).perform()
 
 
-def api_labels(server: Server, sequence: dict[str, Any]) -> list[dict[str, str]]:
+def api_answers(server: Server, sequence: dict[str, Any], model: str) -> list[dict[str, Any]]:
     """What ``POST /predict`` answers for every prefix of the sequence."""
+    keyframes = sequence["keyframes"]
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        answers = []
+        for t in range(len(keyframes)):
+            response = http.post(
+                f"/v1/models/{model}/predict", json={"keyframes": keyframes[: t + 1]}
+            )
+            assert response.status_code == 200, response.text
+            answers.append(response.json())
+    return answers
+
+
+def api_labels(server: Server, sequence: dict[str, Any]) -> list[dict[str, str]]:
+    """The labels ``POST /predict`` answers for every prefix of the sequence."""
     keyframes = sequence["keyframes"]
     labels = []
     with httpx.Client(base_url=server.url, timeout=60) as http:
@@ -303,6 +336,54 @@ def test_a_stream_shows_its_true_segments_against_the_answers(
     save(page, "desktop-stream.png")
     choose_example(page, LONG)  # a single demo has no true row
     assert js(page, "return document.getElementById('tl-truth-row').hidden") is True
+
+
+def test_a_segments_model_shows_where_each_segment_began_and_ended(
+    browser: webdriver.Chrome, demo_server: Server, examples: Path
+) -> None:
+    """The segments row is the model's own placing of its segments after the keyframe shown
+    (each answer's segment since where it began, and the one it says ended), and the
+    sentence under the top class says it in words, as `/predict` answers them."""
+    name = "stream-carried-0"
+    sequence = json.loads((examples / f"{name}.json").read_text())
+    answers = api_answers(demo_server, sequence, "segments")
+    n = len(sequence["keyframes"])
+    painted: list[str | None] = [None] * n
+    for t, answer in enumerate(answers):
+        segment = answer["segment"]
+        if segment["ended"]:
+            ended = segment["ended"]
+            painted[ended["start"] : ended["end"] + 1] = [ended["action"]] * (
+                ended["end"] + 1 - ended["start"]
+            )
+        painted[segment["since"] : t + 1] = [segment["action"]] * (t + 1 - segment["since"])
+    assert len(set(painted)) > 1, "the stream's answers never found a boundary"
+    viewport(browser, *DESKTOP)
+    browser.get(f"{demo_server.url}/demo?model=segments")
+    wait_shown(browser, 0)
+    choose_example(browser, name)
+    Select(browser.find_element(By.ID, "speed")).select_by_value("8")
+    browser.find_element(By.ID, "play").click()
+    wait_shown(browser, n - 1, timeout=120)
+    assert js(browser, "return document.getElementById('tl-segments-row').hidden") is False
+    assert marks(browser, "segments") == painted
+    assert marks(browser, "recognition") == [a["recognition"]["label"] for a in answers]
+    last = answers[-1]["segment"]
+    words = f"{last['action'].replace('_', ' ')} since keyframe {last['since'] + 1}"
+    if last["ended"]:
+        e = last["ended"]
+        words += (
+            f" · {e['action'].replace('_', ' ')} ended at keyframe {e['end'] + 1}"
+            f" (began at {e['start'] + 1})"
+        )
+    assert browser.find_element(By.ID, "segment-now").text == words
+    save(browser, "desktop-segments.png")
+    browser.get(f"{demo_server.url}/demo?model=maniac")  # a model without segments: no row
+    wait_shown(browser, 0)
+    assert js(browser, "return document.getElementById('tl-segments-row').hidden") is True
+    assert js(browser, "return document.getElementById('segment-now').hidden") is True
+    errors = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "ERROR")]
+    assert not errors, f"browser console errors: {errors}"
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,6 @@
 // What the model says, drawn: both heads' bars, the timeline of the top class
-// after every keyframe, and the recorded image of the keyframe shown.
+// after every keyframe, the segments of a model that answers in segments, and the
+// recorded image of the keyframe shown.
 
 import { PALETTE } from "./graph.js";
 import { $, S, chosenVersion } from "./page.js";
@@ -29,6 +30,53 @@ export function renderHeads(reply) {
     $(`${prefix}-top-p`).textContent = `${(100 * p).toFixed(1)} %`;
     bars.replaceChildren(...names.map((c) => bar(c, result.probabilities[c], c === result.label)));
   }
+}
+
+// A segments model's answer in words: "PUT ON TOP since keyframe 43 · CUTTING ended at 42".
+export function renderSegmentNow(reply) {
+  const line = $("segment-now");
+  const segment = reply?.segment;
+  line.hidden = !segment;
+  if (!segment) return;
+  const name = (action) => action.replaceAll("_", " ");
+  let text = `${name(segment.action)} since keyframe ${segment.since + 1}`;
+  if (segment.ended) {
+    const e = segment.ended;
+    text += ` · ${name(e.action)} ended at keyframe ${e.end + 1} (began at ${e.start + 1})`;
+  }
+  line.textContent = text;
+}
+
+// The segments row as the model places them after the keyframe shown: every reply up to
+// it paints its segment since where it began, and the one it says ended, so a boundary
+// found late moves back to where the model says it was.
+export function renderSegments() {
+  const row = $("tl-segments-row");
+  const replies = S.results.slice(0, S.cursor + 1);
+  const segmented = S.results.some((r) => r?.segment);
+  row.hidden = !segmented;
+  if (!segmented) return;
+  const painted = new Array(S.seq?.keyframes?.length ?? 0).fill(null);
+  const paint = (action, from, to) => {
+    for (let k = from; k <= to && k < painted.length; k += 1) painted[k] = action;
+  };
+  replies.forEach((reply, t) => {
+    const segment = reply?.segment;
+    if (!segment) return;
+    if (segment.ended) paint(segment.ended.action, segment.ended.start, segment.ended.end);
+    paint(segment.action, segment.since, t);
+  });
+  $("tl-segments").replaceChildren(...painted.map((action, t) => {
+    const li = document.createElement("li");
+    li.dataset.index = String(t);
+    li.dataset.label = action ?? "";
+    const starts = action !== null && (t === 0 || painted[t - 1] !== action);
+    li.className = action === null ? "slot" : `mark segment${starts ? " starts" : ""}`;
+    if (action !== null) li.style.background = actionColour(action);
+    li.title = `Keyframe ${t + 1}: ${action ?? "not answered yet"}${starts ? " (segment begins)" : ""}`;
+    li.setAttribute("aria-label", li.title);
+    return li;
+  }));
 }
 
 function bar(name, p, top) {

@@ -12,7 +12,9 @@
 // nothing; going forward sends the keyframes not yet sent. A lost connection
 // reconnects and resumes from the last reply's state token.
 
-import { addMark, highlightMark, renderHeads, renderTruth, showImage } from "./answers.js";
+import {
+  addMark, highlightMark, renderHeads, renderSegmentNow, renderSegments, renderTruth, showImage,
+} from "./answers.js";
 import { drawKeyframe, layoutSequence } from "./graph.js";
 import { wire } from "./controls.js";
 import { $, BASE_DELAY_MS, ICON_PAUSE, ICON_PLAY, S, setConn, showMessage, spec } from "./page.js";
@@ -68,6 +70,8 @@ export function restartStream() {
     }));
   }
   renderHeads(null);
+  renderSegmentNow(null);
+  renderSegments();
   renderTruth();
   if (!S.seq || !S.model) return;
   connect();
@@ -256,6 +260,8 @@ function renderChanges(drawn, first) {
 function showResult() {
   const reply = S.results[S.cursor];
   renderHeads(reply ?? null);
+  renderSegmentNow(reply ?? null);
+  renderSegments();
   document.body.dataset.shown = reply ? String(S.cursor) : "";
   if (reply && S.playing) {
     clearTimeout(S.timer);
