@@ -34,8 +34,10 @@ by :mod:`scene_graph.chain_layout`): per track slot its id, class, presence,
 first and last position and path; per slot pair the last relations and the
 counters. It keeps positions as float32, so an origin far outside the scene
 costs digits. :meth:`ChainFeaturizer.step` updates it in
-O(pairs) per keyframe. A keyframe equal to the previous one changes nothing,
-so a keyframe sent twice is an event of nothing.
+O(pairs) per keyframe; a context chain is a second row of the same layout,
+stepped with the first (the two differ only in how fast their counters fade),
+and read with it as one batch. A keyframe equal to the previous one changes
+nothing, so a keyframe sent twice is an event of nothing.
 """
 
 from __future__ import annotations
@@ -127,6 +129,8 @@ class ChainFeaturizer(ChainReadout):
             )
         )
         context_size = 0 if self._context is None else int(self._context.state_size)
+        decays = [spec.decay] + ([] if spec.context_decay is None else [spec.context_decay])
+        self._decays = np.array(decays, dtype=np.float32)  # one per chain the state holds
         self.state_size = self._own_size + context_size
         self._role_pairs = [(a, b) for a in range(len(ROLES)) for b in range(a, len(ROLES))]
         self._role_pair_index = np.zeros((len(ROLES), len(ROLES)), dtype=np.int64)
@@ -164,10 +168,8 @@ class ChainFeaturizer(ChainReadout):
     def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """The state after ``keyframe`` (a new array); FeaturizationError for a bad keyframe."""
         self.check_state(state)
-        own = self._step_own(state[: self._own_size], keyframe)
-        if self._context is None:
-            return own
-        return np.concatenate([own, self._context.step(state[self._own_size :], keyframe)])
+        chains = state.reshape(len(self._decays), self._own_size)
+        return self._step_chains(chains, keyframe).reshape(-1)
 
     def features(self, state: np.ndarray) -> np.ndarray:
         """The feature vector [F] float32 of the prefix the state has read."""
@@ -182,111 +184,124 @@ class ChainFeaturizer(ChainReadout):
                 f"states: {states.dtype} of shape {states.shape}, expected "
                 f"float32 [N, {self.state_size}]"
             )
-        own = self._features(states[:, : self._own_size])
-        if self._context is None:
-            return own
-        return np.concatenate([own, self._context.features_many(states[:, self._own_size :])], 1)
+        # The chains read as one batch (their layouts are one; only their fading differs).
+        chains = len(self._decays)
+        rows = self._features(states.reshape(len(states) * chains, self._own_size))
+        return rows.reshape(len(states), self.num_features)
 
-    def _step_own(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
+    def _step_chains(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
+        """Both chains (the first, and the context chain where there is one) after the
+        keyframe, [C, own size]. They differ only in how fast their counters fade: the slots,
+        the relations and every event are the same, so they are found once (from the first
+        chain's row) and written to every row."""
         new = state.copy()
-        v = self._layout.views(new)
+        v = self._layout.views_many(new)
         header, slots = v["header"], v["slots"]
-        index = int(header[HEADER.index("seen")])
-        header[HEADER.index("seen")] += 1
+        seen = slots[0]  # what every chain holds alike
+        index = int(header[0, HEADER.index("seen")])
+        header[:, HEADER.index("seen")] += 1
         present, classes, positions, contact = self._read(keyframe, v, index)
-        alive = slots[:, SLOT.index("alive")] > 0
+        alive = seen[:, SLOT.index("alive")] > 0
         has_pos = ~np.isnan(positions[:, 0])
         if self._unchanged(v, present, positions, has_pos, contact, alive):
             return new
-        steps = int(header[HEADER.index("steps")])
-        header[HEADER.index("steps")] += 1
+        steps = int(header[0, HEADER.index("steps")])
+        header[:, HEADER.index("steps")] += 1
         self._update_scale(header, positions[present & has_pos])
 
         col = COLUMN
-        if self.spec.decay < 1:
-            self._fade(new, v)
-        slots[present, col["last_seen"]] = steps
+        self._fade(new, v)
+        slots[:, present, col["last_seen"]] = steps
         if steps > 0:
-            slots[:, col["births"]] += present & ~alive
-            slots[:, col["deaths"]] += alive & ~present
-        unseen = present & (slots[:, col["cls"]] < 0)
-        slots[unseen, col["cls"]] = classes[unseen]
+            slots[..., col["births"]] += present & ~alive
+            slots[..., col["deaths"]] += alive & ~present
+        unseen = present & (seen[:, col["cls"]] < 0)
+        slots[:, unseen, col["cls"]] = classes[unseen]
 
         # Only the pairs seen together now change: the others keep their last relations.
         i, j = self._pairs
         together = np.flatnonzero(present[i] & present[j])
         ti, tj = i[together], j[together]
-        first = v["met"][together] == 0
-        v["met"][together] = 1
+        first = v["met"][0, together] == 0
+        v["met"][:, together] = 1
         touching = np.zeros(len(together), dtype=bool)
         for r in range(len(self.spec.relations)):
             now = contact[r, ti, tj]
-            before = v["contact"][r, together] > 0
-            v["onsets"][r, together] += now & ~before
-            v["offsets"][r, together] += before & ~now
-            v["in_contact"][r, together] += now
-            v["initial"][r, together] += first & now
+            before = v["contact"][0, r, together] > 0
+            v["onsets"][:, r, together] += now & ~before
+            v["offsets"][:, r, together] += before & ~now
+            v["in_contact"][:, r, together] += now
+            v["initial"][:, r, together] += first & now
             if steps == 0:
-                v["at_start"][r, together] += now
-            v["contact"][r, together] = now
+                v["at_start"][:, r, together] += now
+            v["contact"][:, r, together] = now
             touching |= now
-        new_touch = together[touching & (v["first_touch"][together] == 0)]
-        v["first_touch"][new_touch] = steps + 1
+        new_touch = together[touching & (v["first_touch"][0, together] == 0)]
+        v["first_touch"][:, new_touch] = steps + 1
 
-        if self.spec.positions and bool(header[HEADER.index("has_scale")]):
-            scale = float(header[HEADER.index("scale")])
-            was_pos = alive & (slots[:, col["has_pos"]] > 0)
-            last = np.stack([slots[:, col["x"]], slots[:, col["y"]]], axis=1).astype(np.float64)
+        if self.spec.positions and bool(header[0, HEADER.index("has_scale")]):
+            scale = float(header[0, HEADER.index("scale")])
+            was_pos = alive & (seen[:, col["has_pos"]] > 0)
+            last = np.stack([seen[:, col["x"]], seen[:, col["y"]]], axis=1).astype(np.float64)
             measured = together[has_pos[ti] & has_pos[tj]]
             self._geometry(v, measured, was_pos, positions, last, scale)
 
-        slots[:, col["alive"]] = present
-        slots[:, col["has_pos"]] = present & has_pos
+        slots[..., col["alive"]] = present
+        slots[..., col["has_pos"]] = present & has_pos
         moved = present & has_pos
-        placed = moved & (slots[:, col["placed"]] == 0)
-        slots[placed, col["x0"]] = positions[placed, 0]
-        slots[placed, col["y0"]] = positions[placed, 1]
-        slots[placed, col["placed"]] = 1
-        again = moved & ~placed & (slots[:, col["path"]] >= 0)
-        last_xy = slots[:, [col["x"], col["y"]]].astype(np.float64)
+        placed = moved & (seen[:, col["placed"]] == 0)
+        slots[:, placed, col["x0"]] = positions[placed, 0]
+        slots[:, placed, col["y0"]] = positions[placed, 1]
+        slots[:, placed, col["placed"]] = 1
+        path = slots[..., col["path"]]
+        again = moved & ~placed & (path >= 0)
+        last_xy = seen[:, [col["x"], col["y"]]].astype(np.float64)
         step_len = np.hypot(*(positions.astype(np.float64) - last_xy).T)
-        slots[again, col["path"]] += step_len[again]
-        slots[moved, col["x"]] = positions[moved, 0]
-        slots[moved, col["y"]] = positions[moved, 1]
+        slots[..., col["path"]] = np.where(again, path + step_len, path)
+        slots[:, moved, col["x"]] = positions[moved, 0]
+        slots[:, moved, col["y"]] = positions[moved, 1]
         if self.spec.forget_after is not None:
-            absent = (slots[:, col["used"]] > 0) & ~present
-            gone = absent & (steps - slots[:, col["last_seen"]] >= self.spec.forget_after)
+            absent = (seen[:, col["used"]] > 0) & ~present
+            gone = absent & (steps - seen[:, col["last_seen"]] >= self.spec.forget_after)
             for slot in np.flatnonzero(gone):
                 self._release(v, int(slot))
         return new
 
     def _fade(self, state: np.ndarray, v: dict[str, np.ndarray]) -> None:
-        """Every event counter times ``decay``; where a track started drifts to where it is,
-        so its net motion too is that of the recent keyframes."""
-        decay = np.float32(self.spec.decay)
-        met = np.flatnonzero(v["met"])  # a pair never seen together has nothing to fade
+        """Every event counter of a chain that fades times its ``decay``; where a track
+        started drifts to where it is, so its net motion too is that of the recent
+        keyframes."""
+        fading = np.flatnonzero(self._decays < 1)
+        if not len(fading):
+            return
+        decay = self._decays[fading]
+        met = np.flatnonzero(v["met"][0])  # a pair never seen together has nothing to fade
         p = len(self._pairs[0])
         for first, last in DECAYED_PAIR_RUNS:
             counters = self._layout.span(state, first, last, p)
-            faded = counters[:, met] * decay
+            faded = counters[fading][:, :, met] * decay[:, None, None]
             faded[faded < FADED] = 0  # gone, not a denormal that keeps the state dense
-            counters[:, met] = faded
+            counters[fading[:, None, None], np.arange(counters.shape[1])[:, None], met] = faded
         slots = v["slots"]
         col = COLUMN
+        rate = decay[:, None]
         for name in DECAYED_SLOT:
-            slots[:, col[name]] *= decay
+            value = slots[fading, :, col[name]] * rate
             if name != "path":  # a length in the sequence's units: no threshold fits them all
-                slots[slots[:, col[name]] < FADED, col[name]] = 0
-        placed = slots[:, col["placed"]] > 0
+                value[value < FADED] = 0
+            slots[fading, :, col[name]] = value
+        placed = slots[0, :, col["placed"]] > 0
         for start, now in (("x0", "x"), ("y0", "y")):
-            blend = decay * slots[:, col[start]] + (1 - decay) * slots[:, col[now]]
-            slots[:, col[start]] = np.where(placed, blend, slots[:, col[start]])
+            was = slots[fading, :, col[start]]
+            blend = rate * was + (1 - rate) * slots[fading, :, col[now]]
+            slots[fading, :, col[start]] = np.where(placed, blend, was)
 
     def _release(self, v: dict[str, np.ndarray], slot: int) -> None:
-        """Let a track go: its slot and every counter of its pairs back to the initial state."""
+        """Let a track go: its slot and every counter of its pairs back to the initial state,
+        in every chain."""
         slots = v["slots"]
-        slots[slot] = 0
-        slots[slot, COLUMN["cls"]] = UNKNOWN
+        slots[:, slot] = 0
+        slots[:, slot, COLUMN["cls"]] = UNKNOWN
         pairs = self._pair_of[slot]
         pairs = pairs[pairs >= 0]
         for name in PAIR_FIELDS:
@@ -295,7 +310,7 @@ class ChainFeaturizer(ChainReadout):
     def _free_slot(self, v: dict[str, np.ndarray], taken: np.ndarray, where: str) -> int:
         """The lowest unused slot; when every slot is used, the one whose track has been gone
         longest (its history let go); a keyframe holding more tracks than slots is refused."""
-        slots = v["slots"]
+        slots = v["slots"][0]
         col = COLUMN
         unused = np.flatnonzero(slots[:, col["used"]] == 0)
         if len(unused):
@@ -314,12 +329,13 @@ class ChainFeaturizer(ChainReadout):
         """Slots present, their classes, positions (NaN if none), contacts [R, K, K]."""
         k = self.spec.max_tracks
         col = COLUMN
-        slots = v["slots"]
+        slots = v["slots"]  # [C, K, fields]: every chain holds the same tracks
+        seen = slots[0]
         present = np.zeros(k, dtype=bool)
         classes = np.full(k, UNKNOWN, dtype=np.float32)
         positions = np.full((k, 2), np.nan, dtype=np.float32)
-        used = slots[:, col["used"]] > 0
-        ids = slots[:, col["id_hi"]].astype(np.int64) * 65536 + slots[:, col["id_lo"]]
+        used = seen[:, col["used"]] > 0
+        ids = seen[:, col["id_hi"]].astype(np.int64) * 65536 + seen[:, col["id_lo"]]
         slot_of: dict[int, int] = {int(t): s for s, t in enumerate(ids) if used[s]}
         # A slot whose track this keyframe shows is never the one given to a new track.
         kept = np.zeros(k, dtype=bool)
@@ -338,11 +354,11 @@ class ChainFeaturizer(ChainReadout):
                 slot = self._free_slot(v, present | kept, f"{where}.id")
                 slot_of = {t: s for t, s in slot_of.items() if s != slot}
                 slot_of[node.id] = slot
-                slots[slot, col["used"]] = 1
-                slots[slot, col["id_hi"]] = node.id // 65536
-                slots[slot, col["id_lo"]] = node.id % 65536
-                slots[slot, col["late"]] = float(index > 0)
-                slots[slot, col["born"]] = index
+                slots[:, slot, col["used"]] = 1
+                slots[:, slot, col["id_hi"]] = node.id // 65536
+                slots[:, slot, col["id_lo"]] = node.id % 65536
+                slots[:, slot, col["late"]] = float(index > 0)
+                slots[:, slot, col["born"]] = index
             present[slot] = True
             classes[slot] = cls
             if self.spec.positions and node.position is not None:
@@ -373,7 +389,7 @@ class ChainFeaturizer(ChainReadout):
     ) -> bool:
         """The keyframe is the previous one again: the same tracks, positions and contacts
         (a track keeps the class it was first seen with, so its label is not compared)."""
-        slots, header = v["slots"], v["header"]
+        slots, header = v["slots"][0], v["header"][0]
         col = COLUMN
         if header[HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
             return False
@@ -385,18 +401,18 @@ class ChainFeaturizer(ChainReadout):
         i, j = self._pairs
         together = present[i] & present[j]
         return all(
-            np.array_equal(contact[r][i, j][together], v["contact"][r][together] > 0)
+            np.array_equal(contact[r][i, j][together], v["contact"][0, r][together] > 0)
             for r in range(len(self.spec.relations))
         )
 
     def _update_scale(self, header: np.ndarray, positioned: np.ndarray) -> None:
-        if not self.spec.positions or header[HEADER.index("has_scale")] or len(positioned) < 2:
+        if not self.spec.positions or header[0, HEADER.index("has_scale")] or len(positioned) < 2:
             return
         xy = positioned.astype(np.float64)
         spread = float(np.sqrt(np.mean(np.sum((xy - xy.mean(axis=0)) ** 2, axis=1))))
         if spread > 0 and np.isfinite(spread):
-            header[HEADER.index("has_scale")] = 1
-            header[HEADER.index("scale")] = spread
+            header[:, HEADER.index("has_scale")] = 1
+            header[:, HEADER.index("scale")] = spread
 
     def _geometry(
         self,
@@ -433,11 +449,11 @@ class ChainFeaturizer(ChainReadout):
             ("distance", DISTANCE, distance, everywhere),
             ("motion", MOTION, motion, both_before),
         ):
-            before_now = v[name][measured].astype(np.int64)
+            before_now = v[name][0, measured].astype(np.int64)
             changed = np.flatnonzero(valid & (before_now >= 0) & (before_now != now))
             code = before_now[changed] * len(states) + now[changed]
-            v[f"{name}_moves"][TRANSITION_ROW[len(states)][code], measured[changed]] += 1
-            v[name][measured[valid]] = now[valid]
+            v[f"{name}_moves"][:, TRANSITION_ROW[len(states)][code], measured[changed]] += 1
+            v[name][:, measured[valid]] = now[valid]
 
     def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
         """The features after each keyframe, [T, F] float32."""

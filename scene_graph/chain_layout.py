@@ -88,10 +88,12 @@ class Layout:
         return names[names.index(first) : names.index(last) + 1]
 
     def span(self, state: np.ndarray, first: str, last: str, width: int) -> np.ndarray:
-        """One view [rows, width] of the fields from ``first`` to ``last`` (laid out in a run,
-        each ``width`` wide), so one operation reaches them all."""
+        """One view [..., rows, width] of the fields from ``first`` to ``last`` (laid out in a
+        run, each ``width`` wide) of one state or of states [N, size], so one operation
+        reaches them all."""
         where = {name: place for name, place, _ in self._fields}
-        return state[where[first].start : where[last].stop].reshape(-1, width)
+        run = state[..., where[first].start : where[last].stop]
+        return run.reshape(*state.shape[:-1], -1, width)
 
     def views_many(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """The same views of many states [N, size]: each field [N, *shape]."""
