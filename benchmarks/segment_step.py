@@ -16,16 +16,25 @@ every keyframe, the stream model after the last); ``model_onnx_mb``: the file.
 process of its own: ``tests/test_segment_serving.py`` prints it; measured here,
 one model after the other, the second reuses what the first freed.)
 
+``--baseline-tree DIR`` measures the stream model of another checkout (a worktree of
+the commit before a change) in the same run, first, by the same code of that tree, so
+"at least as fast as the stream model was" is a ratio of one run.
+
 The machine must be quiet: the load at the start is printed and saved, and above 1
 nothing is saved unless ``--force``.
 
-    .venv/bin/python -m benchmarks.segment_step
+    .venv/bin/python -m benchmarks.segment_step [--baseline-tree /tmp/base]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
 from benchmarks.chain_step import gated_chain
@@ -63,12 +72,40 @@ def measured(name: str, options: dict[str, Any], sequences: Any, reps: int) -> d
     }
 
 
+BASELINE = """
+import json, sys
+from benchmarks.common import data_root
+from benchmarks.segment_step import MODELS, measured
+from training.data.maniac import load_maniac
+print(json.dumps(measured("stream", MODELS["stream"], load_maniac(data_root()), int(sys.argv[1]))))
+"""
+
+
+def baseline_stream(tree: Path, reps: int) -> dict[str, Any]:
+    """The stream model measured by ``tree``'s own code, in a process of its own."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run(
+        [sys.executable, "-c", BASELINE, str(reps)],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True, text=True
+    ).stdout.strip()
+    return {"tree": str(tree), "commit": commit, **json.loads(done.stdout.splitlines()[-1])}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=2000, help="steps timed per model")
     parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
+    parser.add_argument("--baseline-tree", type=Path, help="a checkout whose stream model to time")
     args = parser.parse_args()
     at_start = guard(args.force)
+    baseline = baseline_stream(args.baseline_tree, args.reps) if args.baseline_tree else None
     sequences = load_maniac(data_root())
     figures = {
         name: measured(name, options, sequences, args.reps) for name, options in MODELS.items()
@@ -78,6 +115,13 @@ def main() -> None:
         "predict_segments_over_stream": figures["segments"]["predict_ms"]
         / figures["stream"]["predict_ms"],
     }
+    if baseline is not None:
+        figures["stream (baseline)"] = baseline
+        for name in MODELS:
+            for what in ("step", "predict"):
+                ratios[f"{what}_{name}_over_baseline_stream"] = (
+                    figures[name][f"{what}_ms"] / baseline[f"{what}_ms"]
+                )
     keys = ["trees", "model_onnx_mb", "step_ms", "predict_ms"]
     print(
         table(
