@@ -274,27 +274,29 @@ class ChainFeaturizer(ChainReadout):
         fading = np.flatnonzero(self._decays < 1)
         if not len(fading):
             return
-        decay = self._decays[fading]
-        met = np.flatnonzero(v["met"][0])  # a pair never seen together has nothing to fade
+        every = len(fading) == len(self._decays)
+        rows = slice(None) if every else fading  # a plain slice keeps the views views
+        rate = self._decays[fading][:, None]
         p = len(self._pairs[0])
         for first, last in DECAYED_PAIR_RUNS:
-            counters = self._layout.span(state, first, last, p)
-            faded = counters[fading][:, :, met] * decay[:, None, None]
-            faded[faded < FADED] = 0  # gone, not a denormal that keeps the state dense
-            counters[fading[:, None, None], np.arange(counters.shape[1])[:, None], met] = faded
+            # (a pair never seen together holds zeros, which fade to themselves)
+            counters = self._layout.span(state[rows], first, last, p)
+            counters *= rate[:, :, None]
+            counters[counters < FADED] = 0  # gone, not a denormal that keeps the state dense
+            if not every:
+                self._layout.span(state, first, last, p)[fading] = counters
         slots = v["slots"]
         col = COLUMN
-        rate = decay[:, None]
         for name in DECAYED_SLOT:
-            value = slots[fading, :, col[name]] * rate
+            value = slots[rows, :, col[name]] * rate
             if name != "path":  # a length in the sequence's units: no threshold fits them all
                 value[value < FADED] = 0
-            slots[fading, :, col[name]] = value
+            slots[rows, :, col[name]] = value
         placed = slots[0, :, col["placed"]] > 0
         for start, now in (("x0", "x"), ("y0", "y")):
-            was = slots[fading, :, col[start]]
-            blend = rate * was + (1 - rate) * slots[fading, :, col[now]]
-            slots[fading, :, col[start]] = np.where(placed, blend, was)
+            was = slots[rows, :, col[start]]
+            blend = rate * was + (1 - rate) * slots[rows, :, col[now]]
+            slots[rows, :, col[start]] = np.where(placed, blend, was)
 
     def _release(self, v: dict[str, np.ndarray], slot: int) -> None:
         """Let a track go: its slot and every counter of its pairs back to the initial state,

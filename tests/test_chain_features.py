@@ -205,6 +205,28 @@ def test_a_state_reads_the_same_alone_and_among_others(
         featurizer.features_many(every[0][:, :-1])
 
 
+@pytest.mark.parametrize("decays", [(0.8, 0.97), (1.0, 0.9)], ids=["both-fade", "context-fades"])
+def test_a_context_chain_reads_as_that_chain_alone(
+    demos: list[LabelledSequence], decays: tuple[float, float]
+) -> None:
+    """The two chains are stepped as two rows of one state (found once, faded apart): each
+    must read what a featurizer of that one chain gives, on demos and carried streams."""
+    decay, context = decays
+
+    def featurizer(**chains: float | None) -> ChainFeaturizer:
+        options = {**STREAM_OPTIONS, "decay": decay, **chains}
+        return ChainFeaturizer(chain_spec(CHAIN_DEFAULT.with_overrides(**options)))
+
+    both = featurizer(context_decay=context)
+    alone = [featurizer(context_decay=None), featurizer(decay=context, context_decay=None)]
+    rng = np.random.default_rng(5)
+    picked = demos[::6]
+    for sequence in [*picked, *make_streams(picked, "carried", 4, rng, MANIAC_HANDS)]:
+        keyframes = sequence.sequence.keyframes
+        apart = np.concatenate([f.sequence_features(keyframes) for f in alone], axis=1)
+        np.testing.assert_array_equal(both.sequence_features(keyframes), apart, sequence.name)
+
+
 def test_a_keyframe_sent_twice_is_no_event(
     demos: list[LabelledSequence], featurizer: ChainFeaturizer
 ) -> None:
