@@ -99,6 +99,14 @@ def test_cv_end_to_end_and_resumes(
     assert abs(rescaled - chain) <= 100 / 60  # float32 digits may move one split of one tree
     table = (out / "results.md").read_text()
     assert "| temporal | recognition |" in table and "majority vote" in table
+    # What serving costs, beside the accuracy, for the family that says (the chain's forests).
+    assert set(results["serving"]) == {"chain"}
+    costs = [json.loads(unit_path(out, "chain", f, 0).read_text())["serving"] for f in (0, 1)]
+    for cost in costs:
+        assert 0 < cost["model_onnx_mb"] <= cost["loaded_mb"] and cost["step_ms"] > 0
+    mean = results["serving"]["chain"]["model_onnx_mb"]["mean"]
+    assert mean == pytest.approx(sum(c["model_onnx_mb"] for c in costs) / 2)
+    assert "## Serving cost" in table and "| chain | " in table.split("## Serving cost")[1]
     assert (out / "early.png").stat().st_size > 0
     assert (out / "confusion-temporal-prediction.png").stat().st_size > 0
     capsys.readouterr()

@@ -33,6 +33,7 @@ from training.demo_answers import (
     head_figures,
 )
 from training.families import FAMILIES, MODELS
+from training.families.serving_cost import summary
 from training.folds import dataset_folds
 from training.streams.scoring import summarise_streams
 
@@ -138,6 +139,7 @@ def cross_validate(
         "models": {},
     }
     seconds: dict[str, float] = {}
+    serving: dict[str, list[dict[str, float]]] = {}
     confusion: dict[str, dict[str, list[list[int]]]] = {}
     robust: dict[str, dict[str, Any]] = {}
     for model in models:
@@ -149,6 +151,7 @@ def cross_validate(
         units = [[DemoAnswers.from_dict(d) for d in r["demos"]] for r in records]
         results["models"][model] = summarise(units, len(classes))
         seconds[model] = float(sum(r["seconds"] for r in records))
+        serving[model] = [r["serving"] for r in records if r.get("serving")]
         pooled = [a for u in units for a in u]
         confusion[model] = {h: demo_confusion(pooled, h, len(classes)).tolist() for h in HEADS}
         robust[model] = {
@@ -167,6 +170,11 @@ def cross_validate(
         len(classes),
     )
     results["seconds"] = seconds
+    results["serving"] = {
+        m: summary(costs)
+        for m, costs in serving.items()
+        if costs and len(costs) == folds * seeds_of[m]
+    }
     results["units"] = {m: folds * seeds_of[m] for m in models}
     _write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
     # Demo-level confusion, summed over folds × seeds, beside (not in) results.json.

@@ -70,7 +70,33 @@ def cv_markdown(results: dict[str, Any]) -> str:
         "`seconds`: all units of the model together (training + evaluation), on this machine.",
         "",
     ]
+    if results.get("serving"):
+        lines += serving_markdown(results["serving"])
     return "\n".join(lines)
+
+
+def serving_markdown(serving: dict[str, Any]) -> list[str]:
+    """Each servable model's cost to serve (``training.families.serving_cost``)."""
+    lines = [
+        "## Serving cost (mean ± std over the units)",
+        "",
+        "`model.onnx`: both heads' forests as exported; `loaded`: the resident memory an "
+        "onnxruntime session of it adds, in a fresh process, as `gnet serve` measures a version "
+        "(four versions must fit the default `GNET_MODEL_MEMORY_MB` of 384); `step`: the median "
+        "streamed step on one core (fold the keyframe, read the features, one onnxruntime call, "
+        "the segment decoder where there is one), timed inside the unit beside the other jobs.",
+        "",
+        "| model | model.onnx MB | loaded MB | four versions MB | step ms |",
+        "|---|---|---|---|---|",
+    ]
+    for model, cost in serving.items():
+        onnx, loaded, step = cost["model_onnx_mb"], cost["loaded_mb"], cost["step_ms"]
+        lines.append(
+            f"| {model} | {onnx['mean']:.1f} ± {onnx['std']:.1f} "
+            f"| {loaded['mean']:.0f} ± {loaded['std']:.0f} | {4 * loaded['mean']:.0f} "
+            f"| {step['mean']:.2f} ± {step['std']:.2f} |"
+        )
+    return [*lines, ""]
 
 
 def _plot_early_curves(results: dict[str, Any], path: Path) -> None:

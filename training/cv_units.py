@@ -77,11 +77,15 @@ def execute(context: Context, unit: Unit) -> Record:
         answered = {k: keyframe_answers(family, trained, v) for k, v in made.items()}
         kept = {k: v for k, v in answered.items() if v is not None}
         streams = stream_records(made, kept, list(vocabulary.actions))
+    seconds = time.perf_counter() - started
+    # What serving it costs, where the family can say (timed apart from ``seconds``).
+    cost = getattr(family, "serving_cost", None)
     return {
         "model": unit.model,
         "fold": unit.fold,
         "seed": unit.seed,
-        "seconds": time.perf_counter() - started,
+        "seconds": seconds,
+        "serving": None if cost is None else cost(trained, splits["test"]),
         "options": unit.options,
         "demos": [a.to_dict() for a in answers["clean"]],
         "robustness": {k: [a.to_dict() for a in v] for k, v in answers.items() if k != "clean"},

@@ -238,6 +238,14 @@ class ChainFamily:
             exporter=lambda forests, _example, path, c: export_forests(forests, path, c),
         )
 
+    def serving_cost(
+        self, trained: TrainedChain, demos: Sequence[LabelledSequence]
+    ) -> dict[str, float]:
+        """model.onnx size, loaded footprint and step time (``training.families.serving_cost``)."""
+        from training.families.serving_cost import serving_cost
+
+        return serving_cost(trained.forests, trained.featurizer, trained.classes, demos)
+
     def describe(self, trained: TrainedChain) -> dict[str, Any]:
         return {
             "family": "chain",
