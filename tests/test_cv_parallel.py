@@ -33,12 +33,21 @@ def _cv(out: Path, *extra: str) -> int:
     return main([*argv, "--out", str(out), "--no-progress", *extra])
 
 
+MEASURED = ("loaded_mb", "step_ms")
+"""What a unit's serving cost measures on the machine (memory, time): not a result to repeat."""
+
+
+def _computed(serving: dict[str, Any] | None) -> dict[str, Any] | None:
+    return None if serving is None else {k: v for k, v in serving.items() if k not in MEASURED}
+
+
 def _units(out: Path) -> dict[str, Any]:
-    """Every unit's record less its timing, by path."""
+    """Every unit's record less its timing and measured memory, by path."""
     records = {}
     for path in sorted((out / "units").rglob("*.json")):
         record = json.loads(path.read_text())
         record.pop("seconds")
+        record["serving"] = _computed(record["serving"])
         records[str(path.relative_to(out))] = record
     return records
 
@@ -46,6 +55,7 @@ def _units(out: Path) -> dict[str, Any]:
 def _figures(out: Path) -> dict[str, Any]:
     results = json.loads((out / "results.json").read_text())
     results.pop("seconds")
+    results["serving"] = {m: _computed(cost) for m, cost in results["serving"].items()}
     return results
 
 
