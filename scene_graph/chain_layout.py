@@ -78,21 +78,21 @@ class Layout:
             self._fields.append((name, slice(offset, offset + size), shape))
             offset += size
         self.size = offset
+        self._where = {name: place for name, place, _ in self._fields}
 
     def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {name: state[where].reshape(shape) for name, where, shape in self._fields}
 
     def run_of(self, first: str, last: str) -> list[str]:
         """The fields from ``first`` to ``last``, in their order in the state."""
-        names = [name for name, _, _ in self._fields]
+        names = list(self._where)
         return names[names.index(first) : names.index(last) + 1]
 
     def span(self, state: np.ndarray, first: str, last: str, width: int) -> np.ndarray:
         """One view [..., rows, width] of the fields from ``first`` to ``last`` (laid out in a
         run, each ``width`` wide) of one state or of states [N, size], so one operation
         reaches them all."""
-        where = {name: place for name, place, _ in self._fields}
-        run = state[..., where[first].start : where[last].stop]
+        run = state[..., self._where[first].start : self._where[last].stop]
         return run.reshape(*state.shape[:-1], -1, width)
 
     def views_many(self, states: np.ndarray) -> dict[str, np.ndarray]:

@@ -63,17 +63,16 @@ class ChainReadout:
 
     def roles(self, state: np.ndarray) -> np.ndarray:
         """Each slot's role (index into ROLES), -1 for an unused slot."""
-        return self._roles(self._layout.views_many(state[None]))[0]
+        return self._roles(self._layout.views_many(state[None]))[0][0]
 
-    def _roles(self, v: dict[str, np.ndarray]) -> np.ndarray:
-        """The roles [N, K] of N states' views."""
+    def _roles(self, v: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The roles [N, K] of N states' views, and the slots any of the states holds."""
         slots = v["slots"]
-        col = COLUMN
-        used = slots[..., col["used"]] > 0
+        used = slots[..., COLUMN["used"]] > 0
         role = np.full(used.shape, -1, dtype=np.int64)
-        live = np.flatnonzero(used.any(axis=0))  # the slots any of the states holds
+        live = np.flatnonzero(used.any(axis=0))
         role[:, live] = self._live_roles(v, slots[:, live], live)
-        return role
+        return role, live
 
     def _live_roles(
         self, v: dict[str, np.ndarray], slots: np.ndarray, live: np.ndarray
@@ -122,7 +121,7 @@ class ChainReadout:
         v = self._layout.views_many(states)
         slots = v["slots"]
         col = COLUMN
-        role = self._roles(v)
+        role, live = self._roles(v)
         i, j = self._pairs
         valid = (role[:, i] >= 0) & (role[:, j] >= 0) & (v["met"] > 0)  # [N, P]
         read = np.flatnonzero(valid.any(axis=0))  # the pairs any state reads
@@ -165,7 +164,6 @@ class ChainReadout:
             out.append(per_role.reshape(len(states), 5))
         gone = (slots[..., col["used"]] - slots[..., col["alive"]]).ravel()[owner]
         out.append(np.bincount(bins, weights=gone, minlength=len(states) * 5).reshape(-1, 5))
-        live = np.flatnonzero(used.any(axis=0))
         out.append(self._moved(v["header"], slots[:, live], role[:, live]))
         if self.spec.object_classes:
             c = len(self.spec.object_labels)

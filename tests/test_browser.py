@@ -179,22 +179,10 @@ def api_answers(server: Server, sequence: dict[str, Any], model: str) -> list[di
 
 def api_labels(server: Server, sequence: dict[str, Any]) -> list[dict[str, str]]:
     """The labels ``POST /predict`` answers for every prefix of the sequence."""
-    keyframes = sequence["keyframes"]
-    labels = []
-    with httpx.Client(base_url=server.url, timeout=60) as http:
-        for t in range(len(keyframes)):
-            response = http.post(
-                "/v1/models/maniac/predict", json={"keyframes": keyframes[: t + 1]}
-            )
-            assert response.status_code == 200, response.text
-            body = response.json()
-            labels.append(
-                {
-                    "recognition": body["recognition"]["label"],
-                    "prediction": body["prediction"]["label"],
-                }
-            )
-    return labels
+    return [
+        {head: body[head]["label"] for head in ("recognition", "prediction")}
+        for body in api_answers(server, sequence, "maniac")
+    ]
 
 
 def marks(driver: webdriver.Chrome, head: str) -> list[str]:
