@@ -457,13 +457,32 @@ class ChainFeaturizer(ChainReadout):
             v[f"{name}_moves"][:, TRANSITION_ROW[len(states)][code], measured[changed]] += 1
             v[name][:, measured[valid]] = now[valid]
 
-    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
-        """The features after each keyframe, [T, F] float32."""
+    def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        """The state after each keyframe, [T, state_size] float32."""
         state = self.initial_state()
         states = []
         for keyframe in keyframes:
             state = self.step(state, keyframe)
             states.append(state)
         if not states:
+            return np.zeros((0, self.state_size), dtype=np.float32)
+        return np.stack(states)
+
+    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        """The features after each keyframe, [T, F] float32."""
+        states = self.sequence_states(keyframes)
+        if not len(states):
             return np.zeros((0, self.num_features), dtype=np.float32)
-        return self.features_many(np.stack(states))
+        return self.features_many(states)
+
+    def steps_of(self, states: np.ndarray) -> np.ndarray:
+        """How many keyframes moved the chain, int64 [N], of states [N, state_size]: a
+        keyframe that repeats the one before is read but moves nothing."""
+        header = self._layout.views_many(states[:, : self._own_size])["header"]
+        return header[:, HEADER.index("steps")].astype(np.int64)
+
+    def fresh(self, states: np.ndarray) -> np.ndarray:
+        """Which keyframes of one sequence moved the chain, bool [T], of its states
+        [T, state_size] after each keyframe."""
+        steps = self.steps_of(states)
+        return np.diff(steps, prepend=0) > 0

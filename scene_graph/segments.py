@@ -15,7 +15,10 @@ since the segment began, so a single demo is answered from all of it; a new
 class takes over once its evidence since the boundary beats the incumbent's by
 C. The segment's start is the keyframe where the winning class's best
 labelling entered it, so a boundary found three keyframes late is still placed
-where it happened. ``floor`` bounds what one keyframe's zero can cost.
+where it happened. ``floor`` bounds what one keyframe's zero can cost. A
+keyframe that brings no new evidence (the scene graph of the one before, sent
+again: the chain did not move) is counted, for the indices, but not scored, so
+a client that sends each keyframe twice gets the answers it gets sending it once.
 
 The state is a float32 vector of ``2 K + 6`` values (scores, each class's entry
 keyframe, and the keyframes read, the current action and its start, the last
@@ -88,16 +91,20 @@ class SegmentDecoder:
                 f"{where}: its segment decoder has read {seen:g} keyframes, the sequence {read}"
             )
 
-    def step(self, state: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
-        """The state after one more keyframe whose probabilities are ``probabilities`` [K]."""
+    def step(self, state: np.ndarray, probabilities: np.ndarray, fresh: bool = True) -> np.ndarray:
+        """The state after one more keyframe whose probabilities are ``probabilities`` [K];
+        ``fresh`` False: the keyframe repeated the one before (only counted)."""
         k = self.num_classes
         p = np.asarray(probabilities, dtype=np.float32)
         if p.shape != (k,):
             raise ValueError(f"a segment decoder step needs [{k}] probabilities, got {p.shape}")
-        log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
         out = state.copy()
-        scores, entered = out[:k], out[k : 2 * k]
         t = int(state[-HEADER])
+        if not fresh and t > 0:
+            out[-HEADER] = t + 1
+            return out
+        log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
+        scores, entered = out[:k], out[k : 2 * k]
         if t == 0:
             scores[:] = log_p
             entered[:] = 0
@@ -127,11 +134,18 @@ class SegmentDecoder:
             raise ValueError("a segment decoder has read no keyframe yet")
         return state[-HEADER + 1 :].astype(np.int64)
 
-    def decode(self, probabilities: np.ndarray) -> np.ndarray:
-        """:meth:`columns` after each keyframe of [T, K] probabilities: int64 [T, 5]."""
+    def decode(self, probabilities: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`columns` after each keyframe of [T, K] probabilities: int64 [T, 5];
+        ``fresh`` [T] bool says which keyframes brought new evidence (default: all)."""
+        if fresh is None:
+            fresh = np.ones(len(probabilities), dtype=bool)
+        if len(fresh) != len(probabilities):
+            raise ValueError(
+                f"fresh: {len(fresh)} flags for {len(probabilities)} keyframes' probabilities"
+            )
         state = self.initial_state()
         out = np.empty((len(probabilities), HEADER - 1), dtype=np.int64)
-        for t, row in enumerate(probabilities):
-            state = self.step(state, row)
+        for t, (row, new) in enumerate(zip(probabilities, fresh, strict=True)):
+            state = self.step(state, row, bool(new))
             out[t] = self.columns(state)
         return out

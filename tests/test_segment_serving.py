@@ -150,8 +150,10 @@ def test_the_segments_are_the_decoders_fold_and_what_training_scores(
             columns.append(list(decoder.columns(state)))
         assert [list(a["segment"]) for a in served] == columns
         # training scores the same decoding of the forests' own probabilities
-        rows = ChainFeaturizer(trained.spec).sequence_features(stream.sequence.keyframes)
-        scored = step_classes(trained.spec, trained.forests.predict_proba(rows))["recognition"]
+        featurizer = ChainFeaturizer(trained.spec)
+        states = featurizer.sequence_states(stream.sequence.keyframes)
+        proba = trained.forests.predict_proba(featurizer.features_many(states))
+        scored = step_classes(trained.spec, proba, featurizer.fresh(states))["recognition"]
         assert list(scored) == [c[0] for c in columns]
         for t, c in enumerate(columns):
             ended = c[2:]
@@ -159,6 +161,23 @@ def test_the_segments_are_the_decoders_fold_and_what_training_scores(
         changes["answer"] += int(np.sum(np.diff([c[0] for c in columns]) != 0))
         changes["argmax"] += int(np.sum(np.diff(recognition.argmax(axis=1)) != 0))
     assert changes["answer"] < changes["argmax"], changes  # steadier than each keyframe's
+
+
+def test_each_keyframe_sent_twice_gives_the_segments_of_once(
+    setup: dict[str, Any], client: httpx.Client
+) -> None:
+    """A client that sends every keyframe twice brings the decoder no new evidence the
+    second time: the same actions change at the same keyframes (indices doubled)."""
+    stream = setup["streams"][0].sequence
+    twice = Sequence(keyframes=[k for k in stream.keyframes for _ in range(2)])
+    once = [list(a["segment"]) for a in stream_rest(client, "segments", stream, HEADS, "seg-1x")]
+    doubled = [list(a["segment"]) for a in stream_rest(client, "segments", twice, HEADS, "seg-2x")]
+    assert [a[0] for a in doubled[1::2]] == [a[0] for a in once] == [a[0] for a in doubled[::2]]
+    assert [a[1] for a in doubled[1::2]] == [2 * a[1] for a in once]
+    assert len({a[0] for a in once}) > 1  # the stream holds boundaries to place
+    assert [list(a["segment"]) for a in predict_prefixes(client, "segments", twice, HEADS)] == (
+        doubled
+    )
 
 
 def test_a_token_resumes_the_segment_where_it_was(

@@ -80,6 +80,22 @@ def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport() -
             assert end == since - 1 and start <= end
 
 
+def test_a_keyframe_that_brings_no_new_evidence_is_counted_but_not_scored() -> None:
+    dec = decoder()
+    p = rows((1, 6), (3, 4), sure=0.6)
+    once = dec.decode(p)
+    twice = dec.decode(np.repeat(p, 2, axis=0), np.tile([True, False], len(p)))
+    # each keyframe sent twice: the same actions, where they changed; indices in keyframes
+    assert list(twice[1::2, 0]) == list(once[:, 0]) == list(twice[::2, 0])
+    assert set(twice[np.flatnonzero(twice[:, 0] == 3), 1]) == {2 * int(once[-1, 1])}
+    first = dec.step(dec.initial_state(), p[0])
+    counted = dec.step(first, p[1], fresh=False)
+    assert counted[-6] == 2 and np.array_equal(counted[:-6], first[:-6])
+    assert list(dec.decode(np.repeat(p, 2, axis=0))[:, 0]) != list(twice[:, 0])  # as if new
+    with pytest.raises(ValueError, match="3 flags for 10 keyframes"):
+        dec.decode(p, np.ones(3, dtype=bool))
+
+
 def test_bad_states_and_rows_are_refused_by_name() -> None:
     dec = decoder()
     with pytest.raises(ValueError, match="float32 \\[14\\]"):

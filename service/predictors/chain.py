@@ -119,7 +119,8 @@ class ChainPredictor:
             if after is None:
                 raise ValueError(f"{self.where}: a chain step without its state")
             if self.segments is not None:
-                decoder = self.segments.step(after[self._split :], answer["recognition"])
+                fresh = self._moved(step.before, after)
+                decoder = self.segments.step(after[self._split :], answer["recognition"], fresh)
                 after = np.concatenate([after[: self._split], decoder])
                 answer[SEGMENT_OUTPUT] = self.segments.columns(decoder)
             state = SequenceState(tensor=after, steps=step.before.steps + 1)
@@ -132,25 +133,39 @@ class ChainPredictor:
         if self.segments is None:
             return self.predict_features(self._features(sequences, batch, every=False)[0])
         # The decoder needs the recognition head after every keyframe of each sequence.
-        rows, ends = self._features(sequences, batch, every=True)
+        rows, ends, steps = self._features(sequences, batch, every=True)
         every = self.predict_features(rows)
         out = {head: p[[end - 1 for end in ends]] for head, p in every.items()}
         starts = [0, *ends[:-1]]
         out[SEGMENT_OUTPUT] = np.stack(
             [
-                self.segments.decode(every["recognition"][start:end])[-1]
+                self.segments.decode(
+                    every["recognition"][start:end],
+                    np.diff(steps[start:end], prepend=0) > 0,
+                )[-1]
                 for start, end in zip(starts, ends, strict=True)
             ]
         )
         return out
 
+    def _moved(self, before: SequenceState, after: np.ndarray) -> bool:
+        """Whether the keyframe moved the chain (a repeated keyframe reads but moves
+        nothing, and brings the decoder no new evidence)."""
+        if before.tensor is None:
+            raise ValueError(f"{self.where}: a chain step without its state")
+        pair = np.stack([before.tensor[: self._split], after[: self._split]])
+        steps = self.featurizer.steps_of(pair)
+        return bool(steps[1] != steps[0])
+
     def _features(
         self, sequences: SequenceOf[Sequence], batch: bool, every: bool
-    ) -> tuple[np.ndarray, list[int]]:
+    ) -> tuple[np.ndarray, list[int], np.ndarray]:
         """The features after each sequence's last keyframe, or after ``every`` keyframe,
-        as rows [N, F], and where each sequence's rows end: the states are folded, then
-        read :data:`READ_TOGETHER` or so at a time (each row as the state alone gives it)."""
+        as rows [N, F], where each sequence's rows end, and how many keyframes had moved
+        each row's chain [N]: the states are folded, then read :data:`READ_TOGETHER` or so
+        at a time (each row as the state alone gives it)."""
         rows: list[np.ndarray] = []
+        steps: list[np.ndarray] = []
         ends: list[int] = []
         states: list[np.ndarray] = []
         for i, sequence in enumerate(sequences):
@@ -164,8 +179,12 @@ class ChainPredictor:
                 states.append(state)
             ends.append(sum(map(len, rows)) + len(states))
             if len(states) >= READ_TOGETHER:
-                rows.append(self.featurizer.features_many(np.stack(states)))
+                rows.append(self._read(np.stack(states), steps))
                 states = []
         if states:
-            rows.append(self.featurizer.features_many(np.stack(states)))
-        return np.concatenate(rows), ends
+            rows.append(self._read(np.stack(states), steps))
+        return np.concatenate(rows), ends, np.concatenate(steps)
+
+    def _read(self, states: np.ndarray, steps: list[np.ndarray]) -> np.ndarray:
+        steps.append(self.featurizer.steps_of(states))
+        return self.featurizer.features_many(states)

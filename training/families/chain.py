@@ -78,13 +78,16 @@ def segment_decoding(recipe: ChainRecipe) -> SegmentDecoding | None:
     return SegmentDecoding(switch_cost=recipe.switch_cost)
 
 
-def step_classes(spec: ChainSpec, proba: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def step_classes(
+    spec: ChainSpec, proba: dict[str, np.ndarray], fresh: np.ndarray
+) -> dict[str, np.ndarray]:
     """Each head's answer after every keyframe: the recognition head decoded into segments
-    when the spec says so (what the service answers), else every head's argmax."""
+    when the spec says so (what the service answers), else every head's argmax. ``fresh``
+    [T]: which keyframes moved the chain (``ChainFeaturizer.fresh``)."""
     out = {h: proba[h].argmax(axis=1) for h in HEADS}
     if spec.segments is not None:
         decoder = SegmentDecoder(spec.segments, proba["recognition"].shape[1])
-        out["recognition"] = decoder.decode(proba["recognition"])[:, 0]
+        out["recognition"] = decoder.decode(proba["recognition"], fresh)[:, 0]
     return out
 
 
@@ -157,13 +160,14 @@ def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[De
     """Both heads' class after every keyframe of each demo."""
     featurizer = trained.featurizer
     out = []
-    for demo, rows in zip(demos, featurize(featurizer, demos), strict=True):
-        proba = trained.forests.predict_proba(rows)
+    for demo in demos:
+        states = featurizer.sequence_states(demo.sequence.keyframes)
+        proba = trained.forests.predict_proba(featurizer.features_many(states))
         out.append(
             sequence_answers(
                 demo.name,
                 trained.classes.index(demo.label),
-                step_classes(trained.spec, proba),
+                step_classes(trained.spec, proba, featurizer.fresh(states)),
             )
         )
     return out
