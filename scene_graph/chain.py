@@ -486,3 +486,11 @@ class ChainFeaturizer(ChainReadout):
         [T, state_size] after each keyframe."""
         steps = self.steps_of(states)
         return np.diff(steps, prepend=0) > 0
+
+    def restarted(self, states: np.ndarray) -> np.ndarray:
+        """No keyframe restarts a chain without a segment chain (``segment_chain.py``)."""
+        return np.zeros(len(states), dtype=bool)
+
+    def slots_of(self, state: np.ndarray) -> np.ndarray:
+        """The tracks' slots [max_tracks, len(SLOT)] of a state (its first chain's)."""
+        return self._layout.views(state[: self._own_size])["slots"]

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from scene_graph.segments import SegmentDecoding
 from scene_graph.spec import InputSpec
+from scene_graph.turnover import Turnover
 
 ROLES = ("hand", "tool", "manipulated", "support", "other")
 
@@ -78,6 +79,13 @@ class ChainSpec(BaseModel):
         description="The recognition head's answer decoded into segments "
         "(scene_graph.segments): steady inside a segment, its start and the last ended one "
         "in every answer (None: the answer is each keyframe's most probable action).",
+    )
+    segment_chain: Turnover | None = Field(
+        default=None,
+        description="A segment chain beside the others: counting from the sequence's start "
+        "(no fading, no forgetting) but restarted where the scene's tracks turn over "
+        "(scene_graph.turnover), its features appended as segment.* with the keyframes it "
+        "has read (None: no segment chain).",
     )
     near: float = Field(default=0.6, gt=0)
     level: float = Field(default=0.25, gt=0)

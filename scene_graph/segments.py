@@ -91,9 +91,17 @@ class SegmentDecoder:
                 f"{where}: its segment decoder has read {seen:g} keyframes, the sequence {read}"
             )
 
-    def step(self, state: np.ndarray, probabilities: np.ndarray, fresh: bool = True) -> np.ndarray:
+    def step(
+        self,
+        state: np.ndarray,
+        probabilities: np.ndarray,
+        fresh: bool = True,
+        restart: bool = False,
+    ) -> np.ndarray:
         """The state after one more keyframe whose probabilities are ``probabilities`` [K];
-        ``fresh`` False: the keyframe repeated the one before (only counted)."""
+        ``fresh`` False: the keyframe repeated the one before (only counted); ``restart``:
+        the keyframe begins a segment (the scene turned over, scene_graph/turnover.py), so
+        every class starts from its evidence alone, as at the first keyframe."""
         k = self.num_classes
         p = np.asarray(probabilities, dtype=np.float32)
         if p.shape != (k,):
@@ -105,9 +113,9 @@ class SegmentDecoder:
             return out
         log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
         scores, entered = out[:k], out[k : 2 * k]
-        if t == 0:
+        if t == 0 or restart:
             scores[:] = log_p
-            entered[:] = 0
+            entered[:] = t
         else:
             order = np.argsort(scores, kind="stable")
             other = np.full(k, scores[order[-1]], dtype=np.float32)
@@ -134,18 +142,24 @@ class SegmentDecoder:
             raise ValueError("a segment decoder has read no keyframe yet")
         return state[-HEADER + 1 :].astype(np.int64)
 
-    def decode(self, probabilities: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
+    def decode(
+        self,
+        probabilities: np.ndarray,
+        fresh: np.ndarray | None = None,
+        restarts: np.ndarray | None = None,
+    ) -> np.ndarray:
         """:meth:`columns` after each keyframe of [T, K] probabilities: int64 [T, 5];
-        ``fresh`` [T] bool says which keyframes brought new evidence (default: all)."""
-        if fresh is None:
-            fresh = np.ones(len(probabilities), dtype=bool)
-        if len(fresh) != len(probabilities):
-            raise ValueError(
-                f"fresh: {len(fresh)} flags for {len(probabilities)} keyframes' probabilities"
-            )
+        ``fresh`` [T] bool says which keyframes brought new evidence (default: all),
+        ``restarts`` [T] which began a segment (default: none)."""
+        t = len(probabilities)
+        fresh = np.ones(t, dtype=bool) if fresh is None else fresh
+        restarts = np.zeros(t, dtype=bool) if restarts is None else restarts
+        for name, flags in (("fresh", fresh), ("restarts", restarts)):
+            if len(flags) != t:
+                raise ValueError(f"{name}: {len(flags)} flags for {t} keyframes' probabilities")
         state = self.initial_state()
-        out = np.empty((len(probabilities), HEADER - 1), dtype=np.int64)
-        for t, (row, new) in enumerate(zip(probabilities, fresh, strict=True)):
-            state = self.step(state, row, bool(new))
-            out[t] = self.columns(state)
+        out = np.empty((t, HEADER - 1), dtype=np.int64)
+        for i, row in enumerate(probabilities):
+            state = self.step(state, row, bool(fresh[i]), bool(restarts[i]))
+            out[i] = self.columns(state)
         return out

@@ -16,9 +16,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from model_store import Manifest
 from scene_graph import InputSpec, Keyframe, Sequence
-from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec, parse_spec
 from scene_graph.contract import SEGMENT_OUTPUT
+from scene_graph.segment_chain import chain_featurizer
 from service.runtime import LoadedModel
 
 
@@ -127,7 +127,7 @@ class InputSpecInfo(BaseModel):
         }
         if isinstance(spec, ChainSpec):
             reads = ["id", "label", "relation"] + (["position"] if spec.positions else [])
-            return cls(**common, reads=reads, num_features=ChainFeaturizer(spec).num_features)
+            return cls(**common, reads=reads, num_features=chain_featurizer(spec).num_features)
         reads = ["id", "label", "relation"] + (["position"] if spec.node_positions else [])
         return cls(
             **common,

@@ -23,7 +23,7 @@ import pytest
 from gnet_cli import main
 from model_store import ModelStore
 from scene_graph import Sequence
-from scene_graph.chain import ChainFeaturizer
+from scene_graph.segment_chain import chain_featurizer
 from scene_graph.segments import SegmentDecoder
 from tests.sequence_transports import (
     keyframes_of,
@@ -145,15 +145,16 @@ def test_the_segments_are_the_decoders_fold_and_what_training_scores(
         served = stream_rest(client, "segments", stream.sequence, HEADS, f"seg-fold-{i}")
         recognition = np.stack([a["recognition"] for a in served])
         state, columns = decoder.initial_state(), []
-        for row in recognition:
-            state = decoder.step(state, row)
+        featurizer = chain_featurizer(trained.spec)
+        states = featurizer.sequence_states(stream.sequence.keyframes)
+        for row, restart in zip(recognition, featurizer.restarted(states), strict=True):
+            state = decoder.step(state, row, True, bool(restart))
             columns.append(list(decoder.columns(state)))
         assert [list(a["segment"]) for a in served] == columns
         # training scores the same decoding of the forests' own probabilities
-        featurizer = ChainFeaturizer(trained.spec)
-        states = featurizer.sequence_states(stream.sequence.keyframes)
         proba = trained.forests.predict_proba(featurizer.features_many(states))
-        scored = step_classes(trained.spec, proba, featurizer.fresh(states))["recognition"]
+        fresh, restarts = featurizer.fresh(states), featurizer.restarted(states)
+        scored = step_classes(trained.spec, proba, fresh, restarts)["recognition"]
         assert list(scored) == [c[0] for c in columns]
         for t, c in enumerate(columns):
             ended = c[2:]

@@ -24,9 +24,9 @@ import numpy as np
 import onnxruntime as ort
 
 from scene_graph import Keyframe, Sequence
-from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import CHAIN_INPUT, SEGMENT_OUTPUT
+from scene_graph.segment_chain import chain_featurizer
 from scene_graph.segments import SegmentDecoder
 from service.predictors.base import (
     CHAIN_KEYFRAME_WORK,
@@ -62,7 +62,7 @@ class ChainPredictor:
         self.classes = classes
         self.chunk = chunk
         self.where = where
-        self.featurizer = ChainFeaturizer(spec)
+        self.featurizer = chain_featurizer(spec)
         self._outputs = head_outputs(classes)
         self.segments = (
             SegmentDecoder(spec.segments, len(classes["recognition"]))
@@ -119,8 +119,10 @@ class ChainPredictor:
             if after is None:
                 raise ValueError(f"{self.where}: a chain step without its state")
             if self.segments is not None:
-                fresh = self._moved(step.before, after)
-                decoder = self.segments.step(after[self._split :], answer["recognition"], fresh)
+                fresh, restart = self._moved(step.before, after)
+                decoder = self.segments.step(
+                    after[self._split :], answer["recognition"], fresh, restart
+                )
                 after = np.concatenate([after[: self._split], decoder])
                 answer[SEGMENT_OUTPUT] = self.segments.columns(decoder)
             state = SequenceState(tensor=after, steps=step.before.steps + 1)
@@ -133,7 +135,7 @@ class ChainPredictor:
         if self.segments is None:
             return self.predict_features(self._features(sequences, batch, every=False)[0])
         # The decoder needs the recognition head after every keyframe of each sequence.
-        rows, ends, steps = self._features(sequences, batch, every=True)
+        rows, ends, steps, restarts = self._features(sequences, batch, every=True)
         every = self.predict_features(rows)
         out = {head: p[[end - 1 for end in ends]] for head, p in every.items()}
         starts = [0, *ends[:-1]]
@@ -142,30 +144,34 @@ class ChainPredictor:
                 self.segments.decode(
                     every["recognition"][start:end],
                     np.diff(steps[start:end], prepend=0) > 0,
+                    restarts[start:end],
                 )[-1]
                 for start, end in zip(starts, ends, strict=True)
             ]
         )
         return out
 
-    def _moved(self, before: SequenceState, after: np.ndarray) -> bool:
+    def _moved(self, before: SequenceState, after: np.ndarray) -> tuple[bool, bool]:
         """Whether the keyframe moved the chain (a repeated keyframe reads but moves
-        nothing, and brings the decoder no new evidence)."""
+        nothing, and brings the decoder no new evidence), and whether it restarted the
+        segment chain (a new segment for the decoder)."""
         if before.tensor is None:
             raise ValueError(f"{self.where}: a chain step without its state")
         pair = np.stack([before.tensor[: self._split], after[: self._split]])
         steps = self.featurizer.steps_of(pair)
-        return bool(steps[1] != steps[0])
+        return bool(steps[1] != steps[0]), bool(self.featurizer.restarted(pair[1:])[0])
 
     def _features(
         self, sequences: SequenceOf[Sequence], batch: bool, every: bool
-    ) -> tuple[np.ndarray, list[int], np.ndarray]:
+    ) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
         """The features after each sequence's last keyframe, or after ``every`` keyframe,
-        as rows [N, F], where each sequence's rows end, and how many keyframes had moved
-        each row's chain [N]: the states are folded, then read :data:`READ_TOGETHER` or so
-        at a time (each row as the state alone gives it)."""
+        as rows [N, F], where each sequence's rows end, how many keyframes had moved each
+        row's chain [N] and whether its last keyframe restarted the segment chain [N]: the
+        states are folded, then read :data:`READ_TOGETHER` or so at a time (each row as the
+        state alone gives it)."""
         rows: list[np.ndarray] = []
         steps: list[np.ndarray] = []
+        restarts: list[np.ndarray] = []
         ends: list[int] = []
         states: list[np.ndarray] = []
         for i, sequence in enumerate(sequences):
@@ -179,12 +185,15 @@ class ChainPredictor:
                 states.append(state)
             ends.append(sum(map(len, rows)) + len(states))
             if len(states) >= READ_TOGETHER:
-                rows.append(self._read(np.stack(states), steps))
+                rows.append(self._read(np.stack(states), steps, restarts))
                 states = []
         if states:
-            rows.append(self._read(np.stack(states), steps))
-        return np.concatenate(rows), ends, np.concatenate(steps)
+            rows.append(self._read(np.stack(states), steps, restarts))
+        return np.concatenate(rows), ends, np.concatenate(steps), np.concatenate(restarts)
 
-    def _read(self, states: np.ndarray, steps: list[np.ndarray]) -> np.ndarray:
+    def _read(
+        self, states: np.ndarray, steps: list[np.ndarray], restarts: list[np.ndarray]
+    ) -> np.ndarray:
         steps.append(self.featurizer.steps_of(states))
+        restarts.append(self.featurizer.restarted(states))
         return self.featurizer.features_many(states)

@@ -20,10 +20,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import chain_contract
+from scene_graph.segment_chain import Featurizer, SegmentChainFeaturizer, chain_featurizer
 from scene_graph.segments import SegmentDecoder, SegmentDecoding
+from scene_graph.turnover import Turnover
 from training.data.dataset import Dataset, Vocabulary, maniac_dataset
 from training.data.labelled import LabelledSequence
 from training.data.maniac import OBJECT_LABELS
@@ -51,6 +52,7 @@ def chain_spec(recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
         segments=segment_decoding(recipe),
+        segment_chain=Turnover() if recipe.segment_chain else None,
     )
 
 
@@ -69,6 +71,7 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
         segments=segment_decoding(recipe),
+        segment_chain=Turnover() if recipe.segment_chain else None,
     )
 
 
@@ -79,19 +82,20 @@ def segment_decoding(recipe: ChainRecipe) -> SegmentDecoding | None:
 
 
 def step_classes(
-    spec: ChainSpec, proba: dict[str, np.ndarray], fresh: np.ndarray
+    spec: ChainSpec, proba: dict[str, np.ndarray], fresh: np.ndarray, restarts: np.ndarray
 ) -> dict[str, np.ndarray]:
     """Each head's answer after every keyframe: the recognition head decoded into segments
     when the spec says so (what the service answers), else every head's argmax. ``fresh``
-    [T]: which keyframes moved the chain (``ChainFeaturizer.fresh``)."""
+    [T]: which keyframes moved the chain, ``restarts`` [T]: which restarted its segment
+    chain (the featurizer's ``fresh`` and ``restarted``)."""
     out = {h: proba[h].argmax(axis=1) for h in HEADS}
     if spec.segments is not None:
         decoder = SegmentDecoder(spec.segments, proba["recognition"].shape[1])
-        out["recognition"] = decoder.decode(proba["recognition"], fresh)[:, 0]
+        out["recognition"] = decoder.decode(proba["recognition"], fresh, restarts)[:, 0]
     return out
 
 
-def featurize(featurizer: ChainFeaturizer, demos: Sequence[LabelledSequence]) -> list[np.ndarray]:
+def featurize(featurizer: Featurizer, demos: Sequence[LabelledSequence]) -> list[np.ndarray]:
     return [featurizer.sequence_features(d.sequence.keyframes) for d in demos]
 
 
@@ -123,8 +127,8 @@ class TrainedChain:
     seconds: float
 
     @property
-    def featurizer(self) -> ChainFeaturizer:
-        return ChainFeaturizer(self.spec)
+    def featurizer(self) -> Featurizer:
+        return chain_featurizer(self.spec)
 
 
 def fit(
@@ -150,9 +154,11 @@ def fit(
             rng = np.random.default_rng(seed + 2000)
             labels, relation = spec.object_labels, spec.relations[0]
             demos += [add_spurious_object(s, rng, labels, relation) for s in streams]
-    rows = featurize(ChainFeaturizer(spec), demos)
+    featurizer = chain_featurizer(spec)
+    rows = featurize(featurizer, demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
-    forests = fit_forests(recipe, samples, len(classes), seed)
+    split = featurizer.stream_features if isinstance(featurizer, SegmentChainFeaturizer) else None
+    forests = fit_forests(recipe, samples, len(classes), seed, split)
     return TrainedChain(recipe, spec, classes, forests, seed, time.perf_counter() - started)
 
 
@@ -167,7 +173,9 @@ def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[De
             sequence_answers(
                 demo.name,
                 trained.classes.index(demo.label),
-                step_classes(trained.spec, proba, featurizer.fresh(states)),
+                step_classes(
+                    trained.spec, proba, featurizer.fresh(states), featurizer.restarted(states)
+                ),
             )
         )
     return out

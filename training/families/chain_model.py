@@ -58,6 +58,14 @@ class ChainRecipe:
     switch_cost: float | None = None
     """The recognition answer decoded into segments with this switch cost
     (:mod:`scene_graph.segments`); None: each keyframe's argmax."""
+    segment_chain: bool = False
+    """A segment chain beside the fading ones (:mod:`scene_graph.segment_chain`), read by a
+    forest of its own whose answer the recognition head multiplies with the fading
+    chains' forest's (:class:`ChainForests`)."""
+    segment_trees: int = 60
+    segment_leaf: int = 3
+    stream_weight: float = 0.5
+    """The fading chains' forest's exponent in that product (the segment chain's: 1)."""
 
     def with_overrides(self, **overrides: Any) -> ChainRecipe:
         return replace(self, **{k: v for k, v in overrides.items() if v is not None})
@@ -68,22 +76,52 @@ class ChainRecipe:
         return out
 
 
+FLOOR = 0.02
+"""Each forest's probabilities are read as FLOOR + (1 - FLOOR) p in a product of them, so
+one forest's zero does not veto the other's answer."""
+
+
 @dataclass
 class ChainForests:
-    """One fitted forest per head; the heads share one when their targets agree."""
+    """One fitted forest per head; the heads share one when their targets agree.
+
+    With a ``segment`` forest (over the features from ``stream_features`` on: the segment
+    chain's), the recognition head answers the product of the two forests' answers,
+    ``p ∝ p̃_segment · p̃_stream ^ stream_weight`` with ``p̃ = FLOOR + (1 - FLOOR) p``:
+    the segment's whole evidence, and how the recent keyframes look."""
 
     forests: dict[str, ExtraTreesClassifier]
     num_classes: int
     shared: bool = field(default=False)
+    segment: ExtraTreesClassifier | None = None
+    stream_features: int | None = None
+    stream_weight: float = 1.0
 
     def predict_proba(self, features: np.ndarray) -> dict[str, np.ndarray]:
         x = np.asarray(features, dtype=np.float32)
-        out: dict[str, np.ndarray] = {}
-        for head, forest in self.forests.items():
-            proba = np.zeros((len(x), self.num_classes))
-            proba[:, forest.classes_.astype(np.int64)] = forest.predict_proba(x)
-            out[head] = proba.astype(np.float32)
+        split = x.shape[1] if self.segment is None else self.stream_features
+        out = {head: self._proba(forest, x[:, :split]) for head, forest in self.forests.items()}
+        if self.segment is not None:
+            mine = self._proba(self.segment, x[:, split:])
+            out["recognition"] = product(mine, out["recognition"], self.stream_weight)
         return out
+
+    def _proba(self, forest: ExtraTreesClassifier, x: np.ndarray) -> np.ndarray:
+        proba = np.zeros((len(x), self.num_classes))
+        proba[:, forest.classes_.astype(np.int64)] = forest.predict_proba(x)
+        return proba.astype(np.float32)
+
+
+def product(first: np.ndarray, second: np.ndarray, weight: float) -> np.ndarray:
+    """``p ∝ p̃_first · p̃_second ^ weight``, float32 rows summing to one (as the ONNX graph
+    of :mod:`training.families.chain_export` computes it)."""
+    floor = np.float32(FLOOR)
+    log = np.log(floor + (1 - floor) * first) + np.float32(weight) * np.log(
+        floor + (1 - floor) * second
+    )
+    log -= log.max(axis=1, keepdims=True)
+    odds = np.exp(log)
+    return (odds / odds.sum(axis=1, keepdims=True)).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -155,10 +193,34 @@ def _grow(
     return forest
 
 
-def fit_forests(recipe: ChainRecipe, samples: Samples, num_classes: int, seed: int) -> ChainForests:
+def fit_forests(
+    recipe: ChainRecipe,
+    samples: Samples,
+    num_classes: int,
+    seed: int,
+    stream_features: int | None = None,
+) -> ChainForests:
+    """The heads' forests; with ``recipe.segment_chain``, the heads' forests read the first
+    ``stream_features`` columns and a segment forest the rest."""
     rec, pred = samples.targets["recognition"], samples.targets["prediction"]
-    recognition = _grow(recipe, samples, rec, seed)
+    segment, own = None, samples
+    if recipe.segment_chain:
+        if stream_features is None:
+            raise ValueError("a segment chain recipe needs the fading chains' feature count")
+        own = replace(samples, x=samples.x[:, :stream_features])
+        mine = replace(samples, x=samples.x[:, stream_features:])
+        sized = replace(recipe, trees=recipe.segment_trees, min_samples_leaf=recipe.segment_leaf)
+        segment = _grow(sized, mine, rec, seed + 13)
+    recognition = _grow(recipe, own, rec, seed)
     if np.array_equal(rec, pred):
-        return ChainForests({h: recognition for h in HEADS}, num_classes, shared=True)
-    prediction = _grow(recipe, samples, pred, seed + 7)
-    return ChainForests({"recognition": recognition, "prediction": prediction}, num_classes)
+        forests = {h: recognition for h in HEADS}
+    else:
+        forests = {"recognition": recognition, "prediction": _grow(recipe, own, pred, seed + 7)}
+    return ChainForests(
+        forests,
+        num_classes,
+        shared=np.array_equal(rec, pred),
+        segment=segment,
+        stream_features=stream_features if recipe.segment_chain else None,
+        stream_weight=recipe.stream_weight,
+    )

@@ -31,4 +31,8 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     "trees": 30,
     "min_samples_leaf": 5,
     "switch_cost": 2.5,
+    "segment_chain": True,
+    "segment_trees": 60,
+    "segment_leaf": 3,
+    "stream_weight": 0.5,
 }

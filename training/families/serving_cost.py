@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from scene_graph.chain import ChainFeaturizer
 from scene_graph.contract import CHAIN_INPUT, HEAD_OUTPUTS, chain_contract
+from scene_graph.segment_chain import Featurizer
 from scene_graph.segments import SegmentDecoder
 from training.data.labelled import LabelledSequence
 from training.families.chain_export import export_forests
@@ -54,7 +54,7 @@ print(resident() - before)
 
 def serving_cost(
     forests: ChainForests,
-    featurizer: ChainFeaturizer,
+    featurizer: Featurizer,
     classes: list[str],
     demos: Sequence[LabelledSequence],
 ) -> dict[str, float]:
@@ -85,7 +85,7 @@ def serving_cost(
 
 
 def _median_step(
-    featurizer: ChainFeaturizer,
+    featurizer: Featurizer,
     classes: int,
     session: ort.InferenceSession,
     demos: Sequence[LabelledSequence],
@@ -104,7 +104,8 @@ def _median_step(
                 row = featurizer.features(state)[None]
                 heads = session.run(outputs, {CHAIN_INPUT: row})
                 if decoder is not None and decoded is not None:
-                    decoded = decoder.step(decoded, np.asarray(heads[0])[0])
+                    restart = bool(featurizer.restarted(state[None])[0])
+                    decoded = decoder.step(decoded, np.asarray(heads[0])[0], True, restart)
                 times.append(time.perf_counter() - started)
             if len(times) >= STEPS:
                 break

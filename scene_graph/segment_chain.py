@@ -1,0 +1,128 @@
+"""The segment chain: the evidence of the current segment, beside a stream's fading chains.
+
+A chain that fades (``decay`` < 1) lets a finished action go, but it forgets
+the start of a long one too; a chain that counts from the sequence's start
+(the ``chain`` model, right on 89 % of single demos) keeps answering the first
+action of a stream. :class:`SegmentChainFeaturizer` steps both: the fading
+chains of its spec, and a plain chain over the same keyframes that restarts
+where the scene's tracks turn over (:mod:`scene_graph.turnover`, read off the
+fading chain's slots). Its features are the fading chains', then the segment
+chain's (``segment.*``), then the keyframes the segment chain has moved on
+(``segment.keyframes``). A single demo is one segment: its segment chain is
+the whole demo's.
+
+The state is the fading chains' state followed by the segment chain's, so it
+has a fixed size, and a restart is a decision on the keyframe alone: training
+folds exactly what the service folds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as SequenceOf
+
+import numpy as np
+
+from scene_graph.chain import ChainFeaturizer
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.schema import Keyframe
+from scene_graph.turnover import Turnover
+
+
+class SegmentChainFeaturizer:
+    """The state, its update and the features of a spec with a ``segment_chain``."""
+
+    def __init__(self, spec: ChainSpec) -> None:
+        if spec.segment_chain is None:
+            raise ValueError("a segment chain featurizer needs a spec with segment_chain")
+        self.spec = spec
+        self.rule: Turnover = spec.segment_chain
+        self.stream = ChainFeaturizer(spec.model_copy(update={"segment_chain": None}))
+        plain = {"decay": 1.0, "context_decay": None, "forget_after": None, "segments": None}
+        self.segment = ChainFeaturizer(spec.model_copy(update={**plain, "segment_chain": None}))
+        self._split = self.stream.state_size
+        self.state_size = self._split + self.segment.state_size
+        self.stream_features = self.stream.num_features
+        self.feature_names = [
+            *self.stream.feature_names,
+            *(f"segment.{name}" for name in self.segment.feature_names),
+            "segment.keyframes",
+        ]
+        self.num_features = len(self.feature_names)
+
+    def initial_state(self) -> np.ndarray:
+        return np.concatenate([self.stream.initial_state(), self.segment.initial_state()])
+
+    def check_state(self, state: np.ndarray, where: str = "state") -> None:
+        if state.shape != (self.state_size,) or state.dtype != np.float32:
+            raise ValueError(
+                f"{where}: a {state.dtype} state of shape {state.shape}, expected "
+                f"float32 [{self.state_size}]"
+            )
+
+    def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
+        """The state after ``keyframe`` (a new array); the segment chain restarts first where
+        the keyframe turns the tracks over."""
+        self.check_state(state)
+        before, segment = state[: self._split], state[self._split :]
+        after = self.stream.step(before, keyframe)
+        if self.rule.holds(self.stream.slots_of(before), self.stream.slots_of(after)):
+            segment = self.segment.initial_state()
+        return np.concatenate([after, self.segment.step(segment, keyframe)])
+
+    def features(self, state: np.ndarray) -> np.ndarray:
+        self.check_state(state)
+        return self.features_many(state[None])[0]
+
+    def features_many(self, states: np.ndarray) -> np.ndarray:
+        """The features [N, F] of N states, each row what :meth:`features` gives alone."""
+        if states.ndim != 2 or states.shape[1] != self.state_size or states.dtype != np.float32:
+            raise ValueError(
+                f"states: {states.dtype} of shape {states.shape}, expected "
+                f"float32 [N, {self.state_size}]"
+            )
+        segment = states[:, self._split :]
+        length = self.segment.steps_of(segment).astype(np.float32)[:, None]
+        return np.concatenate(
+            [
+                self.stream.features_many(np.ascontiguousarray(states[:, : self._split])),
+                self.segment.features_many(np.ascontiguousarray(segment)),
+                length,
+            ],
+            axis=1,
+        )
+
+    def steps_of(self, states: np.ndarray) -> np.ndarray:
+        return self.stream.steps_of(states[:, : self._split])
+
+    def fresh(self, states: np.ndarray) -> np.ndarray:
+        return self.stream.fresh(states[:, : self._split])
+
+    def restarted(self, states: np.ndarray) -> np.ndarray:
+        """Whether each state's last keyframe restarted the segment chain, bool [N] (the first
+        keyframe of a sequence starts it, which is no restart)."""
+        segment = self.segment.steps_of(states[:, self._split :])
+        return (segment == 1) & (self.steps_of(states) > 1)
+
+    def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        state = self.initial_state()
+        states = []
+        for keyframe in keyframes:
+            state = self.step(state, keyframe)
+            states.append(state)
+        if not states:
+            return np.zeros((0, self.state_size), dtype=np.float32)
+        return np.stack(states)
+
+    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        states = self.sequence_states(keyframes)
+        if not len(states):
+            return np.zeros((0, self.num_features), dtype=np.float32)
+        return self.features_many(states)
+
+
+Featurizer = ChainFeaturizer | SegmentChainFeaturizer
+
+
+def chain_featurizer(spec: ChainSpec) -> Featurizer:
+    """The featurizer of a chain model's spec."""
+    return ChainFeaturizer(spec) if spec.segment_chain is None else SegmentChainFeaturizer(spec)

@@ -1,0 +1,52 @@
+"""Where the scene turns over: the rule that restarts a segment chain.
+
+A manipulation action works on its own objects. Where one action ends and the
+next begins, the tracks turn over: objects the last action used leave the
+scene graph and the next action's objects enter it, all at one keyframe. On
+the chained streams of ``gnet cv`` (training/streams/) a keyframe where at
+least one track is new, at least one has gone and at least three have come or
+gone together marks 84 % of the boundaries of ``carried`` streams and all of
+``cut`` ones, and 0.1 % of the other keyframes (the folds' validation
+streams). A real recording that keeps every object in view marks no boundary
+this way; the decoder (scene_graph/segments.py) still finds those.
+
+``new`` counts the tracks a chain did not hold before the keyframe (a chain that
+lets a track go after ``forget_after`` absent keyframes holds the recent ones),
+``gone`` the tracks seen at the keyframe before and absent now.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from scene_graph.chain_layout import COLUMN
+
+
+class Turnover(BaseModel):
+    """The rule (``ChainSpec.segment_chain``): a boundary where at least ``min_new`` tracks
+    are new, at least ``min_gone`` have gone, and at least ``min_changed`` did either."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    min_new: int = Field(default=1, ge=1, description="Tracks that must be new.")
+    min_gone: int = Field(default=1, ge=1, description="Tracks that must have gone.")
+    min_changed: int = Field(default=3, ge=2, description="New and gone tracks together, at least.")
+
+    def holds(self, before: np.ndarray, after: np.ndarray) -> bool:
+        """Whether the tracks turned over between two chains' slots [K, len(SLOT)]."""
+        new, gone = changed_tracks(before, after)
+        return new >= self.min_new and gone >= self.min_gone and new + gone >= self.min_changed
+
+
+def changed_tracks(before: np.ndarray, after: np.ndarray) -> tuple[int, int]:
+    """(new, gone) between a chain's slots before and after one keyframe."""
+    held = (before[:, COLUMN["used"]] > 0) & (
+        (before[:, COLUMN["id_hi"]] == after[:, COLUMN["id_hi"]])
+        & (before[:, COLUMN["id_lo"]] == after[:, COLUMN["id_lo"]])
+    )
+    was_alive = before[:, COLUMN["alive"]] > 0
+    alive = after[:, COLUMN["alive"]] > 0
+    new = int(np.sum(alive & ~held))
+    gone = int(np.sum(was_alive & ~(alive & held)))
+    return new, gone
