@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import data_root, median_seconds, save, table
-from scene_graph.chain import ChainFeaturizer
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.contract import CHAIN_INPUT, GraphContract, chain_contract
+from scene_graph.segment_chain import Featurizer, chain_featurizer
 from service.predictors import ChainPredictor, PreparedStep
 from service.runtime import _session
 from training.data.labelled import LabelledSequence
@@ -51,7 +51,7 @@ class GatedChain:
     spec: ChainSpec
     heads: dict[str, list[str]]
     contract: GraphContract
-    featurizer: ChainFeaturizer
+    featurizer: Featurizer
     onnx: bytes
 
     def predictor(self, name: str) -> ChainPredictor:
@@ -65,7 +65,7 @@ def gated_chain(recipe: ChainRecipe, sequences: dict[str, list[LabelledSequence]
     classes = list(ACTIONS)
     spec = chain_spec(recipe)
     trained = fit(recipe, spec, classes, sequences["training"], seed=0)
-    featurizer = ChainFeaturizer(spec)
+    featurizer = chain_featurizer(spec)
     heads = {"recognition": classes, "prediction": classes}
     contract = chain_contract(featurizer.num_features, heads)
     with tempfile.TemporaryDirectory() as scratch:

@@ -189,6 +189,22 @@ class ChainFeaturizer(ChainReadout):
         rows = self._features(states.reshape(len(states) * chains, self._own_size))
         return rows.reshape(len(states), self.num_features)
 
+    @property
+    def own_size(self) -> int:
+        """The size of one chain's row (the state holds one per chain)."""
+        return self._own_size
+
+    @property
+    def chains(self) -> int:
+        """The chains the state holds: 1, or 2 with a context chain."""
+        return len(self._decays)
+
+    def read_rows(self, rows: np.ndarray) -> np.ndarray:
+        """The features [M, own features] of M chain rows [M, own_size], each row read as
+        alone, whatever chain of whatever state of this layout it is (reading does not
+        depend on how a chain fades)."""
+        return self._features(rows)
+
     def _step_chains(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """Both chains (the first, and the context chain where there is one) after the
         keyframe, [C, own size]. They differ only in how fast their counters fade: the slots,
@@ -338,7 +354,7 @@ class ChainFeaturizer(ChainReadout):
         positions = np.full((k, 2), np.nan, dtype=np.float32)
         used = seen[:, col["used"]] > 0
         ids = seen[:, col["id_hi"]].astype(np.int64) * 65536 + seen[:, col["id_lo"]]
-        slot_of: dict[int, int] = {int(t): s for s, t in enumerate(ids) if used[s]}
+        slot_of = {int(ids[s]): int(s) for s in np.flatnonzero(used)}
         # A slot whose track this keyframe shows is never the one given to a new track.
         kept = np.zeros(k, dtype=bool)
         kept[[slot_of[node.id] for node in keyframe.nodes if node.id in slot_of]] = True
@@ -445,17 +461,21 @@ class ChainFeaturizer(ChainReadout):
             0,
             np.where(change > self.spec.still, 1, np.where(moving, 2, 3)),
         )
-        everywhere = np.ones(len(measured), dtype=bool)
         for name, states, now, valid in (
-            ("vertical", VERTICAL, vertical, everywhere),
-            ("distance", DISTANCE, distance, everywhere),
+            ("vertical", VERTICAL, vertical, None),  # None: every measured pair
+            ("distance", DISTANCE, distance, None),
             ("motion", MOTION, motion, both_before),
         ):
             before_now = v[name][0, measured].astype(np.int64)
-            changed = np.flatnonzero(valid & (before_now >= 0) & (before_now != now))
-            code = before_now[changed] * len(states) + now[changed]
-            v[f"{name}_moves"][:, TRANSITION_ROW[len(states)][code], measured[changed]] += 1
-            v[name][:, measured[valid]] = now[valid]
+            moved = (before_now >= 0) & (before_now != now)
+            changed = np.flatnonzero(moved if valid is None else valid & moved)
+            if len(changed):
+                code = before_now[changed] * len(states) + now[changed]
+                v[f"{name}_moves"][:, TRANSITION_ROW[len(states)][code], measured[changed]] += 1
+            if valid is None:
+                v[name][:, measured] = now
+            else:
+                v[name][:, measured[valid]] = now[valid]
 
     def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
         """The state after each keyframe, [T, state_size] float32."""
@@ -478,7 +498,7 @@ class ChainFeaturizer(ChainReadout):
     def steps_of(self, states: np.ndarray) -> np.ndarray:
         """How many keyframes moved the chain, int64 [N], of states [N, state_size]: a
         keyframe that repeats the one before is read but moves nothing."""
-        header = self._layout.views_many(states[:, : self._own_size])["header"]
+        header = self._layout.field(states[:, : self._own_size], "header")
         return header[:, HEADER.index("steps")].astype(np.int64)
 
     def fresh(self, states: np.ndarray) -> np.ndarray:
@@ -493,4 +513,4 @@ class ChainFeaturizer(ChainReadout):
 
     def slots_of(self, state: np.ndarray) -> np.ndarray:
         """The tracks' slots [max_tracks, len(SLOT)] of a state (its first chain's)."""
-        return self._layout.views(state[: self._own_size])["slots"]
+        return self._layout.field(state[: self._own_size], "slots")

@@ -79,6 +79,7 @@ class Layout:
             offset += size
         self.size = offset
         self._where = {name: place for name, place, _ in self._fields}
+        self._shape = {name: shape for name, _, shape in self._fields}
 
     def views(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {name: state[where].reshape(shape) for name, where, shape in self._fields}
@@ -94,6 +95,11 @@ class Layout:
         reaches them all."""
         run = state[..., self._where[first].start : self._where[last].stop]
         return run.reshape(*state.shape[:-1], -1, width)
+
+    def field(self, states: np.ndarray, name: str) -> np.ndarray:
+        """One field's view of states [..., size]: [..., *shape]."""
+        where = self._where[name]
+        return states[..., where].reshape(*states.shape[:-1], *self._shape[name])
 
     def views_many(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """The same views of many states [N, size]: each field [N, *shape]."""

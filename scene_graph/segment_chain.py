@@ -39,6 +39,8 @@ class SegmentChainFeaturizer:
         self.stream = ChainFeaturizer(spec.model_copy(update={"segment_chain": None}))
         plain = {"decay": 1.0, "context_decay": None, "forget_after": None, "segments": None}
         self.segment = ChainFeaturizer(spec.model_copy(update={**plain, "segment_chain": None}))
+        if self.segment.state_size != self.stream.own_size:
+            raise RuntimeError("the segment chain's layout is not the fading chains'")
         self._split = self.stream.state_size
         self.state_size = self._split + self.segment.state_size
         self.stream_features = self.stream.num_features
@@ -80,14 +82,15 @@ class SegmentChainFeaturizer:
                 f"states: {states.dtype} of shape {states.shape}, expected "
                 f"float32 [N, {self.state_size}]"
             )
+        # Every chain row, the segment chain's with the fading ones', read in one pass.
+        n, chains, own = len(states), self.stream.chains, self.stream.own_size
         segment = states[:, self._split :]
+        read = self.stream.read_rows(
+            np.concatenate([states[:, : self._split].reshape(n * chains, own), segment])
+        )
         length = self.segment.steps_of(segment).astype(np.float32)[:, None]
         return np.concatenate(
-            [
-                self.stream.features_many(np.ascontiguousarray(states[:, : self._split])),
-                self.segment.features_many(np.ascontiguousarray(segment)),
-                length,
-            ],
+            [read[: n * chains].reshape(n, self.stream_features), read[n * chains :], length],
             axis=1,
         )
 

@@ -19,6 +19,10 @@ where it happened. ``floor`` bounds what one keyframe's zero can cost. A
 keyframe that brings no new evidence (the scene graph of the one before, sent
 again: the chain did not move) is counted, for the indices, but not scored, so
 a client that sends each keyframe twice gets the answers it gets sending it once.
+Where the scene turns over (the model's segment chain restarts,
+scene_graph/segment_chain.py) every class starts again from that keyframe's
+evidence alone, as at the first keyframe: a new segment begins there unless the
+same action wins again.
 
 The state is a float32 vector of ``2 K + 6`` values (scores, each class's entry
 keyframe, and the keyframes read, the current action and its start, the last

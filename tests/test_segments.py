@@ -96,6 +96,22 @@ def test_a_keyframe_that_brings_no_new_evidence_is_counted_but_not_scored() -> N
         dec.decode(p, np.ones(3, dtype=bool))
 
 
+def test_a_restart_begins_a_segment_from_its_own_evidence() -> None:
+    dec = decoder()
+    p = rows((1, 12), (3, 4), sure=0.6)
+    restarts = np.zeros(len(p), dtype=bool)
+    restarts[12] = True
+    late = dec.decode(p)
+    now = dec.decode(p, restarts=restarts)
+    assert int(np.flatnonzero(late[:, 0] == 3)[0]) > 12  # the old segment's evidence holds on
+    assert list(now[12:, 0]) == [3] * 4 and set(now[12:, 1]) == {12}
+    assert list(now[-1]) == [3, 12, 1, 0, 11]
+    same = dec.decode(rows((1, 16), sure=0.6), restarts=restarts)
+    assert set(same[:, 1]) == {0} and set(same[:, 2]) == {-1}  # the same action goes on
+    with pytest.raises(ValueError, match="restarts: 2 flags for 16 keyframes"):
+        dec.decode(p, restarts=np.ones(2, dtype=bool))
+
+
 def test_bad_states_and_rows_are_refused_by_name() -> None:
     dec = decoder()
     with pytest.raises(ValueError, match="float32 \\[14\\]"):

@@ -123,7 +123,7 @@ class ChainPredictor:
                 decoder = self.segments.step(
                     after[self._split :], answer["recognition"], fresh, restart
                 )
-                after = np.concatenate([after[: self._split], decoder])
+                after[self._split :] = decoder  # prepare()'s own array
                 answer[SEGMENT_OUTPUT] = self.segments.columns(decoder)
             state = SequenceState(tensor=after, steps=step.before.steps + 1)
             results.append(StepResult(probabilities=answer, state=state))
@@ -157,9 +157,9 @@ class ChainPredictor:
         segment chain (a new segment for the decoder)."""
         if before.tensor is None:
             raise ValueError(f"{self.where}: a chain step without its state")
-        pair = np.stack([before.tensor[: self._split], after[: self._split]])
-        steps = self.featurizer.steps_of(pair)
-        return bool(steps[1] != steps[0]), bool(self.featurizer.restarted(pair[1:])[0])
+        was, now = before.tensor[None, : self._split], after[None, : self._split]
+        fresh = self.featurizer.steps_of(now)[0] != self.featurizer.steps_of(was)[0]
+        return bool(fresh), bool(self.featurizer.restarted(now)[0])
 
     def _features(
         self, sequences: SequenceOf[Sequence], batch: bool, every: bool

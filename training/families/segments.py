@@ -15,9 +15,21 @@ service's default budget. This model is the ``chain`` family again
   spurious object's cost on validation demos from 5.0 points to -1.3, but lost
   5 keyframe and 6 edit points on the validation streams
   (``decode_study.py --spurious-study``);
+* a segment chain (``segment_chain``; :mod:`scene_graph.segment_chain`): the plain
+  chain of the ``chain`` model beside the fading ones, restarted where the scene's
+  tracks turn over (:mod:`scene_graph.turnover`), read by a forest of its own
+  (``segment_trees`` of leaf ``segment_leaf``); the recognition head answers the
+  product of that forest's answer and the stream forest's to the power
+  ``stream_weight`` (in the ONNX graph). A single demo is then read as the chain
+  model reads it, and a stream's segment from where it began;
 * the recognition answer decoded into segments (``switch_cost``, stored in the
   spec as ``segments``; :mod:`scene_graph.segments`): steady inside a segment,
-  each answer saying where its segment began and which one ended last.
+  a new segment where the segment chain restarts, each answer saying where its
+  segment began and which one ended last.
+
+The segment chain, its forest's size and ``stream_weight`` were chosen on the
+folds' validation demos and streams (``scripts/turnover_study.py``; results/
+segment-design.md, session 10).
 """
 
 from __future__ import annotations

@@ -1,0 +1,138 @@
+"""The segment chain (scene_graph/segment_chain.py, scene_graph/turnover.py): a plain chain
+beside the fading ones, restarted where the scene's tracks turn over, on real MANIAC demos
+and streams chained from them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scene_graph import Edge, Keyframe, Node
+from scene_graph.chain import ChainFeaturizer
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.segment_chain import SegmentChainFeaturizer, chain_featurizer
+from scene_graph.turnover import Turnover, changed_tracks
+from training.data.labelled import LabelledSequence
+from training.data.maniac import load_maniac
+from training.families.chain import CHAIN_DEFAULT, MANIAC_HANDS, chain_spec
+from training.families.segments import SEGMENT_OPTIONS
+from training.perturb import repeat_every_keyframe, rescaled
+from training.streams.chained import chain_demos
+
+SPEC = chain_spec(CHAIN_DEFAULT.with_overrides(**SEGMENT_OPTIONS))
+
+
+@pytest.fixture(scope="module")
+def demos(data_root: Path) -> list[LabelledSequence]:
+    return [d for split in load_maniac(data_root).values() for d in split]
+
+
+@pytest.fixture(scope="module")
+def featurizer() -> SegmentChainFeaturizer:
+    made = chain_featurizer(SPEC)
+    assert isinstance(made, SegmentChainFeaturizer)
+    return made
+
+
+def _one_per_action(demos: list[LabelledSequence], count: int) -> list[LabelledSequence]:
+    by_action: dict[str, LabelledSequence] = {}
+    for demo in demos:
+        by_action.setdefault(demo.label, demo)
+    return list(by_action.values())[:count]
+
+
+def test_the_segment_chain_restarts_where_the_tracks_turn_over_and_reads_as_a_fresh_chain(
+    demos: list[LabelledSequence], featurizer: SegmentChainFeaturizer
+) -> None:
+    stream = chain_demos("cut", _one_per_action(demos, 4), "cut", MANIAC_HANDS)
+    frames = stream.sequence.keyframes
+    states = featurizer.sequence_states(frames)
+    labels = list(stream.labels)
+    boundaries = [t for t in range(1, len(labels)) if labels[t] != labels[t - 1]]
+    restarts = list(np.flatnonzero(featurizer.restarted(states)))
+    assert restarts == boundaries  # every track of the next demo is new on a cut stream
+    plain = featurizer.segment
+    rows = featurizer.features_many(states)
+    split = featurizer.stream_features
+    for start, stop in zip([0, *boundaries], [*boundaries, len(frames)], strict=True):
+        alone = plain.sequence_states(frames[start:stop])
+        np.testing.assert_array_equal(states[start:stop, featurizer.stream.state_size :], alone)
+        np.testing.assert_array_equal(rows[start:stop, split:-1], plain.features_many(alone))
+        assert list(rows[start:stop, -1]) == list(range(1, stop - start + 1))
+    # the fading chains read as they do without a segment chain beside them
+    np.testing.assert_array_equal(
+        rows[:, :split], featurizer.stream.sequence_features(frames), "stream columns"
+    )
+
+
+def test_a_single_demo_is_one_segment_read_as_the_chain_model_reads_it(
+    demos: list[LabelledSequence], featurizer: SegmentChainFeaturizer
+) -> None:
+    plain = ChainFeaturizer(chain_spec())
+    split = featurizer.stream_features
+    restarted = 0
+    for demo in demos:
+        frames = demo.sequence.keyframes
+        states = featurizer.sequence_states(frames)
+        if featurizer.restarted(states).any():
+            restarted += 1
+            continue
+        rows = featurizer.features_many(states)[:, split:-1]
+        np.testing.assert_array_equal(rows, plain.sequence_features(frames), demo.name)
+    assert restarted <= len(demos) // 20, f"{restarted} of {len(demos)} demos restart"
+
+
+def test_units_and_repeated_keyframes_change_nothing(
+    demos: list[LabelledSequence], featurizer: SegmentChainFeaturizer
+) -> None:
+    stream = chain_demos("carried", _one_per_action(demos, 3), "carried", MANIAC_HANDS)
+    states = featurizer.sequence_states(stream.sequence.keyframes)
+    rows = featurizer.features_many(states)
+    moved = rescaled(stream, 1000.0, 7.0).sequence.keyframes
+    np.testing.assert_allclose(featurizer.sequence_features(moved), rows, atol=1e-4)
+    twice = featurizer.sequence_states(repeat_every_keyframe(stream).sequence.keyframes)
+    np.testing.assert_array_equal(featurizer.features_many(twice)[1::2], rows)
+    assert list(featurizer.restarted(twice)[::2]) == list(featurizer.restarted(states))
+    assert not featurizer.fresh(twice)[1::2].any()  # the repeats: no new evidence, no restart
+
+
+def _keyframe(*ids: int) -> Keyframe:
+    nodes = [Node(id=0, label="Hand")] + [Node(id=i, label="Bowl") for i in ids]
+    return Keyframe(nodes=nodes, edges=[Edge(source=0, target=ids[0], relation="touching")])
+
+
+@pytest.mark.parametrize(
+    ("after", "new", "gone", "restart"),
+    [
+        ((3, 4), 2, 2, True),  # two objects for two others: the scene turned over
+        ((1, 3), 1, 1, False),  # one swapped: too few changed (min_changed 3)
+        ((1, 2, 3, 4), 2, 0, False),  # objects brought in, none gone
+        ((3,), 1, 2, True),
+    ],
+)
+def test_the_turnover_rule_counts_new_and_gone_tracks(
+    after: tuple[int, ...], new: int, gone: int, restart: bool
+) -> None:
+    featurizer = SegmentChainFeaturizer(SPEC)
+    stream = featurizer.stream
+    state = featurizer.step(featurizer.initial_state(), _keyframe(1, 2))
+    before = state[: stream.state_size]
+    state = featurizer.step(state, _keyframe(*after))
+    slots = stream.slots_of(before), stream.slots_of(state[: stream.state_size])
+    assert changed_tracks(*slots) == (new, gone)
+    assert Turnover().holds(*slots) == restart
+    assert bool(featurizer.restarted(state[None])[0]) == restart
+
+
+def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:
+    again = ChainSpec.model_validate_json(SPEC.model_dump_json())
+    assert again.segment_chain == Turnover(min_new=1, min_gone=1, min_changed=3)
+    with pytest.raises(ValueError, match="min_changed"):
+        ChainSpec.model_validate({**SPEC.model_dump(), "segment_chain": {"min_changed": 1}})
+    with pytest.raises(ValueError, match="needs a spec with segment_chain"):
+        SegmentChainFeaturizer(chain_spec())
+    featurizer = SegmentChainFeaturizer(SPEC)
+    with pytest.raises(ValueError, match=f"float32 \\[{featurizer.state_size}\\]"):
+        featurizer.step(np.zeros(3, dtype=np.float32), _keyframe(1))
