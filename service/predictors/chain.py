@@ -1,16 +1,18 @@
 """The event-chain model (family ``chain``): trees over the event counters of the prefix.
 
-A sequence's state is the featurization's own (:class:`scene_graph.chain.ChainFeaturizer`,
-one float32 vector of fixed size), carried in :attr:`SequenceState.tensor` and so
-in the state token like a temporal model's. ``prepare`` folds the new keyframe
-into it and reads the features on the caller's thread; ``run`` makes one
-onnxruntime call for the features of many sequences. ``predict_sequences``
-folds the same update over each whole sequence, so ``/predict`` equals the
-stream's last answer.
+A sequence's state is the featurization's own (the spec's
+:func:`~scene_graph.segment_chain.chain_featurizer`: the chain, or the chains beside
+a segment chain; one float32 vector of fixed size), carried in
+:attr:`SequenceState.tensor` and so in the state token like a temporal model's.
+``prepare`` folds the new keyframe into it and reads the features on the caller's
+thread; ``run`` makes one onnxruntime call for the features of many sequences.
+``predict_sequences`` folds the same update over each whole sequence, so
+``/predict`` equals the stream's last answer.
 
 A model whose spec has ``segments`` answers in segments (:mod:`scene_graph.segments`):
 the decoder's state follows the featurization's in the same tensor, ``run`` folds
-each step's recognition probabilities into it, and every answer carries
+each step's recognition probabilities into it (a new segment where the segment chain
+restarted), and every answer carries
 :data:`~scene_graph.contract.SEGMENT_OUTPUT` beside the heads. ``predict_sequences``
 then reads the heads after every keyframe (the decoder needs each one), in one
 onnxruntime call per chunk of rows, and decodes each sequence's rows.
@@ -123,7 +125,9 @@ class ChainPredictor:
                 decoder = self.segments.step(
                     after[self._split :], answer["recognition"], fresh, restart
                 )
-                after[self._split :] = decoder  # prepare()'s own array
+                # prepare()'s own array; a batch refused as non-finite (run_steps reruns it
+                # step by step) is refused in predict_features, before any is written.
+                after[self._split :] = decoder
                 answer[SEGMENT_OUTPUT] = self.segments.columns(decoder)
             state = SequenceState(tensor=after, steps=step.before.steps + 1)
             results.append(StepResult(probabilities=answer, state=state))
