@@ -63,13 +63,11 @@ class SegmentChainFeaturizer:
 
     def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """The state after ``keyframe`` (a new array); the segment chain restarts first where
-        the keyframe turns the tracks over."""
+        the keyframe turns the tracks over. The segment chain is a row of the fading chains'
+        layout, stepped with them in one pass (``scene_graph/chain_update.py``)."""
         self.check_state(state)
-        before, segment = state[: self._split], state[self._split :]
-        after = self.stream.step(before, keyframe)
-        if self.rule.holds(self.stream.slots_of(before), self.stream.slots_of(after)):
-            segment = self.segment.initial_state()
-        return np.concatenate([after, self.segment.step(segment, keyframe)])
+        rows = state.reshape(self.stream.chains + 1, self.stream.own_size)
+        return self.stream._step_chains(rows, keyframe, self.rule).reshape(-1)
 
     def features(self, state: np.ndarray) -> np.ndarray:
         self.check_state(state)

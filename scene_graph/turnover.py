@@ -35,7 +35,10 @@ class Turnover(BaseModel):
 
     def holds(self, before: np.ndarray, after: np.ndarray) -> bool:
         """Whether the tracks turned over between two chains' slots [K, len(SLOT)]."""
-        new, gone = changed_tracks(before, after)
+        return self.counts_hold(*changed_tracks(before, after))
+
+    def counts_hold(self, new: int, gone: int) -> bool:
+        """Whether ``new`` tracks that came and ``gone`` that went turn the scene over."""
         return new >= self.min_new and gone >= self.min_gone and new + gone >= self.min_changed
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from scene_graph import Edge, Keyframe, Node
 from scene_graph.chain import ChainFeaturizer
+from scene_graph.chain_layout import COLUMN
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.segment_chain import SegmentChainFeaturizer, chain_featurizer
 from scene_graph.turnover import Turnover, changed_tracks
@@ -57,9 +58,10 @@ def test_the_segment_chain_restarts_where_the_tracks_turn_over_and_reads_as_a_fr
     rows = featurizer.features_many(states)
     split = featurizer.stream_features
     for start, stop in zip([0, *boundaries], [*boundaries, len(frames)], strict=True):
-        alone = plain.sequence_states(frames[start:stop])
-        np.testing.assert_array_equal(states[start:stop, featurizer.stream.state_size :], alone)
-        np.testing.assert_array_equal(rows[start:stop, split:-1], plain.features_many(alone))
+        # The row holds its tracks in the slots the fading chains gave them, not in a fresh
+        # chain's: the same features, but float sums taken over the slots in another order.
+        alone = plain.sequence_features(frames[start:stop])
+        np.testing.assert_allclose(rows[start:stop, split:-1], alone, rtol=1e-6, atol=1e-6)
         assert list(rows[start:stop, -1]) == list(range(1, stop - start + 1))
     # the fading chains read as they do without a segment chain beside them
     np.testing.assert_array_equal(
@@ -124,6 +126,46 @@ def test_the_turnover_rule_counts_new_and_gone_tracks(
     assert changed_tracks(*slots) == (new, gone)
     assert Turnover().holds(*slots) == restart
     assert bool(featurizer.restarted(state[None])[0]) == restart
+
+
+def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment() -> None:
+    featurizer = SegmentChainFeaturizer(SPEC)
+    stream = featurizer.stream
+    assert SPEC.forget_after == 3
+    hand, bowl, cup = Node(id=0, label="Hand"), Node(id=1, label="Bowl"), Node(id=2, label="Cup")
+    touch = [Edge(source=0, target=1, relation="touching")]
+    # the bowl is away for four keyframes (the fading chains let it go), then comes back
+    # with a cup as the hand leaves: two new tracks and one gone, a turnover
+    frames = [Keyframe(nodes=[hand, bowl], edges=touch)]
+    # (the hand moves: a keyframe that repeats the one before moves no chain)
+    moving = [Node(id=0, label="Hand", position=[float(t), 0.0, 0.0]) for t in range(4)]
+    frames += [Keyframe(nodes=[node], edges=[]) for node in moving]
+    frames += [Keyframe(nodes=[bowl, cup], edges=[])]
+    state, before = featurizer.initial_state(), []
+    for keyframe in frames:
+        before.append(state[: stream.state_size])
+        state = featurizer.step(state, keyframe)
+    held = stream.slots_of(before[-1])[:, COLUMN["used"]]
+    assert held.sum() == 1  # the hand's: the bowl was let go
+    after = stream.slots_of(state[: stream.state_size])
+    assert changed_tracks(stream.slots_of(before[-1]), after) == (2, 1)
+    assert featurizer.restarted(state[None])[0]
+    # and before the turnover, the segment chain kept the bowl's history as the plain chain
+    # does (it never lets a track of its segment go)
+    plain = featurizer.segment
+    states = featurizer.sequence_states(frames[:-1])
+    np.testing.assert_allclose(
+        featurizer.features_many(states)[:, featurizer.stream_features : -1],
+        plain.sequence_features(frames[:-1]),
+        rtol=1e-6,
+        atol=1e-6,
+    )
+    assert (
+        featurizer.segment.slots_of(states[-1, featurizer.stream.state_size :])[
+            :, COLUMN["used"]
+        ].sum()
+        == 2
+    )
 
 
 def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:

@@ -1,0 +1,399 @@
+"""Stepping the event-chain state by one keyframe: the write side of
+:class:`~scene_graph.chain.ChainFeaturizer`, which builds the tables it writes with.
+
+A state holds rows of one layout: the spec's chains (the first, and a context chain
+that fades slower), and, for a segment chain (:mod:`scene_graph.segment_chain`), one
+row that restarts where the scene's tracks turn over. The rows share what a keyframe
+says: which slot holds which track (a slot holds one track in every row that holds
+it), the pairs seen together, the relations now and the sequence's scale. They are
+found once, in one pass over the keyframe, and every row is updated with them in the
+same array operations; each row keeps its own history (how fast its counters fade,
+the keyframes it has read since it started, what each of its pairs last was).
+
+A chain row that lets a track go (``forget_after``) keeps its slot free for the next
+new track; a segment row never lets a track of its segment go, so a track that comes
+back returns to its slot, and a new track takes a slot no row holds while there is one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scene_graph.chain_layout import (
+    COLUMN,
+    DECAYED_SLOT,
+    DISTANCE,
+    HEADER,
+    MOTION,
+    PAIR_FIELDS,
+    RELATION_STATES,
+    TRANSITION_ROW,
+    UNKNOWN,
+    VERTICAL,
+    Layout,
+)
+from scene_graph.chain_spec import ChainSpec
+from scene_graph.schema import Keyframe
+from scene_graph.spec import FeaturizationError
+from scene_graph.turnover import Turnover
+
+DECAYED_PAIR_RUNS = (("onsets", "at_start"), ("vertical_moves", "motion_moves"))
+"""The pair counters that fade (:data:`DECAYED_PAIR`), as runs of the layout."""
+FADED = np.float32(1e-3)
+"""A decayed counter below this is zero."""
+ALL = slice(None)
+if DECAYED_SLOT != ("births", "deaths", "path") or COLUMN["deaths"] != COLUMN["births"] + 1:
+    raise RuntimeError(f"the fading slot counters {DECAYED_SLOT} are not the ones _fade reads")
+
+
+class ChainUpdate:
+    """The step of a state's rows; the tables are the featurizer's."""
+
+    spec: ChainSpec
+    _layout: Layout
+    _pairs: tuple[np.ndarray, np.ndarray]
+    _pair_of: np.ndarray
+    _class: dict[str, int]
+    _relation: dict[str, int]
+    _null: set[str]
+    _decays: np.ndarray
+    _initial_row: np.ndarray
+    _fading: np.ndarray  # the chains that fade (decay < 1)
+
+    def _step_chains(
+        self, state: np.ndarray, keyframe: Keyframe, turnover: Turnover | None = None
+    ) -> np.ndarray:
+        """The rows [R, own size] after the keyframe (a new array): the spec's chains, then,
+        with ``turnover``, a segment row, started afresh first where the keyframe turns the
+        tracks over."""
+        new = state.copy()
+        v = self._layout.views_many(new)
+        header, slots = v["header"], v["slots"]
+        col = COLUMN
+        chains = len(self._decays)
+        index = int(header[0, HEADER.index("seen")])  # the sequence's: the first row never restarts
+        row_index = header[:, HEADER.index("seen")].astype(np.int64)
+        header[:, HEADER.index("seen")] += 1
+        was_alive = slots[0, :, col["alive"]] > 0
+        present, classes, positions, contact, ids, new_tracks = self._read(
+            keyframe, v, index, turnover is not None
+        )
+        has_pos = ~np.isnan(positions[:, 0])
+        if self._unchanged(v, present, positions, has_pos, contact, was_alive):
+            return new
+        if turnover is not None:
+            gone = was_alive & (~present | new_tracks)
+            if turnover.counts_hold(int(new_tracks.sum()), int(gone.sum())):
+                self._restart(new[chains], header[0])
+                row_index[chains] = 0
+        if new_tracks.any() or turnover is not None:
+            self._assign(slots, present, ids, row_index)
+        steps = header[:, HEADER.index("steps")].astype(np.int64)
+        header[:, HEADER.index("steps")] += 1
+        self._update_scale(header, positions[present & has_pos])
+
+        self._fade(new, v)
+        alive = slots[..., col["alive"]] > 0  # [R, K]: a restarted row has seen nothing yet
+        slots[:, present, col["last_seen"]] = steps[:, None]
+        counted = (steps > 0)[:, None]
+        slots[..., col["births"]] += present & ~alive & counted
+        slots[..., col["deaths"]] += alive & ~present & counted
+        unseen = present & (slots[..., col["cls"]] < 0)
+        slots[..., col["cls"]] = np.where(unseen, classes, slots[..., col["cls"]])
+
+        # Only the pairs seen together now change: the others keep their last relations.
+        i, j = self._pairs
+        together = (present[i] & present[j]).nonzero()[0]
+        ti, tj = i[together], j[together]
+        first = v["met"][:, together] == 0  # [R, n]
+        v["met"][:, together] = 1
+        touching = np.zeros(len(together), dtype=bool)
+        starting = steps == 0
+        for r in range(len(self.spec.relations)):
+            now = contact[r, ti, tj]
+            before = v["contact"][:, r, together] > 0
+            v["onsets"][:, r, together] += now & ~before
+            v["offsets"][:, r, together] += before & ~now
+            v["in_contact"][:, r, together] += now
+            v["initial"][:, r, together] += first & now
+            if starting.any():
+                v["at_start"][:, r, together] += now & starting[:, None]
+            v["contact"][:, r, together] = now
+            touching |= now
+        touched = v["first_touch"][:, together]
+        first_touch = touching & (touched == 0)
+        v["first_touch"][:, together] = np.where(first_touch, steps[:, None] + 1, touched)
+
+        if self.spec.positions and bool(header[0, HEADER.index("has_scale")]):
+            scale = float(header[0, HEADER.index("scale")])
+            measured = together[has_pos[ti] & has_pos[tj]]
+            self._geometry(v, measured, positions, scale, turnover is not None)
+
+        slots[..., col["alive"]] = present
+        slots[..., col["has_pos"]] = present & has_pos
+        moved = present & has_pos
+        placed = moved & (slots[..., col["placed"]] == 0)  # [R, K]
+        for start, at in (("x0", 0), ("y0", 1)):
+            slots[..., col[start]] = np.where(placed, positions[:, at], slots[..., col[start]])
+        slots[..., col["placed"]] += placed
+        path = slots[..., col["path"]]
+        again = moved & ~placed & (path >= 0)
+        step = positions.astype(np.float64) - last_xy(slots)
+        slots[..., col["path"]] = np.where(again, path + np.hypot(step[..., 0], step[..., 1]), path)
+        slots[:, moved, col["x"]] = positions[moved, 0]
+        slots[:, moved, col["y"]] = positions[moved, 1]
+        if self.spec.forget_after is not None:
+            absent = (slots[0, :, col["used"]] > 0) & ~present
+            gone_long = absent & (
+                steps[0] - slots[0, :, col["last_seen"]] >= self.spec.forget_after
+            )
+            for slot in (gone_long).nonzero()[0]:
+                self._release(v, int(slot), slice(0, chains))
+        return new
+
+    def _restart(self, row: np.ndarray, sequence: np.ndarray) -> None:
+        """A segment row starts afresh: nothing read yet but this keyframe (its ``seen`` is
+        counted), in the sequence's scale."""
+        row[:] = self._initial_row
+        header = self._layout.field(row, "header")
+        for name in ("has_scale", "scale"):
+            header[HEADER.index(name)] = sequence[HEADER.index(name)]
+        header[HEADER.index("seen")] = 1
+
+    def _assign(
+        self, slots: np.ndarray, present: np.ndarray, ids: np.ndarray, row_index: np.ndarray
+    ) -> None:
+        """Each row that does not hold a present track yet takes it in its slot: first seen
+        at the row's keyframe ``row_index``."""
+        col = COLUMN
+        missing = present & (slots[..., col["used"]] == 0)  # [R, K]
+        if not missing.any():
+            return
+        for name, value in (
+            ("used", np.float32(1)),
+            ("id_hi", ids // 65536),
+            ("id_lo", ids % 65536),
+            ("late", (row_index > 0)[:, None]),
+            ("born", row_index[:, None]),
+        ):
+            slots[..., col[name]] = np.where(missing, value, slots[..., col[name]])
+
+    def _fade(self, state: np.ndarray, v: dict[str, np.ndarray]) -> None:
+        """Every event counter of a chain that fades times its ``decay``; where a track
+        started drifts to where it is, so its net motion too is that of the recent
+        keyframes."""
+        fading = self._fading
+        if not len(fading):
+            return
+        every = len(fading) == len(self._decays)
+        rows = slice(0, len(fading)) if every else fading  # a plain slice keeps the views views
+        rate = self._decays[fading][:, None]
+        p = len(self._pairs[0])
+        for first, last in DECAYED_PAIR_RUNS:
+            # (a pair never seen together holds zeros, which fade to themselves)
+            counters = self._layout.span(state[rows], first, last, p)
+            counters *= rate[:, :, None]
+            np.putmask(counters, counters < FADED, 0)  # gone, not a denormal kept dense
+            if not every:
+                self._layout.span(state, first, last, p)[fading] = counters
+        slots = v["slots"]
+        col = COLUMN
+        rate = rate[:, :, None]  # [F, 1, 1]: over slots and their columns
+        births, deaths = col["births"], col["deaths"]
+        counts = slots[rows, :, births : deaths + 1] * rate
+        np.putmask(counts, counts < FADED, 0)
+        slots[rows, :, births : deaths + 1] = counts
+        # (a path is a length in the sequence's units: no threshold fits them all)
+        slots[rows, :, col["path"]] = slots[rows, :, col["path"]] * rate[..., 0]
+        placed = (slots[0, :, col["placed"]] > 0)[:, None]
+        was = slots[rows, :, col["x0"] : col["y0"] + 1]
+        blend = rate * was + (1 - rate) * slots[rows, :, col["x"] : col["y"] + 1]
+        slots[rows, :, col["x0"] : col["y0"] + 1] = np.where(placed, blend, was)
+
+    def _release(self, v: dict[str, np.ndarray], slot: int, rows: slice = ALL) -> None:
+        """Let a track go in ``rows``: its slot and every counter of its pairs back to the
+        initial state."""
+        slots = v["slots"]
+        slots[rows, slot] = 0
+        slots[rows, slot, COLUMN["cls"]] = UNKNOWN
+        pairs = self._pair_of[slot]
+        pairs = pairs[pairs >= 0]
+        for name in PAIR_FIELDS:
+            v[name][rows, ..., pairs] = UNKNOWN if name in RELATION_STATES else 0
+
+    def _free_slot(self, v: dict[str, np.ndarray], taken: np.ndarray, where: str) -> int:
+        """The lowest slot no row holds; else one only a segment row holds (its chains let
+        the track go), which it lets go too; when every slot is used, the one whose track
+        has been gone longest (its history let go); a keyframe holding more tracks than
+        slots is refused."""
+        slots = v["slots"]
+        col = COLUMN
+        used = slots[..., col["used"]] > 0
+        unused = (~used.any(axis=0) & ~taken).nonzero()[0]
+        if len(unused):
+            return int(unused[0])
+        let_go = (~used[0] & ~taken).nonzero()[0]
+        if not len(let_go):
+            candidates = (~taken).nonzero()[0]
+            if not len(candidates):
+                k = self.spec.max_tracks
+                raise FeaturizationError(
+                    where, f"more than {k} tracks in one keyframe (max_tracks)"
+                )
+            let_go = candidates[np.argsort(slots[0, candidates, col["last_seen"]], kind="stable")]
+        self._release(v, int(let_go[0]))
+        return int(let_go[0])
+
+    def _read(
+        self, keyframe: Keyframe, v: dict[str, np.ndarray], index: int, apart: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Slots present, their classes, positions (NaN if none), contacts [R, K, K], the
+        track id each present slot holds, and the slots whose track the first row did not
+        hold before (new to it). ``apart``: rows may hold different tracks (a segment row
+        keeps the tracks its chains let go; it lets go of those gone at its start)."""
+        k = self.spec.max_tracks
+        col = COLUMN
+        slots = v["slots"]  # [R, K, fields]
+        present = np.zeros(k, dtype=bool)
+        classes = np.full(k, UNKNOWN, dtype=np.float32)
+        positions = np.full((k, 2), np.nan, dtype=np.float32)
+        ids = np.zeros(k, dtype=np.int64)
+        holding = slots if apart else slots[:1]
+        used = holding[..., col["used"]] > 0
+        held = used.any(axis=0)
+        row_ids = holding[..., col["id_hi"]].astype(np.int64) * 65536 + holding[..., col["id_lo"]]
+        slot_ids = np.where(used, row_ids, -1).max(axis=0)
+        slot_of = {int(slot_ids[s]): int(s) for s in (held).nonzero()[0]}
+        new_tracks = np.zeros(k, dtype=bool)
+        # A slot whose track this keyframe shows is never the one given to a new track.
+        kept = np.zeros(k, dtype=bool)
+        kept[[slot_of[node.id] for node in keyframe.nodes if node.id in slot_of]] = True
+        for n, node in enumerate(keyframe.nodes):
+            where = f"keyframes[{index}].nodes[{n}]"
+            cls = self._class.get(node.label)
+            if cls is None:
+                raise FeaturizationError(
+                    f"{where}.label",
+                    f"unknown object label {node.label!r}",
+                    list(self.spec.object_labels),
+                )
+            slot = slot_of.get(node.id)
+            if slot is None:
+                slot = self._free_slot(v, present | kept, f"{where}.id")
+                slot_of = {t: s for t, s in slot_of.items() if s != slot}
+                slot_of[node.id] = slot
+                new_tracks[slot] = True
+            elif not used[0, slot]:
+                new_tracks[slot] = True  # back after the first row let it go
+            present[slot] = True
+            ids[slot] = node.id
+            classes[slot] = cls
+            if self.spec.positions and node.position is not None:
+                positions[slot] = node.position[:2]
+        contact = np.zeros((len(self.spec.relations), k, k), dtype=bool)
+        for e, edge in enumerate(keyframe.edges):
+            if edge.relation in self._null:
+                continue
+            r = self._relation.get(edge.relation)
+            if r is None:
+                raise FeaturizationError(
+                    f"keyframes[{index}].edges[{e}].relation",
+                    f"unknown relation {edge.relation!r}",
+                    list(self.spec.relations) + list(self.spec.null_relations),
+                )
+            a, b = slot_of[edge.source], slot_of[edge.target]
+            contact[r, a, b] = contact[r, b, a] = True
+        return present, classes, positions, contact, ids, new_tracks
+
+    def _unchanged(
+        self,
+        v: dict[str, np.ndarray],
+        present: np.ndarray,
+        positions: np.ndarray,
+        has_pos: np.ndarray,
+        contact: np.ndarray,
+        alive: np.ndarray,
+    ) -> bool:
+        """The keyframe is the previous one again: the same tracks, positions and contacts
+        (a track keeps the class it was first seen with, so its label is not compared)."""
+        slots, header = v["slots"][0], v["header"][0]
+        col = COLUMN
+        if header[HEADER.index("steps")] == 0 or not np.array_equal(present, alive):
+            return False
+        if not np.array_equal(has_pos[present], slots[present, col["has_pos"]] > 0):
+            return False
+        last = slots[:, [col["x"], col["y"]]]
+        if not np.array_equal(positions[present & has_pos], last[present & has_pos]):
+            return False
+        i, j = self._pairs
+        together = present[i] & present[j]
+        return all(
+            np.array_equal(contact[r][i, j][together], v["contact"][0, r][together] > 0)
+            for r in range(len(self.spec.relations))
+        )
+
+    def _update_scale(self, header: np.ndarray, positioned: np.ndarray) -> None:
+        if not self.spec.positions or header[0, HEADER.index("has_scale")] or len(positioned) < 2:
+            return
+        xy = positioned.astype(np.float64)
+        spread = float(np.sqrt(np.mean(np.sum((xy - xy.mean(axis=0)) ** 2, axis=1))))
+        if spread > 0 and np.isfinite(spread):
+            header[:, HEADER.index("has_scale")] = 1
+            header[:, HEADER.index("scale")] = spread
+
+    def _geometry(
+        self,
+        v: dict[str, np.ndarray],
+        measured: np.ndarray,
+        positions: np.ndarray,
+        scale: float,
+        apart: bool,
+    ) -> None:
+        """The geometric relations of the ``measured`` pairs (indices: both present and
+        positioned now), and each row's transitions since it last measured the pair (read
+        before the keyframe's tracks are written). Rows not ``apart`` agree on their tracks
+        and relations: the first speaks for all."""
+        col = COLUMN
+        slots = v["slots"] if apart else v["slots"][:1]
+        i, j = self._pairs[0][measured], self._pairs[1][measured]
+        xy = positions.astype(np.float64) / scale
+        delta = xy[i] - xy[j]
+        dy = delta[:, 1]
+        vertical = np.where(dy < -self.spec.level, 0, np.where(dy > self.spec.level, 2, 1))
+        dist = np.hypot(delta[:, 0], delta[:, 1])
+        distance = (dist < self.spec.near).astype(np.int64)
+        was_pos = (slots[..., col["alive"]] > 0) & (slots[..., col["has_pos"]] > 0)  # [R, K]
+        before = last_xy(slots) / scale
+        both_before = was_pos[:, i] & was_pos[:, j]  # [R, m]
+        old = before[:, i] - before[:, j]
+        change = dist - np.hypot(old[..., 0], old[..., 1])
+        moved = xy - before
+        step = np.hypot(moved[..., 0], moved[..., 1])  # [R, K]
+        moving = (step[:, i] > self.spec.still) & (step[:, j] > self.spec.still)
+        motion = np.where(
+            change < -self.spec.still,
+            0,
+            np.where(change > self.spec.still, 1, np.where(moving, 2, 3)),
+        )
+        for name, states, now, valid in (
+            ("vertical", VERTICAL, vertical, None),  # None: every measured pair; [m]: every row
+            ("distance", DISTANCE, distance, None),
+            ("motion", MOTION, motion, both_before),  # [R, m]
+        ):
+            last_state = v[name][: len(slots), measured]
+            before_now = last_state.astype(np.int64)
+            changed = (before_now >= 0) & (before_now != now)
+            if valid is not None:
+                changed &= valid
+            rows, pairs = changed.nonzero()
+            if len(rows):
+                to = now[pairs] if now.ndim == 1 else now[rows, pairs]
+                code = before_now[rows, pairs] * len(states) + to
+                where = rows if apart else ALL
+                v[f"{name}_moves"][where, TRANSITION_ROW[len(states)][code], measured[pairs]] += 1
+            v[name][:, measured] = now if valid is None else np.where(valid, now, last_state)
+
+
+def last_xy(slots: np.ndarray) -> np.ndarray:
+    """Each row's last positions [R, K, 2] (float64) of its tracks."""
+    return slots[..., COLUMN["x"] : COLUMN["y"] + 1].astype(np.float64)
