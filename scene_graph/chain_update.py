@@ -8,11 +8,8 @@ says: which slot holds which track (a slot holds one track in every row that hol
 it), the pairs seen together, the relations now and the sequence's scale. They are
 found once, in one pass over the keyframe, and every row is updated with them in the
 same array operations; each row keeps its own history (how fast its counters fade,
-the keyframes it has read since it started, what each of its pairs last was).
-
-A chain row that lets a track go (``forget_after``) keeps its slot free for the next
-new track; a segment row never lets a track of its segment go, so a track that comes
-back returns to its slot, and a new track takes a slot no row holds while there is one.
+the keyframes it has read since it started, what each of its pairs last was). Which
+row holds which track is :mod:`scene_graph.chain_tracks`.
 """
 
 from __future__ import annotations
@@ -25,28 +22,24 @@ from scene_graph.chain_layout import (
     DISTANCE,
     HEADER,
     MOTION,
-    PAIR_FIELDS,
-    RELATION_STATES,
     TRANSITION_ROW,
-    UNKNOWN,
     VERTICAL,
     Layout,
 )
 from scene_graph.chain_spec import ChainSpec
+from scene_graph.chain_tracks import ALL, ChainTracks
 from scene_graph.schema import Keyframe
-from scene_graph.spec import FeaturizationError
 from scene_graph.turnover import Turnover
 
 DECAYED_PAIR_RUNS = (("onsets", "at_start"), ("vertical_moves", "motion_moves"))
 """The pair counters that fade (:data:`DECAYED_PAIR`), as runs of the layout."""
 FADED = np.float32(1e-3)
 """A decayed counter below this is zero."""
-ALL = slice(None)
 if DECAYED_SLOT != ("births", "deaths", "path") or COLUMN["deaths"] != COLUMN["births"] + 1:
     raise RuntimeError(f"the fading slot counters {DECAYED_SLOT} are not the ones _fade reads")
 
 
-class ChainUpdate:
+class ChainUpdate(ChainTracks):
     """The step of a state's rows; the tables are the featurizer's."""
 
     spec: ChainSpec
@@ -160,24 +153,6 @@ class ChainUpdate:
             header[HEADER.index(name)] = sequence[HEADER.index(name)]
         header[HEADER.index("seen")] = 1
 
-    def _assign(
-        self, slots: np.ndarray, present: np.ndarray, ids: np.ndarray, row_index: np.ndarray
-    ) -> None:
-        """Each row that does not hold a present track yet takes it in its slot: first seen
-        at the row's keyframe ``row_index``."""
-        col = COLUMN
-        missing = present & (slots[..., col["used"]] == 0)  # [R, K]
-        if not missing.any():
-            return
-        for name, value in (
-            ("used", np.float32(1)),
-            ("id_hi", ids // 65536),
-            ("id_lo", ids % 65536),
-            ("late", (row_index > 0)[:, None]),
-            ("born", row_index[:, None]),
-        ):
-            slots[..., col[name]] = np.where(missing, value, slots[..., col[name]])
-
     def _fade(self, state: np.ndarray, v: dict[str, np.ndarray]) -> None:
         """Every event counter of a chain that fades times its ``decay``; where a track
         started drifts to where it is, so its net motion too is that of the recent
@@ -209,101 +184,6 @@ class ChainUpdate:
         was = slots[rows, :, col["x0"] : col["y0"] + 1]
         blend = rate * was + (1 - rate) * slots[rows, :, col["x"] : col["y"] + 1]
         slots[rows, :, col["x0"] : col["y0"] + 1] = np.where(placed, blend, was)
-
-    def _release(self, v: dict[str, np.ndarray], slot: int, rows: slice = ALL) -> None:
-        """Let a track go in ``rows``: its slot and every counter of its pairs back to the
-        initial state."""
-        slots = v["slots"]
-        slots[rows, slot] = 0
-        slots[rows, slot, COLUMN["cls"]] = UNKNOWN
-        pairs = self._pair_of[slot]
-        pairs = pairs[pairs >= 0]
-        for name in PAIR_FIELDS:
-            v[name][rows, ..., pairs] = UNKNOWN if name in RELATION_STATES else 0
-
-    def _free_slot(self, v: dict[str, np.ndarray], taken: np.ndarray, where: str) -> int:
-        """The lowest slot no row holds; else one only a segment row holds (its chains let
-        the track go), which it lets go too; when every slot is used, the one whose track
-        has been gone longest (its history let go); a keyframe holding more tracks than
-        slots is refused."""
-        slots = v["slots"]
-        col = COLUMN
-        used = slots[..., col["used"]] > 0
-        unused = (~used.any(axis=0) & ~taken).nonzero()[0]
-        if len(unused):
-            return int(unused[0])
-        let_go = (~used[0] & ~taken).nonzero()[0]
-        if not len(let_go):
-            candidates = (~taken).nonzero()[0]
-            if not len(candidates):
-                k = self.spec.max_tracks
-                raise FeaturizationError(
-                    where, f"more than {k} tracks in one keyframe (max_tracks)"
-                )
-            let_go = candidates[np.argsort(slots[0, candidates, col["last_seen"]], kind="stable")]
-        self._release(v, int(let_go[0]))
-        return int(let_go[0])
-
-    def _read(
-        self, keyframe: Keyframe, v: dict[str, np.ndarray], index: int, apart: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Slots present, their classes, positions (NaN if none), contacts [R, K, K], the
-        track id each present slot holds, and the slots whose track the first row did not
-        hold before (new to it). ``apart``: rows may hold different tracks (a segment row
-        keeps the tracks its chains let go; it lets go of those gone at its start)."""
-        k = self.spec.max_tracks
-        col = COLUMN
-        slots = v["slots"]  # [R, K, fields]
-        present = np.zeros(k, dtype=bool)
-        classes = np.full(k, UNKNOWN, dtype=np.float32)
-        positions = np.full((k, 2), np.nan, dtype=np.float32)
-        ids = np.zeros(k, dtype=np.int64)
-        holding = slots if apart else slots[:1]
-        used = holding[..., col["used"]] > 0
-        held = used.any(axis=0)
-        row_ids = holding[..., col["id_hi"]].astype(np.int64) * 65536 + holding[..., col["id_lo"]]
-        slot_ids = np.where(used, row_ids, -1).max(axis=0)
-        slot_of = {int(slot_ids[s]): int(s) for s in (held).nonzero()[0]}
-        new_tracks = np.zeros(k, dtype=bool)
-        # A slot whose track this keyframe shows is never the one given to a new track.
-        kept = np.zeros(k, dtype=bool)
-        kept[[slot_of[node.id] for node in keyframe.nodes if node.id in slot_of]] = True
-        for n, node in enumerate(keyframe.nodes):
-            where = f"keyframes[{index}].nodes[{n}]"
-            cls = self._class.get(node.label)
-            if cls is None:
-                raise FeaturizationError(
-                    f"{where}.label",
-                    f"unknown object label {node.label!r}",
-                    list(self.spec.object_labels),
-                )
-            slot = slot_of.get(node.id)
-            if slot is None:
-                slot = self._free_slot(v, present | kept, f"{where}.id")
-                slot_of = {t: s for t, s in slot_of.items() if s != slot}
-                slot_of[node.id] = slot
-                new_tracks[slot] = True
-            elif not used[0, slot]:
-                new_tracks[slot] = True  # back after the first row let it go
-            present[slot] = True
-            ids[slot] = node.id
-            classes[slot] = cls
-            if self.spec.positions and node.position is not None:
-                positions[slot] = node.position[:2]
-        contact = np.zeros((len(self.spec.relations), k, k), dtype=bool)
-        for e, edge in enumerate(keyframe.edges):
-            if edge.relation in self._null:
-                continue
-            r = self._relation.get(edge.relation)
-            if r is None:
-                raise FeaturizationError(
-                    f"keyframes[{index}].edges[{e}].relation",
-                    f"unknown relation {edge.relation!r}",
-                    list(self.spec.relations) + list(self.spec.null_relations),
-                )
-            a, b = slot_of[edge.source], slot_of[edge.target]
-            contact[r, a, b] = contact[r, b, a] = True
-        return present, classes, positions, contact, ids, new_tracks
 
     def _unchanged(
         self,

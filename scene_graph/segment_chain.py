@@ -11,9 +11,14 @@ chain's (``segment.*``), then the keyframes the segment chain has moved on
 (``segment.keyframes``). A single demo is one segment: its segment chain is
 the whole demo's.
 
-The state is the fading chains' state followed by the segment chain's, so it
-has a fixed size, and a restart is a decision on the keyframe alone: training
-folds exactly what the service folds.
+The state is the fading chains' state followed by the segment chain's, one row
+of their layout, so it has a fixed size, and a restart is a decision on the
+keyframe alone: training folds exactly what the service folds. The three rows
+are stepped in one pass over the keyframe (:mod:`scene_graph.chain_update`):
+the segment row holds its tracks in the fading chains' slots and measures in the
+sequence's scale, so it reads as a fresh plain chain from the restart would but
+for the order of float sums and, where a restart falls inside one demo, the scale
+(the demo's, not the segment's: 3 MANIAC demos).
 """
 
 from __future__ import annotations
