@@ -78,10 +78,11 @@ class ChainTracks:
             if self.spec.positions and node.position is not None:
                 positions[slot] = node.position[:2]
         contact = np.zeros((len(self.spec.relations), k, k), dtype=bool)
-        for e, edge in enumerate(keyframe.edges):
-            if edge.relation in self._null:
-                continue
-            r = self._relation.get(edge.relation)
+        null, relation = self._null, self._relation
+        # (most edges of a scene graph are of a null relation: skipped in one pass)
+        live = [(e, edge) for e, edge in enumerate(keyframe.edges) if edge.relation not in null]
+        for e, edge in live:
+            r = relation.get(edge.relation)
             if r is None:
                 raise FeaturizationError(
                     f"keyframes[{index}].edges[{e}].relation",

@@ -164,13 +164,14 @@ class ChainUpdate(ChainTracks):
         rows = slice(0, len(fading)) if every else fading  # a plain slice keeps the views views
         rate = self._decays[fading][:, None]
         p = len(self._pairs[0])
-        for first, last in DECAYED_PAIR_RUNS:
-            # (a pair never seen together holds zeros, which fade to themselves)
-            counters = self._layout.span(state[rows], first, last, p)
-            counters *= rate[:, :, None]
+        # Only the pairs seen together: the others hold zeros, which fade to themselves.
+        met = np.flatnonzero(v["met"][0])
+        for first, last in DECAYED_PAIR_RUNS if len(met) else ():
+            whole = self._layout.span(state, first, last, p)  # [R, counters, P]
+            index = (rows, ALL, met) if every else np.ix_(fading, np.arange(whole.shape[1]), met)
+            counters = whole[index] * rate[:, :, None]
             np.putmask(counters, counters < FADED, 0)  # gone, not a denormal kept dense
-            if not every:
-                self._layout.span(state, first, last, p)[fading] = counters
+            whole[index] = counters
         slots = v["slots"]
         col = COLUMN
         rate = rate[:, :, None]  # [F, 1, 1]: over slots and their columns
