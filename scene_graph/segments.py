@@ -1,22 +1,31 @@
-"""The answer as segments: a sticky online decoder over a model's per-keyframe probabilities.
+"""The answer as segments: an online decoder over a model's per-keyframe probabilities.
 
 A per-keyframe answer flickers: a stream model's argmax breaks a true segment
 into pieces, and a robot acting on "the action just changed" acts on noise.
-The decoder keeps, for each class k, the score of the best labelling of the
-keyframes so far that ends in k, where every change of label costs
-``switch_cost`` (in nats)::
+Two rules (``SegmentDecoding.rule``), both over ``p̃ = floor + (1 - floor) · p``
+(``floor`` bounds what one keyframe's zero can cost):
 
-    s_k(t) = log p̃_k(t) + max(s_k(t-1), max_{j≠k} s_j(t-1) - C),
-    p̃ = floor + (1 - floor) · p
+* ``margin``: the answer changes only where the keyframe's leading class beats
+  the current one by ``switch_cost`` nats, ``log p̃_best(t) - log p̃_now(t) > C``,
+  and the new segment begins at that keyframe. For a model whose probabilities
+  already hold the segment's whole evidence (the segment chain's,
+  scene_graph/segment_chain.py) this is all the decoding it needs: summing
+  them again would count a segment's first, least informed keyframes once
+  more for every keyframe after them.
+* ``sticky``: for each class k the score of the best labelling of the keyframes
+  so far that ends in k, where every change of label costs C::
 
-and answers ``argmax_k s_k(t)``: the max-product filter of a "sticky" hidden
-Markov model. Inside a segment the answer is the class with the most evidence
-since the segment began, so a single demo is answered from all of it; a new
-class takes over once its evidence since the boundary beats the incumbent's by
-C. The segment's start is the keyframe where the winning class's best
-labelling entered it, so a boundary found three keyframes late is still placed
-where it happened. ``floor`` bounds what one keyframe's zero can cost. A
-keyframe that brings no new evidence (the scene graph of the one before, sent
+      s_k(t) = log p̃_k(t) + max(s_k(t-1), max_{j≠k} s_j(t-1) - C)
+
+  answering ``argmax_k s_k(t)``: the max-product filter of a "sticky" hidden
+  Markov model, for probabilities of each keyframe by itself. Inside a segment
+  the answer is the class with the most evidence since the segment began; a new
+  class takes over once its evidence since the boundary beats the incumbent's
+  by C. The segment's start is the keyframe where the winning class's best
+  labelling entered it, so a boundary found three keyframes late is still
+  placed where it happened.
+
+A keyframe that brings no new evidence (the scene graph of the one before, sent
 again: the chain did not move) is counted, for the indices, but not scored, so
 a client that sends each keyframe twice gets the answers it gets sending it once.
 Where the scene turns over (the model's segment chain restarts,
@@ -24,15 +33,17 @@ scene_graph/segment_chain.py) every class starts again from that keyframe's
 evidence alone, as at the first keyframe: a new segment begins there unless the
 same action wins again.
 
-The state is a float32 vector of ``2 K + 6`` values (scores, each class's entry
-keyframe, and the keyframes read, the current action and its start, the last
-ended segment's action, start and end), carried in a sequence's state like the
-chain's counters; indices are exact up to 2^24 keyframes. Training and the
-service fold the same :meth:`SegmentDecoder.step`, so what ``gnet cv`` scores
-is what a stream is answered.
+The state is a float32 vector of ``2 K + 6`` values (the sticky rule's scores and
+each class's entry keyframe, and the keyframes read, the current action and its
+start, the last ended segment's action, start and end), carried in a sequence's
+state like the chain's counters; indices are exact up to 2^24 keyframes.
+Training and the service fold the same :meth:`SegmentDecoder.step`, so what
+``gnet cv`` scores is what a stream is answered.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -49,8 +60,13 @@ class SegmentDecoding(BaseModel):
     switch_cost: float = Field(
         gt=0,
         le=100,
-        description="Evidence (nats) a new action must gain over the current one since it "
-        "began before the answer changes: higher is steadier and later.",
+        description="Evidence (nats) a new action must lead the current one by before the "
+        "answer changes (sticky: gained since it began): higher is steadier and later.",
+    )
+    rule: Literal["sticky", "margin"] = Field(
+        default="sticky",
+        description="sticky: each class's evidence summed over the segment; margin: this "
+        "keyframe's lead alone (for probabilities that already hold the segment's evidence).",
     )
     floor: float = Field(
         default=0.02,
@@ -72,6 +88,7 @@ class SegmentDecoder:
         self.state_size = 2 * num_classes + HEADER
         self._cost = np.float32(decoding.switch_cost)
         self._floor = np.float32(decoding.floor)
+        self._margin = decoding.rule == "margin"
 
     def initial_state(self) -> np.ndarray:
         state = np.zeros(self.state_size, dtype=np.float32)
@@ -117,9 +134,13 @@ class SegmentDecoder:
             return out
         log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
         scores, entered = out[:k], out[k : 2 * k]
-        if t == 0 or restart:
-            scores[:] = log_p
+        if t == 0 or restart or self._margin:
+            scores[:] = log_p - log_p.max()
             entered[:] = t
+            best = int(np.argmax(scores))
+            if self._margin and t > 0 and not restart:
+                now = int(state[-HEADER + 1])
+                best = best if -scores[now] > self._cost else now  # scores[best] is 0
         else:
             order = np.argsort(scores, kind="stable")
             other = np.full(k, scores[order[-1]], dtype=np.float32)
@@ -127,8 +148,8 @@ class SegmentDecoder:
             switched = other - self._cost > scores
             scores[:] = log_p + np.where(switched, other - self._cost, scores)
             entered[switched] = t
-        scores -= scores.max()
-        best = int(np.argmax(scores))
+            scores -= scores.max()
+            best = int(np.argmax(scores))
         header = out[-HEADER:]
         if t == 0:
             header[1], header[2] = best, 0

@@ -131,6 +131,7 @@ def _segments_parameter(manifest: Manifest) -> dict[str, Any]:
             "columns": list(SEGMENT_COLUMNS),
             "in": "sequence steps (parameters.sequence_id); -1 where no segment has ended",
             "switch_cost": spec.segments.switch_cost,
+            "rule": spec.segments.rule,
         }
     }
 

@@ -103,8 +103,10 @@ def test_the_decoder_is_stored_with_the_model_and_described_by_v2(
 ) -> None:
     manifest = setup["manifests"][0]
     assert manifest.family == "chain"
-    assert manifest.input_spec["segments"] == {"switch_cost": 2.5, "floor": 0.02}
+    stored = {"switch_cost": 0.4, "floor": 0.02, "rule": "margin"}
+    assert manifest.input_spec["segments"] == stored
     described = client.get("/v2/models/segments").json()["parameters"]["segments"]
+    assert (described["switch_cost"], described["rule"]) == (0.4, "margin")
     assert described["output"] == "segment" and described["datatype"] == "INT64"
     assert described["columns"] == ["action", "since", "ended_action", "ended_start", "ended_end"]
 

@@ -142,3 +142,30 @@ def test_the_decoding_is_part_of_the_stored_spec() -> None:
     assert again.segments == SegmentDecoding(switch_cost=2.5, floor=0.02)
     with pytest.raises(ValueError, match="switch_cost"):
         ChainSpec.model_validate({**spec.model_dump(), "segments": {"switch_cost": 0}})
+    with pytest.raises(ValueError, match="rule"):
+        ChainSpec.model_validate({**spec.model_dump(), "segments": {"switch_cost": 1, "rule": "x"}})
+    # a spec stored before the rule existed decodes as it did: the sticky filter
+    stored = {**spec.model_dump(), "segments": {"switch_cost": 2.5, "floor": 0.02}}
+    assert ChainSpec.model_validate(stored).segments.rule == "sticky"  # type: ignore[union-attr]
+
+
+def margin(cost: float) -> SegmentDecoder:
+    return SegmentDecoder(SegmentDecoding(switch_cost=cost, rule="margin"), K)
+
+
+def test_the_margin_rule_switches_on_a_keyframe_s_lead_alone_and_begins_the_segment_there() -> None:
+    # (the leader's lead, log(0.85 / 0.05) = 2.83 nats, beats C = 2.5 but not C = 3)
+    p = rows((1, 6), (3, 1), (1, 3), (3, 4))
+    actions, starts = margin(2.5).decode(p)[:, :2].T
+    assert list(actions) == [1] * 6 + [3] + [1] * 3 + [3] * 4  # no evidence is summed
+    assert list(starts) == [0] * 6 + [6] + [7] * 3 + [10] * 4  # each at its switch
+    assert set(margin(3.0).decode(p)[:, 0]) == {1}
+    # a lead below C, however long, keeps the answer; the sticky rule sums it and switches
+    close = np.tile(np.array([0.30, 0.40, 0.15, 0.15], dtype=np.float32), (12, 1))
+    close[0] = [0.7, 0.1, 0.1, 0.1]
+    assert set(margin(0.5).decode(close)[:, 0]) == {0}
+    assert decoder(0.5).decode(close)[-1, 0] == 1
+    # at a restart every class starts from its own evidence: no lead needed
+    restart = np.zeros(len(close), dtype=bool)
+    restart[5] = True
+    assert list(margin(0.5).decode(close, restarts=restart)[:, 0]) == [0] * 5 + [1] * 7

@@ -78,7 +78,9 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
 def segment_decoding(recipe: ChainRecipe) -> SegmentDecoding | None:
     if recipe.switch_cost is None:
         return None
-    return SegmentDecoding(switch_cost=recipe.switch_cost)
+    return SegmentDecoding.model_validate(
+        {"switch_cost": recipe.switch_cost, "rule": recipe.switch_rule}
+    )
 
 
 def step_classes(

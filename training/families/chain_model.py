@@ -58,6 +58,8 @@ class ChainRecipe:
     switch_cost: float | None = None
     """The recognition answer decoded into segments with this switch cost
     (:mod:`scene_graph.segments`); None: each keyframe's argmax."""
+    switch_rule: str = "sticky"
+    """The decoder's rule (``SegmentDecoding.rule``): ``sticky`` or ``margin``."""
     segment_chain: bool = False
     """A segment chain beside the fading ones (:mod:`scene_graph.segment_chain`), read by a
     forest of its own whose answer the recognition head multiplies with the fading

@@ -22,14 +22,18 @@ service's default budget. This model is the ``chain`` family again
   product of that forest's answer and the stream forest's to the power
   ``stream_weight`` (in the ONNX graph). A single demo is then read as the chain
   model reads it, and a stream's segment from where it began;
-* the recognition answer decoded into segments (``switch_cost``, stored in the
-  spec as ``segments``; :mod:`scene_graph.segments`): steady inside a segment,
-  a new segment where the segment chain restarts, each answer saying where its
-  segment began and which one ended last.
+* the recognition answer decoded into segments (``switch_cost`` and
+  ``switch_rule``, stored in the spec as ``segments``; :mod:`scene_graph.segments`):
+  the answer changes where a keyframe's leader beats it by 0.4 nats (the margin
+  rule: the segment forest's answer already holds the segment's evidence), a new
+  segment where the segment chain restarts, each answer saying where its segment
+  began and which one ended last.
 
 The segment chain, its forest's size and ``stream_weight`` were chosen on the
 folds' validation demos and streams (``scripts/turnover_study.py``; results/
-segment-design.md, session 10).
+segment-design.md, session 10); the margin rule and its ``stream_weight`` of 0.25
+in session 11 (``scripts/segment_study.py``, 3 seeds: +2.0 points of single demos,
++1.7 of carried F1@25 for 1.2 of edit).
 """
 
 from __future__ import annotations
@@ -42,9 +46,10 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     **STREAM_OPTIONS,
     "trees": 30,
     "min_samples_leaf": 5,
-    "switch_cost": 2.5,
+    "switch_cost": 0.4,
+    "switch_rule": "margin",
     "segment_chain": True,
     "segment_trees": 60,
     "segment_leaf": 3,
-    "stream_weight": 0.5,
+    "stream_weight": 0.25,
 }

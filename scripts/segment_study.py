@@ -1,0 +1,181 @@
+"""Issue 36, session 11: the served segments family, fitted per fold, on validation.
+
+Research code. Uses ``scripts/segment_design.py``'s folds and scoring: each fold's
+family is fitted by ``training.families.chain.fit`` (the code ``gnet cv`` and ``gnet
+train`` run) on the fold's training demos only, with ``SEGMENT_OPTIONS`` and the
+``--variant`` overrides (JSON); it answers the fold's validation demos, the same demos
+with one spurious object, and the 16 carried and 16 cut streams chained from them.
+Test demos are never read. The per-keyframe answers of both recognition forests (the
+segment chain's and the fading chains') are kept under ``--cache``, so decoders over
+them (``--weights`` of the product, ``--costs`` of the sticky decoder, 0: argmax) are
+scored without refitting.
+
+    GNET_DATA_DIR=/work/shared/datasets OMP_NUM_THREADS=1 .venv/bin/python \\
+        scripts/segment_study.py --name base --variant '{}' --weights 0.5 --costs 2.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import segment_design as sd
+
+from scene_graph.segments import SegmentDecoder, SegmentDecoding
+from training.data.dataset import maniac_vocabulary
+from training.families.chain import chain_spec_for, fit
+from training.families.chain_model import ChainRecipe, product
+from training.families.segments import SEGMENT_OPTIONS
+from training.perturb import add_spurious_object
+
+CACHE = Path("/tmp/s11/study")
+
+
+def answers_of(trained: Any, seqs: list[Any]) -> list[dict[str, np.ndarray]]:
+    featurizer = trained.featurizer
+    forests = trained.forests
+    split = forests.stream_features
+    out = []
+    for seq in seqs:
+        states = featurizer.sequence_states(seq.sequence.keyframes)
+        x = featurizer.features_many(states)
+        out.append(
+            {
+                "segment": forests._proba(forests.segment, x[:, split:]),
+                "stream": forests._proba(forests.forests["recognition"], x[:, :split]),
+                "fresh": featurizer.fresh(states),
+                "restarts": featurizer.restarted(states),
+            }
+        )
+    return out
+
+
+def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Path:
+    path = CACHE / f"{name}-f{fold}s{seed}.pkl"
+    if path.exists():
+        return path
+    fd = sd.load_fold(fold, seed)
+    recipe = ChainRecipe(**{**SEGMENT_OPTIONS, **variant})
+    spec = chain_spec_for(maniac_vocabulary(), recipe)
+    trained = fit(recipe, spec, fd.classes, fd.training, seed)
+    rng = np.random.default_rng([91, fold, seed])
+    spurious = [
+        add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in fd.single
+    ]
+    kept = {
+        "single": answers_of(trained, fd.single),
+        "spurious": answers_of(trained, spurious),
+        **{b: answers_of(trained, fd.streams[b]) for b in fd.streams},
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(pickle.dumps(kept))
+    return path
+
+
+def decoded(
+    run: dict[str, np.ndarray], weight: float, cost: float, stay: float = 0.0, keep: float = 1.0
+) -> np.ndarray:
+    """The served decoder (``stay`` 0, ``keep`` 1), or a variant: the previous action's head
+    start of ``stay`` nats where the segment chain restarts, and scores that keep ``keep``
+    of themselves each keyframe (1: a segment's whole evidence; below: the recent)."""
+    p = product(run["segment"], run["stream"], weight)
+    if cost == 0:
+        return p.argmax(axis=1)
+    if keep == 0:  # the margin rule: this keyframe's lead alone (scene_graph/segments.py)
+        rule = SegmentDecoding(switch_cost=cost, rule="margin")
+        return SegmentDecoder(rule, p.shape[1]).decode(p, run["fresh"], run["restarts"])[:, 0]
+    if stay == 0 and keep == 1:
+        decoder = SegmentDecoder(SegmentDecoding(switch_cost=cost), p.shape[1])
+        return decoder.decode(p, run["fresh"], run["restarts"])[:, 0]
+    log_p = np.log(0.02 + 0.98 * p)
+    out = np.zeros(len(p), dtype=np.int64)
+    scores = log_p[0].copy()
+    for t in range(len(p)):
+        if t > 0 and run["fresh"][t]:
+            if run["restarts"][t]:
+                previous = out[t - 1]
+                scores = log_p[t].copy()
+                scores[previous] += stay
+            else:
+                best = keep * scores.max()
+                scores = log_p[t] + np.maximum(keep * scores, best - cost)
+        scores -= scores.max()
+        out[t] = int(np.argmax(scores))
+    return out
+
+
+def score(kept: dict[str, Any], fd: sd.FoldData, *how: float) -> dict[str, Any]:
+    answers = {b: [decoded(r, *how) for r in kept[b]] for b in fd.streams}
+    out = sd.figures(answers, [decoded(r, *how) for r in kept["single"]], fd)
+    index = {c: i for i, c in enumerate(fd.classes)}
+    right = [
+        decoded(r, *how)[-1] == index[d.label]
+        for r, d in zip(kept["spurious"], fd.single, strict=True)
+    ]
+    out["single"]["spurious"] = float(np.mean(right))
+    return out
+
+
+ROWS = [
+    ("carried", "keyframe"),
+    ("carried", "edit"),
+    ("carried", "f1@25"),
+    ("carried", "segment_end"),
+    ("carried", "delay"),
+    ("cut", "keyframe"),
+    ("cut", "edit"),
+    ("single", "demo"),
+    ("single", "window_balanced"),
+    ("single", "spurious"),
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--name", required=True)
+    parser.add_argument("--variant", default="{}", help="ChainRecipe overrides, JSON")
+    parser.add_argument("--folds", default="0,1,2,3,4")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--weights", default="0.5")
+    parser.add_argument("--costs", default="2.5")
+    parser.add_argument("--stays", default="0")
+    parser.add_argument("--keeps", default="1")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    variant = json.loads(args.variant)
+    folds = [int(f) for f in args.folds.split(",")]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        n = len(folds)
+        paths = list(pool.map(fold_answers, [args.name] * n, [variant] * n, folds, [args.seed] * n))
+    fds = [sd.load_fold(f, args.seed) for f in folds]
+    kept = [pickle.loads(p.read_bytes()) for p in paths]
+    print(f"{args.name} {variant}")
+    print("| w | C | stay | keep | " + " | ".join(f"{b[:5]} {k}" for b, k in ROWS) + " |")
+    grid = [
+        (float(w), float(c), float(s), float(k))
+        for w in args.weights.split(",")
+        for c in args.costs.split(",")
+        for s in args.stays.split(",")
+        for k in args.keeps.split(",")
+    ]
+    for how in grid:
+        figs = [score(k, fd, *how) for k, fd in zip(kept, fds, strict=True)]
+        cells = []
+        for b, key in ROWS:
+            values = [f[b][key] for f in figs]
+            scale = 1 if key == "delay" else 100
+            cells.append(f"{scale * np.mean(values):.1f}")
+        print("| " + " | ".join(f"{x:g}" for x in how) + " | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
