@@ -29,10 +29,11 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 # Train and publish a MANIAC model when the store holds none (the segments model: the
-# event chain that lets go of finished actions, in compact forests, its answer decoded
-# into segments: steadier on continuous streams and right on more single demos than the
-# stream model before it, and 4-5 MB, so four versions share the default memory budget,
-# results/cv-streams; MAKE_RUN_MODEL=stream or chain for the others), write every
+# event chain that lets go of finished actions beside a segment chain, in compact
+# forests, its answer decoded into segments: steadier on continuous streams and right on
+# more single demos than the stream model before it, and 8 MB, so four versions share
+# the default memory budget, results/cv-streams; MAKE_RUN_MODEL=stream or chain for the
+# others), write every
 # MANIAC demo as an example for the /demo page, then serve the store on
 # 127.0.0.1:8000 (GNET_HOST / GNET_PORT to change) with the keyframe images.
 DEMO_EXAMPLES ?= runs/demo-examples

@@ -11,7 +11,7 @@ them (``--weights`` of the product, ``--costs`` of the sticky decoder, 0: argmax
 scored without refitting.
 
     GNET_DATA_DIR=/work/shared/datasets OMP_NUM_THREADS=1 .venv/bin/python \\
-        scripts/segment_study.py --name base --variant '{}' --weights 0.5 --costs 2.5
+        scripts/segment_study.py --name base --seeds 0,1,2 --weights 0.25 --costs 0.4 --keeps 0
 """
 
 from __future__ import annotations
@@ -144,21 +144,22 @@ def main() -> None:
     parser.add_argument("--name", required=True)
     parser.add_argument("--variant", default="{}", help="ChainRecipe overrides, JSON")
     parser.add_argument("--folds", default="0,1,2,3,4")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", default="0", help="each a fit per fold; cells: mean ± std")
     parser.add_argument("--weights", default="0.5")
     parser.add_argument("--costs", default="2.5")
     parser.add_argument("--stays", default="0")
-    parser.add_argument("--keeps", default="1")
+    parser.add_argument("--keeps", default="1", help="0: the margin rule")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     variant = json.loads(args.variant)
-    folds = [int(f) for f in args.folds.split(",")]
+    units = [(f, int(s)) for s in args.seeds.split(",") for f in map(int, args.folds.split(","))]
     with ProcessPoolExecutor(args.jobs) as pool:
-        n = len(folds)
-        paths = list(pool.map(fold_answers, [args.name] * n, [variant] * n, folds, [args.seed] * n))
-    fds = [sd.load_fold(f, args.seed) for f in folds]
+        n = len(units)
+        folds, seeds = [f for f, _ in units], [s for _, s in units]
+        paths = list(pool.map(fold_answers, [args.name] * n, [variant] * n, folds, seeds))
+    fds = [sd.load_fold(f, s) for f, s in units]
     kept = [pickle.loads(p.read_bytes()) for p in paths]
-    print(f"{args.name} {variant}")
+    print(f"{args.name} {variant}, seeds {args.seeds}: the mean of the folds, then ± over seeds")
     print("| w | C | stay | keep | " + " | ".join(f"{b[:5]} {k}" for b, k in ROWS) + " |")
     grid = [
         (float(w), float(c), float(s), float(k))
@@ -171,9 +172,13 @@ def main() -> None:
         figs = [score(k, fd, *how) for k, fd in zip(kept, fds, strict=True)]
         cells = []
         for b, key in ROWS:
-            values = [f[b][key] for f in figs]
             scale = 1 if key == "delay" else 100
-            cells.append(f"{scale * np.mean(values):.1f}")
+            per_seed = [
+                scale * np.mean([f[b][key] for f, u in zip(figs, units, strict=True) if u[1] == s])
+                for s in sorted({s for _, s in units})
+            ]
+            spread = f"±{np.std(per_seed, ddof=1):.1f}" if len(per_seed) > 1 else ""
+            cells.append(f"{np.mean(per_seed):.1f}{spread}")
         print("| " + " | ".join(f"{x:g}" for x in how) + " | " + " | ".join(cells) + " |")
 
 
