@@ -18,6 +18,7 @@ import numpy as np
 
 from scene_graph.chain_layout import (
     COLUMN,
+    COUNTERS,
     DECAYED_SLOT,
     DISTANCE,
     HEADER,
@@ -100,19 +101,23 @@ class ChainUpdate(ChainTracks):
         ti, tj = i[together], j[together]
         first = v["met"][:, together] == 0  # [R, n]
         v["met"][:, together] = 1
-        touching = np.zeros(len(together), dtype=bool)
-        starting = steps == 0
-        for r in range(len(self.spec.relations)):
-            now = contact[r, ti, tj]
-            before = v["contact"][:, r, together] > 0
-            v["onsets"][:, r, together] += now & ~before
-            v["offsets"][:, r, together] += before & ~now
-            v["in_contact"][:, r, together] += now
-            v["initial"][:, r, together] += first & now
-            if starting.any():
-                v["at_start"][:, r, together] += now & starting[:, None]
-            v["contact"][:, r, together] = now
-            touching |= now
+        relations = len(self.spec.relations)
+        now = contact[:, ti, tj]  # [r, n]
+        before = v["contact"][:, :, together] > 0  # [R, r, n]
+        # The counters (COUNTERS: onsets, offsets, in contact, initial, at start) are one run
+        # of the layout, each [r, P]: one update reaches them all.
+        counters = self._layout.span(new, "onsets", "at_start", len(i))
+        events = np.empty((len(new), len(COUNTERS), relations, len(together)), dtype=bool)
+        events[:, 0] = now & ~before
+        events[:, 1] = before & ~now
+        events[:, 2] = now
+        events[:, 3] = first[:, None] & now
+        events[:, 4] = now & (steps == 0)[:, None, None]
+        counters[:, :, together] += events.reshape(
+            len(new), len(COUNTERS) * relations, len(together)
+        )
+        v["contact"][:, :, together] = now
+        touching = now.any(axis=0)
         touched = v["first_touch"][:, together]
         first_touch = touching & (touched == 0)
         v["first_touch"][:, together] = np.where(first_touch, steps[:, None] + 1, touched)
@@ -126,15 +131,14 @@ class ChainUpdate(ChainTracks):
         slots[..., col["has_pos"]] = present & has_pos
         moved = present & has_pos
         placed = moved & (slots[..., col["placed"]] == 0)  # [R, K]
-        for start, at in (("x0", 0), ("y0", 1)):
-            slots[..., col[start]] = np.where(placed, positions[:, at], slots[..., col[start]])
+        start = slots[..., col["x0"] : col["y0"] + 1]
+        slots[..., col["x0"] : col["y0"] + 1] = np.where(placed[..., None], positions, start)
         slots[..., col["placed"]] += placed
         path = slots[..., col["path"]]
         again = moved & ~placed & (path >= 0)
         step = positions.astype(np.float64) - last_xy(slots)
         slots[..., col["path"]] = np.where(again, path + np.hypot(step[..., 0], step[..., 1]), path)
-        slots[:, moved, col["x"]] = positions[moved, 0]
-        slots[:, moved, col["y"]] = positions[moved, 1]
+        slots[:, moved, col["x"] : col["y"] + 1] = positions[moved]
         if self.spec.forget_after is not None:
             absent = (slots[0, :, col["used"]] > 0) & ~present
             gone_long = absent & (

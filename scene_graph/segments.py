@@ -182,9 +182,36 @@ class SegmentDecoder:
         for name, flags in (("fresh", fresh), ("restarts", restarts)):
             if len(flags) != t:
                 raise ValueError(f"{name}: {len(flags)} flags for {t} keyframes' probabilities")
+        if self._margin:
+            return self._decode_margin(probabilities, fresh, restarts)
         state = self.initial_state()
         out = np.empty((t, HEADER - 1), dtype=np.int64)
         for i, row in enumerate(probabilities):
             state = self.step(state, row, bool(fresh[i]), bool(restarts[i]))
             out[i] = self.columns(state)
+        return out
+
+    def _decode_margin(
+        self, probabilities: np.ndarray, fresh: np.ndarray, restarts: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`decode` under the margin rule, each keyframe's scores found at once: what
+        :meth:`step` folds, to the bit (its float32 operations, elementwise)."""
+        p = np.asarray(probabilities, dtype=np.float32)
+        if p.ndim != 2 or p.shape[1] != self.num_classes:
+            raise ValueError(
+                f"a segment decoder step needs [{self.num_classes}] probabilities, got {p.shape}"
+            )
+        log_p = np.log(self._floor + (np.float32(1) - self._floor) * p)
+        scores = log_p - log_p.max(axis=1, keepdims=True)
+        leaders = scores.argmax(axis=1)
+        out = np.empty((len(p), HEADER - 1), dtype=np.int64)
+        now, since, ended = -1, 0, (-1, -1, -1)
+        for t in range(len(p)):
+            if t == 0:
+                now = int(leaders[0])
+            elif fresh[t]:
+                best = int(leaders[t])
+                if best != now and (restarts[t] or -scores[t, now] > self._cost):
+                    ended, now, since = (now, since, t - 1), best, t
+            out[t] = (now, since, *ended)
         return out

@@ -65,14 +65,18 @@ def test_a_higher_switch_cost_switches_later_never_earlier() -> None:
     assert firsts == sorted(firsts) and firsts[0] < firsts[-1]
 
 
-def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport() -> None:
-    dec = decoder()
+@pytest.mark.parametrize("rule", ["sticky", "margin"])
+def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport(rule: str) -> None:
+    dec = decoder() if rule == "sticky" else margin(0.4)
     rng = np.random.default_rng(3)
-    p = rng.dirichlet(np.ones(K) * 0.5, size=40).astype(np.float32)
-    decoded = dec.decode(p)
+    p = rng.dirichlet(np.ones(K) * 0.5, size=200).astype(np.float32)
+    fresh, restarts = rng.random(len(p)) > 0.1, rng.random(len(p)) < 0.05
+    decoded = dec.decode(p, fresh, restarts)
+    assert len(set(decoded[:, 0])) > 2  # (it switches)
     state = dec.initial_state()
     for t, row in enumerate(p):
-        state = np.frombuffer(dec.step(state, row).tobytes(), dtype=np.float32).copy()
+        state = dec.step(state, row, bool(fresh[t]), bool(restarts[t]))
+        state = np.frombuffer(state.tobytes(), dtype=np.float32).copy()
         dec.check_state(state, read=t + 1)
         action, since, ended, start, end = dec.columns(state)
         assert list(decoded[t]) == [action, since, ended, start, end]
