@@ -8,7 +8,9 @@ with one spurious object, and the 16 carried and 16 cut streams chained from the
 Test demos are never read. The per-keyframe answers of both recognition forests (the
 segment chain's and the fading chains') are kept under ``--cache``, so decoders over
 them (``--weights`` of the product, ``--costs`` of the sticky decoder, 0: argmax) are
-scored without refitting.
+scored without refitting. ``"oracle": true`` in ``--variant`` (the study's, not a recipe
+field) restarts the segment chain of the validation streams at every true boundary too: a
+bound on what a boundary detector could give the served forests.
 
     GNET_DATA_DIR=/work/shared/datasets OMP_NUM_THREADS=1 .venv/bin/python \\
         scripts/segment_study.py --name base --seeds 0,1,2 --weights 0.25 --costs 0.4 --keeps 0
@@ -40,13 +42,39 @@ from training.perturb import add_spurious_object
 CACHE = Path("/tmp/s11/study")
 
 
-def answers_of(trained: Any, seqs: list[Any]) -> list[dict[str, np.ndarray]]:
+class Oracle:
+    """A turnover rule that also holds wherever ``at`` is set (the study's true boundaries)."""
+
+    def __init__(self, rule: Any) -> None:
+        self.rule, self.at = rule, False
+
+    def counts_hold(self, new: int, gone: int) -> bool:
+        return self.at or self.rule.counts_hold(new, gone)
+
+
+def states_of(featurizer: Any, seq: Any, oracle: bool) -> np.ndarray:
+    """The featurizer's states over ``seq``; with ``oracle``, the segment chain also restarts
+    at every true boundary (a bound on what a boundary detector could give)."""
+    if not oracle:
+        return np.asarray(featurizer.sequence_states(seq.sequence.keyframes))
+    rule, labels = Oracle(featurizer.rule), list(seq.labels)
+    state, states = featurizer.initial_state(), []
+    chain = featurizer.stream
+    for t, keyframe in enumerate(seq.sequence.keyframes):
+        rule.at = t > 0 and labels[t] != labels[t - 1]
+        rows = state.reshape(chain.chains + 1, chain.own_size)
+        state = chain._step_chains(rows, keyframe, rule).reshape(-1)
+        states.append(state)
+    return np.stack(states)
+
+
+def answers_of(trained: Any, seqs: list[Any], oracle: bool = False) -> list[dict[str, np.ndarray]]:
     featurizer = trained.featurizer
     forests = trained.forests
     split = forests.stream_features
     out = []
     for seq in seqs:
-        states = featurizer.sequence_states(seq.sequence.keyframes)
+        states = states_of(featurizer, seq, oracle)
         x = featurizer.features_many(states)
         out.append(
             {
@@ -64,7 +92,10 @@ def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Pa
     if path.exists():
         return path
     fd = sd.load_fold(fold, seed)
-    recipe = ChainRecipe(**{**SEGMENT_OPTIONS, **variant})
+    oracle = bool(variant.get("oracle", False))  # not a recipe field: the study's own
+    recipe = ChainRecipe(
+        **{**SEGMENT_OPTIONS, **{k: x for k, x in variant.items() if k != "oracle"}}
+    )
     spec = chain_spec_for(maniac_vocabulary(), recipe)
     trained = fit(recipe, spec, fd.classes, fd.training, seed)
     rng = np.random.default_rng([91, fold, seed])
@@ -74,7 +105,7 @@ def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Pa
     kept = {
         "single": answers_of(trained, fd.single),
         "spurious": answers_of(trained, spurious),
-        **{b: answers_of(trained, fd.streams[b]) for b in fd.streams},
+        **{b: answers_of(trained, fd.streams[b], oracle) for b in fd.streams},
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(pickle.dumps(kept))
