@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import segment_design as sd
-from segment_study import Oracle
+from segment_study import ROWS, Oracle
 
 from scene_graph.segments import SegmentDecoder, SegmentDecoding
 from training.data.dataset import maniac_vocabulary
@@ -94,17 +94,7 @@ if __name__ == "__main__":
     seeds = [int(s) for s in sys.argv[3].split(",")]
     with ProcessPoolExecutor(2) as pool:
         figs = list(pool.map(fold, [(f, s, mode, min_len) for s in seeds for f in range(5)]))
-    keys = [
-        ("carried", "keyframe"),
-        ("carried", "edit"),
-        ("carried", "f1@25"),
-        ("carried", "segment_end"),
-        ("carried", "delay"),
-        ("cut", "keyframe"),
-        ("cut", "edit"),
-        ("single", "demo"),
-        ("single", "window_balanced"),
-    ]
+    keys = [row for row in ROWS if row != ("single", "spurious")]
     print(
         mode,
         min_len,
