@@ -63,10 +63,69 @@ from scene_graph.chain_spec import ROLES, ChainSpec
 from scene_graph.chain_update import DECAYED_PAIR_RUNS, ChainUpdate
 from scene_graph.schema import Keyframe
 
-__all__ = ["DISTANCE", "MOTION", "UNKNOWN", "VERTICAL", "ChainFeaturizer"]
+__all__ = ["DISTANCE", "MOTION", "UNKNOWN", "VERTICAL", "ChainFeaturizer", "StateFolding"]
 
 
-class ChainFeaturizer(ChainUpdate, ChainReadout):
+class StateFolding:
+    """What a featurizer of one fixed-size float32 state derives from its own
+    ``initial_state``, ``step`` and ``_read_states``: the checks of a state and of many, one
+    state's features, and a sequence's states and features, folded keyframe by keyframe."""
+
+    state_size: int
+    num_features: int
+
+    def initial_state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
+        raise NotImplementedError
+
+    def _read_states(self, states: np.ndarray) -> np.ndarray:
+        """The features [N, F] of N states already checked."""
+        raise NotImplementedError
+
+    def check_state(self, state: np.ndarray, where: str = "state") -> None:
+        if state.shape != (self.state_size,) or state.dtype != np.float32:
+            raise ValueError(
+                f"{where}: a {state.dtype} state of shape {state.shape}, expected "
+                f"float32 [{self.state_size}]"
+            )
+
+    def features(self, state: np.ndarray) -> np.ndarray:
+        """The feature vector [F] float32 of the prefix the state has read."""
+        self.check_state(state)
+        return self.features_many(state[None])[0]
+
+    def features_many(self, states: np.ndarray) -> np.ndarray:
+        """The features [N, F] of N states [N, state_size], read in one pass; each row is
+        what :meth:`features` gives for that state alone."""
+        if states.ndim != 2 or states.shape[1] != self.state_size or states.dtype != np.float32:
+            raise ValueError(
+                f"states: {states.dtype} of shape {states.shape}, expected "
+                f"float32 [N, {self.state_size}]"
+            )
+        return self._read_states(states)
+
+    def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        """The state after each keyframe, [T, state_size] float32."""
+        state = self.initial_state()
+        states = []
+        for keyframe in keyframes:
+            state = self.step(state, keyframe)
+            states.append(state)
+        if not states:
+            return np.zeros((0, self.state_size), dtype=np.float32)
+        return np.stack(states)
+
+    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
+        """The features after each keyframe, [T, F] float32."""
+        states = self.sequence_states(keyframes)
+        if not len(states):
+            return np.zeros((0, self.num_features), dtype=np.float32)
+        return self.features_many(states)
+
+
+class ChainFeaturizer(StateFolding, ChainUpdate, ChainReadout):
     """The state, its update, and the features read from it, for one :class:`ChainSpec`."""
 
     state_size: int
@@ -151,32 +210,13 @@ class ChainFeaturizer(ChainUpdate, ChainReadout):
             return np.concatenate([state, self._context.initial_state()])
         return state
 
-    def check_state(self, state: np.ndarray, where: str = "state") -> None:
-        if state.shape != (self.state_size,) or state.dtype != np.float32:
-            raise ValueError(
-                f"{where}: a {state.dtype} state of shape {state.shape}, expected "
-                f"float32 [{self.state_size}]"
-            )
-
     def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """The state after ``keyframe`` (a new array); FeaturizationError for a bad keyframe."""
         self.check_state(state)
         chains = state.reshape(len(self._decays), self._own_size)
         return self._step_chains(chains, keyframe).reshape(-1)
 
-    def features(self, state: np.ndarray) -> np.ndarray:
-        """The feature vector [F] float32 of the prefix the state has read."""
-        self.check_state(state)
-        return self.features_many(state[None])[0]
-
-    def features_many(self, states: np.ndarray) -> np.ndarray:
-        """The features [N, F] of N states [N, state_size], read in one pass; each row is
-        what :meth:`features` gives for that state alone."""
-        if states.ndim != 2 or states.shape[1] != self.state_size or states.dtype != np.float32:
-            raise ValueError(
-                f"states: {states.dtype} of shape {states.shape}, expected "
-                f"float32 [N, {self.state_size}]"
-            )
+    def _read_states(self, states: np.ndarray) -> np.ndarray:
         # The chains read as one batch (their layouts are one; only their fading differs).
         chains = len(self._decays)
         rows = self._features(states.reshape(len(states) * chains, self._own_size))
@@ -197,24 +237,6 @@ class ChainFeaturizer(ChainUpdate, ChainReadout):
         alone, whatever chain of whatever state of this layout it is (reading does not
         depend on how a chain fades)."""
         return self._features(rows)
-
-    def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
-        """The state after each keyframe, [T, state_size] float32."""
-        state = self.initial_state()
-        states = []
-        for keyframe in keyframes:
-            state = self.step(state, keyframe)
-            states.append(state)
-        if not states:
-            return np.zeros((0, self.state_size), dtype=np.float32)
-        return np.stack(states)
-
-    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
-        """The features after each keyframe, [T, F] float32."""
-        states = self.sequence_states(keyframes)
-        if not len(states):
-            return np.zeros((0, self.num_features), dtype=np.float32)
-        return self.features_many(states)
 
     def steps_of(self, states: np.ndarray) -> np.ndarray:
         """How many keyframes moved the chain, int64 [N], of states [N, state_size]: a

@@ -58,9 +58,6 @@ class ChainReadout:
     _class_pairs: list[tuple[int, int]]
     _class_pair_index: np.ndarray
 
-    def check_state(self, state: np.ndarray, where: str = "state") -> None:
-        raise NotImplementedError
-
     def roles(self, state: np.ndarray) -> np.ndarray:
         """Each slot's role (index into ROLES), -1 for an unused slot."""
         return self._roles(self._layout.views_many(state[None]))[0][0]

@@ -23,17 +23,15 @@ for the order of float sums and, where a restart falls inside one demo, the scal
 
 from __future__ import annotations
 
-from collections.abc import Sequence as SequenceOf
-
 import numpy as np
 
-from scene_graph.chain import ChainFeaturizer
+from scene_graph.chain import ChainFeaturizer, StateFolding
 from scene_graph.chain_spec import ChainSpec
 from scene_graph.schema import Keyframe
 from scene_graph.turnover import Turnover
 
 
-class SegmentChainFeaturizer:
+class SegmentChainFeaturizer(StateFolding):
     """The state, its update and the features of a spec with a ``segment_chain``."""
 
     def __init__(self, spec: ChainSpec) -> None:
@@ -59,13 +57,6 @@ class SegmentChainFeaturizer:
     def initial_state(self) -> np.ndarray:
         return np.concatenate([self.stream.initial_state(), self.segment.initial_state()])
 
-    def check_state(self, state: np.ndarray, where: str = "state") -> None:
-        if state.shape != (self.state_size,) or state.dtype != np.float32:
-            raise ValueError(
-                f"{where}: a {state.dtype} state of shape {state.shape}, expected "
-                f"float32 [{self.state_size}]"
-            )
-
     def step(self, state: np.ndarray, keyframe: Keyframe) -> np.ndarray:
         """The state after ``keyframe`` (a new array); the segment chain restarts first where
         the keyframe turns the tracks over. The segment chain is a row of the fading chains'
@@ -74,17 +65,7 @@ class SegmentChainFeaturizer:
         rows = state.reshape(self.stream.chains + 1, self.stream.own_size)
         return self.stream._step_chains(rows, keyframe, self.rule).reshape(-1)
 
-    def features(self, state: np.ndarray) -> np.ndarray:
-        self.check_state(state)
-        return self.features_many(state[None])[0]
-
-    def features_many(self, states: np.ndarray) -> np.ndarray:
-        """The features [N, F] of N states, each row what :meth:`features` gives alone."""
-        if states.ndim != 2 or states.shape[1] != self.state_size or states.dtype != np.float32:
-            raise ValueError(
-                f"states: {states.dtype} of shape {states.shape}, expected "
-                f"float32 [N, {self.state_size}]"
-            )
+    def _read_states(self, states: np.ndarray) -> np.ndarray:
         # Every chain row, the segment chain's with the fading ones', read in one pass.
         n, chains, own = len(states), self.stream.chains, self.stream.own_size
         segment = states[:, self._split :]
@@ -108,22 +89,6 @@ class SegmentChainFeaturizer:
         keyframe of a sequence starts it, which is no restart)."""
         segment = self.segment.steps_of(states[:, self._split :])
         return (segment == 1) & (self.steps_of(states) > 1)
-
-    def sequence_states(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
-        state = self.initial_state()
-        states = []
-        for keyframe in keyframes:
-            state = self.step(state, keyframe)
-            states.append(state)
-        if not states:
-            return np.zeros((0, self.state_size), dtype=np.float32)
-        return np.stack(states)
-
-    def sequence_features(self, keyframes: SequenceOf[Keyframe]) -> np.ndarray:
-        states = self.sequence_states(keyframes)
-        if not len(states):
-            return np.zeros((0, self.num_features), dtype=np.float32)
-        return self.features_many(states)
 
 
 Featurizer = ChainFeaturizer | SegmentChainFeaturizer
