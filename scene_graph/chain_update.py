@@ -25,9 +25,7 @@ from scene_graph.chain_layout import (
     MOTION,
     TRANSITION_ROW,
     VERTICAL,
-    Layout,
 )
-from scene_graph.chain_spec import ChainSpec
 from scene_graph.chain_tracks import ALL, ChainTracks
 from scene_graph.schema import Keyframe
 from scene_graph.turnover import Turnover
@@ -38,18 +36,14 @@ FADED = np.float32(1e-3)
 """A decayed counter below this is zero."""
 if DECAYED_SLOT != ("births", "deaths", "path") or COLUMN["deaths"] != COLUMN["births"] + 1:
     raise RuntimeError(f"the fading slot counters {DECAYED_SLOT} are not the ones _fade reads")
+if COUNTERS != ("onsets", "offsets", "in_contact", "initial", "at_start"):
+    raise RuntimeError(f"the pair counters {COUNTERS} are not the events _step_chains writes")
 
 
 class ChainUpdate(ChainTracks):
     """The step of a state's rows; the tables are the featurizer's."""
 
-    spec: ChainSpec
-    _layout: Layout
     _pairs: tuple[np.ndarray, np.ndarray]
-    _pair_of: np.ndarray
-    _class: dict[str, int]
-    _relation: dict[str, int]
-    _null: set[str]
     _decays: np.ndarray
     _initial_row: np.ndarray
     _fading: np.ndarray  # the chains that fade (decay < 1)
@@ -122,10 +116,12 @@ class ChainUpdate(ChainTracks):
         first_touch = touching & (touched == 0)
         v["first_touch"][:, together] = np.where(first_touch, steps[:, None] + 1, touched)
 
+        here = positions.astype(np.float64)
+        last = last_xy(slots)  # [R, K, 2]: each row's tracks before the keyframe
         if self.spec.positions and bool(header[0, HEADER.index("has_scale")]):
             scale = float(header[0, HEADER.index("scale")])
             measured = together[has_pos[ti] & has_pos[tj]]
-            self._geometry(v, measured, positions, scale, turnover is not None)
+            self._geometry(v, measured, here, last, scale, turnover is not None)
 
         slots[..., col["alive"]] = present
         slots[..., col["has_pos"]] = present & has_pos
@@ -136,7 +132,7 @@ class ChainUpdate(ChainTracks):
         slots[..., col["placed"]] += placed
         path = slots[..., col["path"]]
         again = moved & ~placed & (path >= 0)
-        step = positions.astype(np.float64) - last_xy(slots)
+        step = here - last
         slots[..., col["path"]] = np.where(again, path + np.hypot(step[..., 0], step[..., 1]), path)
         slots[:, moved, col["x"] : col["y"] + 1] = positions[moved]
         if self.spec.forget_after is not None:
@@ -144,7 +140,7 @@ class ChainUpdate(ChainTracks):
             gone_long = absent & (
                 steps[0] - slots[0, :, col["last_seen"]] >= self.spec.forget_after
             )
-            for slot in (gone_long).nonzero()[0]:
+            for slot in gone_long.nonzero()[0]:
                 self._release(v, int(slot), slice(0, chains))
         return new
 
@@ -230,25 +226,27 @@ class ChainUpdate(ChainTracks):
         self,
         v: dict[str, np.ndarray],
         measured: np.ndarray,
-        positions: np.ndarray,
+        here: np.ndarray,
+        last: np.ndarray,
         scale: float,
         apart: bool,
     ) -> None:
         """The geometric relations of the ``measured`` pairs (indices: both present and
-        positioned now), and each row's transitions since it last measured the pair (read
-        before the keyframe's tracks are written). Rows not ``apart`` agree on their tracks
-        and relations: the first speaks for all."""
+        positioned now; ``here`` [K, 2] the keyframe's positions), and each row's transitions
+        since it last measured the pair (``last`` [R, K, 2] and the slots: each row's tracks
+        before the keyframe). Rows not ``apart`` agree on their tracks and relations: the
+        first speaks for all."""
         col = COLUMN
         slots = v["slots"] if apart else v["slots"][:1]
         i, j = self._pairs[0][measured], self._pairs[1][measured]
-        xy = positions.astype(np.float64) / scale
+        xy = here / scale
         delta = xy[i] - xy[j]
         dy = delta[:, 1]
         vertical = np.where(dy < -self.spec.level, 0, np.where(dy > self.spec.level, 2, 1))
         dist = np.hypot(delta[:, 0], delta[:, 1])
         distance = (dist < self.spec.near).astype(np.int64)
         was_pos = (slots[..., col["alive"]] > 0) & (slots[..., col["has_pos"]] > 0)  # [R, K]
-        before = last_xy(slots) / scale
+        before = last[: len(slots)] / scale
         both_before = was_pos[:, i] & was_pos[:, j]  # [R, m]
         old = before[:, i] - before[:, j]
         change = dist - np.hypot(old[..., 0], old[..., 1])
