@@ -52,7 +52,6 @@ class Vocabulary:
 def maniac_vocabulary() -> Vocabulary:
     from training.data.maniac import ACTIONS, OBJECT_LABELS
 
-    # Kept beside the chain family's lists (training/families/chain.py), which name them too.
     return Vocabulary(
         object_labels=OBJECT_LABELS,
         relations=("touching",),

@@ -25,35 +25,20 @@ from scene_graph.contract import chain_contract
 from scene_graph.segment_chain import Featurizer, SegmentChainFeaturizer, chain_featurizer
 from scene_graph.segments import SegmentDecoder, SegmentDecoding
 from scene_graph.turnover import Turnover
-from training.data.dataset import Dataset, Vocabulary, maniac_dataset
+from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vocabulary
 from training.data.labelled import LabelledSequence
-from training.data.maniac import OBJECT_LABELS
 from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
 from training.perturb import add_spurious_object, without_positions
 from training.streams.chained import BOUNDARIES, make_streams
 
 CHAIN_DEFAULT = ChainRecipe()
-MANIAC_HANDS = ("Hand", "Arm", "Body")
-MANIAC_TOOLS = ("Knife", "Spoon", "Chopper")
+MANIAC_HANDS = maniac_vocabulary().hand_labels
 
 
 def chain_spec(recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
     """The spec of a MANIAC chain model."""
-    return ChainSpec(
-        object_labels=list(OBJECT_LABELS),
-        relations=["touching"],
-        null_relations=["no_connection"],
-        hand_labels=list(MANIAC_HANDS),
-        tool_labels=list(MANIAC_TOOLS),
-        object_classes=recipe.object_classes,
-        positions=recipe.positions,
-        decay=recipe.decay,
-        context_decay=recipe.context_decay,
-        forget_after=recipe.forget_after,
-        segments=segment_decoding(recipe),
-        segment_chain=Turnover() if recipe.segment_chain else None,
-    )
+    return chain_spec_for(maniac_vocabulary(), recipe)
 
 
 def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) -> ChainSpec:
