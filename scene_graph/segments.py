@@ -33,10 +33,19 @@ scene_graph/segment_chain.py) every class starts again from that keyframe's
 evidence alone, as at the first keyframe: a new segment begins there unless the
 same action wins again.
 
+Under the margin rule a segment's first keyframes may *settle* (``settle_keyframes``
+m, ``settle_cost`` C'): for the m fresh keyframes after the sequence's start or a
+restart, the answer changes only on a lead of C'. What answers a young segment has
+read little of it, and look-alike actions trade the lead there: on the folds'
+validation streams, two keyframes at C' = 1 nat cut the pieces a segment breaks
+into (carried edit +2.4, cut +3.8, 3 seeds) for no keyframe accuracy.
+
 The state is a float32 vector of ``2 K + 6`` values (the sticky rule's scores and
 each class's entry keyframe, and the keyframes read, the current action and its
-start, the last ended segment's action, start and end), carried in a sequence's
-state like the chain's counters; indices are exact up to 2^24 keyframes.
+start, the last ended segment's action, start and end), one more before the last
+six where segments settle (the fresh keyframes read since the segment began),
+carried in a sequence's state like the chain's counters; indices are exact up to
+2^24 keyframes.
 Training and the service fold the same :meth:`SegmentDecoder.step`, so what
 ``gnet cv`` scores is what a stream is answered.
 """
@@ -46,7 +55,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 HEADER = 6  # keyframes read, current action, its start, ended action, start, end
 NONE = -1.0
@@ -75,6 +84,27 @@ class SegmentDecoding(BaseModel):
         description="Probabilities are read as floor + (1 - floor) p: what a keyframe's zero "
         "costs is bounded by -log(floor).",
     )
+    settle_keyframes: int = Field(
+        default=0,
+        ge=0,
+        le=1000,
+        description="margin rule: the fresh keyframes after a segment begins (the sequence's "
+        "start or a restart) during which the answer changes only on a lead of settle_cost.",
+    )
+    settle_cost: float | None = Field(
+        default=None,
+        gt=0,
+        le=100,
+        description="The lead (nats) a segment's first settle_keyframes need (with them).",
+    )
+
+    @model_validator(mode="after")
+    def _settling_needs_the_margin_rule(self) -> SegmentDecoding:
+        if self.settle_keyframes and self.rule != "margin":
+            raise ValueError("settle_keyframes needs the margin rule")
+        if bool(self.settle_keyframes) != (self.settle_cost is not None):
+            raise ValueError("settle_keyframes and settle_cost are given together")
+        return self
 
 
 class SegmentDecoder:
@@ -85,8 +115,11 @@ class SegmentDecoder:
             raise ValueError(f"a segment decoder needs at least 2 classes, got {num_classes}")
         self.decoding = decoding
         self.num_classes = num_classes
-        self.state_size = 2 * num_classes + HEADER
+        self._settle = decoding.settle_keyframes
+        self._age = 2 * num_classes  # where segments settle: fresh keyframes since it began
+        self.state_size = 2 * num_classes + (1 if self._settle else 0) + HEADER
         self._cost = np.float32(decoding.switch_cost)
+        self._settle_cost = np.float32(decoding.settle_cost or 0)
         self._floor = np.float32(decoding.floor)
         self._margin = decoding.rule == "margin"
 
@@ -107,6 +140,12 @@ class SegmentDecoder:
         seen, current = state[-HEADER], state[-HEADER + 1]
         if seen < 0 or seen != np.floor(seen) or not 0 <= current < self.num_classes:
             raise ValueError(f"{where}: not a segment decoder's state (keyframes {seen:g})")
+        if self._settle and not (
+            state[self._age] >= 0 and state[self._age] == np.floor(state[self._age])
+        ):
+            raise ValueError(
+                f"{where}: not a segment decoder's state (segment age {state[self._age]:g})"
+            )
         if read is not None and seen != read:
             raise ValueError(
                 f"{where}: its segment decoder has read {seen:g} keyframes, the sequence {read}"
@@ -140,7 +179,7 @@ class SegmentDecoder:
             best = int(np.argmax(scores))
             if self._margin and t > 0 and not restart:
                 now = int(state[-HEADER + 1])
-                best = best if -scores[now] > self._cost else now  # scores[best] is 0
+                best = best if -scores[now] > self._lead_needed(out) else now  # scores[best]: 0
         else:
             order = np.argsort(scores, kind="stable")
             other = np.full(k, scores[order[-1]], dtype=np.float32)
@@ -150,6 +189,8 @@ class SegmentDecoder:
             entered[switched] = t
             scores -= scores.max()
             best = int(np.argmax(scores))
+        if self._settle:
+            out[self._age] = 0 if t == 0 or restart else out[self._age] + 1
         header = out[-HEADER:]
         if t == 0:
             header[1], header[2] = best, 0
@@ -159,6 +200,12 @@ class SegmentDecoder:
             header[1], header[2] = best, since
         header[0] = t + 1
         return out
+
+    def _lead_needed(self, state: np.ndarray) -> np.float32:
+        """The lead a new action needs at the next keyframe of ``state``'s segment."""
+        if self._settle and state[self._age] < self._settle:
+            return self._settle_cost
+        return self._cost
 
     def columns(self, state: np.ndarray) -> np.ndarray:
         """The answer as int64 [5] (``contract.SEGMENT_COLUMNS``): action, since, ended
@@ -205,13 +252,15 @@ class SegmentDecoder:
         scores = log_p - log_p.max(axis=1, keepdims=True)
         leaders = scores.argmax(axis=1)
         out = np.empty((len(p), HEADER - 1), dtype=np.int64)
-        now, since, ended = -1, 0, (-1, -1, -1)
+        now, since, ended, age = -1, 0, (-1, -1, -1), 0
         for t in range(len(p)):
             if t == 0:
                 now = int(leaders[0])
             elif fresh[t]:
                 best = int(leaders[t])
-                if best != now and (restarts[t] or -scores[t, now] > self._cost):
+                lead = self._settle_cost if self._settle and age < self._settle else self._cost
+                if best != now and (restarts[t] or -scores[t, now] > lead):
                     ended, now, since = (now, since, t - 1), best, t
+                age = 0 if restarts[t] else age + 1
             out[t] = (now, since, *ended)
         return out

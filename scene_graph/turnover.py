@@ -10,6 +10,12 @@ gone together marks 84 % of the boundaries of ``carried`` streams and all of
 streams). A real recording that keeps every object in view marks no boundary
 this way; the decoder (scene_graph/segments.py) still finds those.
 
+A keyframe where at least four tracks came, or four went, with none the other
+way (``min_one_way``), marks half of the ``carried`` boundaries the first rule
+misses (the next demo's objects were all in the last one's view, or it has
+fewer), and none of the 14,000 other keyframes of the validation streams nor a
+keyframe inside any of the 96 demos of a fold's training and validation sets.
+
 ``new`` counts the tracks a chain did not hold before the keyframe (a chain that
 lets a track go after ``forget_after`` absent keyframes holds the recent ones),
 ``gone`` the tracks seen at the keyframe before and absent now.
@@ -25,13 +31,19 @@ from scene_graph.chain_layout import COLUMN
 
 class Turnover(BaseModel):
     """The rule (``ChainSpec.segment_chain``): a boundary where at least ``min_new`` tracks
-    are new, at least ``min_gone`` have gone, and at least ``min_changed`` did either."""
+    are new, at least ``min_gone`` have gone, and at least ``min_changed`` did either; or,
+    with ``min_one_way``, where at least that many came, or that many went."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     min_new: int = Field(default=1, ge=1, description="Tracks that must be new.")
     min_gone: int = Field(default=1, ge=1, description="Tracks that must have gone.")
     min_changed: int = Field(default=3, ge=2, description="New and gone tracks together, at least.")
+    min_one_way: int | None = Field(
+        default=None,
+        ge=2,
+        description="Tracks that came, or that went, enough alone (None: never alone).",
+    )
 
     def holds(self, before: np.ndarray, after: np.ndarray) -> bool:
         """Whether the tracks turned over between two chains' slots [K, len(SLOT)]."""
@@ -39,7 +51,9 @@ class Turnover(BaseModel):
 
     def counts_hold(self, new: int, gone: int) -> bool:
         """Whether ``new`` tracks that came and ``gone`` that went turn the scene over."""
-        return new >= self.min_new and gone >= self.min_gone and new + gone >= self.min_changed
+        if new >= self.min_new and gone >= self.min_gone and new + gone >= self.min_changed:
+            return True
+        return self.min_one_way is not None and max(new, gone) >= self.min_one_way
 
 
 def changed_tracks(before: np.ndarray, after: np.ndarray) -> tuple[int, int]:

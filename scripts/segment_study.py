@@ -113,16 +113,28 @@ def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Pa
 
 
 def decoded(
-    run: dict[str, np.ndarray], weight: float, cost: float, stay: float = 0.0, keep: float = 1.0
+    run: dict[str, np.ndarray],
+    weight: float,
+    cost: float,
+    stay: float = 0.0,
+    keep: float = 1.0,
+    settle: float = 0,
+    settle_cost: float = 0.0,
 ) -> np.ndarray:
-    """The served decoder (``stay`` 0, ``keep`` 1), or a variant: the previous action's head
+    """The sticky decoder (``stay`` 0, ``keep`` 1), or a variant: the previous action's head
     start of ``stay`` nats where the segment chain restarts, and scores that keep ``keep``
-    of themselves each keyframe (1: a segment's whole evidence; below: the recent)."""
+    of themselves each keyframe (1: a segment's whole evidence; below: the recent); ``keep``
+    0: the margin rule, whose segments settle for ``settle`` keyframes at ``settle_cost``."""
     p = product(run["segment"], run["stream"], weight)
     if cost == 0:
         return p.argmax(axis=1)
     if keep == 0:  # the margin rule: this keyframe's lead alone (scene_graph/segments.py)
-        rule = SegmentDecoding(switch_cost=cost, rule="margin")
+        rule = SegmentDecoding(
+            switch_cost=cost,
+            rule="margin",
+            settle_keyframes=int(settle),
+            settle_cost=settle_cost if settle else None,
+        )
         return SegmentDecoder(rule, p.shape[1]).decode(p, run["fresh"], run["restarts"])[:, 0]
     if stay == 0 and keep == 1:
         decoder = SegmentDecoder(SegmentDecoding(switch_cost=cost), p.shape[1])
@@ -180,6 +192,7 @@ def main() -> None:
     parser.add_argument("--costs", default="2.5")
     parser.add_argument("--stays", default="0")
     parser.add_argument("--keeps", default="1", help="0: the margin rule")
+    parser.add_argument("--settles", default="0:0", help="margin rule: keyframes:cost, ...")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     variant = json.loads(args.variant)
@@ -191,13 +204,15 @@ def main() -> None:
     fds = [sd.load_fold(f, s) for f, s in units]
     kept = [pickle.loads(p.read_bytes()) for p in paths]
     print(f"{args.name} {variant}, seeds {args.seeds}: the mean of the folds, then ± over seeds")
-    print("| w | C | stay | keep | " + " | ".join(f"{b[:5]} {k}" for b, k in ROWS) + " |")
+    heads = " | ".join(f"{b[:5]} {k}" for b, k in ROWS)
+    print(f"| w | C | stay | keep | settle | C' | {heads} |")
     grid = [
-        (float(w), float(c), float(s), float(k))
+        (float(w), float(c), float(s), float(k), *map(float, settle.split(":")))
         for w in args.weights.split(",")
         for c in args.costs.split(",")
         for s in args.stays.split(",")
         for k in args.keeps.split(",")
+        for settle in args.settles.split(",")
     ]
     for how in grid:
         figs = [score(k, fd, *how) for k, fd in zip(kept, fds, strict=True)]

@@ -132,6 +132,8 @@ def _segments_parameter(manifest: Manifest) -> dict[str, Any]:
             "in": "sequence steps (parameters.sequence_id); -1 where no segment has ended",
             "switch_cost": spec.segments.switch_cost,
             "rule": spec.segments.rule,
+            "settle_keyframes": spec.segments.settle_keyframes,
+            "settle_cost": spec.segments.settle_cost,
         }
     }
 

@@ -128,6 +128,38 @@ def test_the_turnover_rule_counts_new_and_gone_tracks(
     assert bool(featurizer.restarted(state[None])[0]) == restart
 
 
+@pytest.mark.parametrize(
+    ("before", "after", "one_way", "both_ways"),
+    [
+        ((1, 2, 3, 4, 5), (1,), True, False),  # four objects gone at once, none new
+        ((1,), (1, 2, 3, 4, 5), True, False),  # four brought in at once, none gone
+        ((1, 2, 3, 4), (1,), False, False),  # three gone: a scene tidied, not turned over
+        ((1, 2), (1, 3, 4, 5), True, True),  # three new and one gone: the first rule's
+    ],
+)
+def test_with_min_one_way_enough_tracks_coming_or_going_alone_restart_the_segment(
+    before: tuple[int, ...], after: tuple[int, ...], one_way: bool, both_ways: bool
+) -> None:
+    rule = Turnover(min_one_way=4)
+    frames = [_keyframe(*before), _keyframe(*after)]
+    for spec, restart in (
+        (SPEC.model_copy(update={"segment_chain": rule}), one_way),
+        # without the field, only a turnover both ways restarts
+        (SPEC.model_copy(update={"segment_chain": Turnover()}), both_ways),
+    ):
+        featurizer = SegmentChainFeaturizer(spec)
+        assert featurizer.restarted(featurizer.sequence_states(frames)).tolist() == [
+            False,
+            restart,
+        ]
+    again = ChainSpec.model_validate_json(
+        SPEC.model_copy(update={"segment_chain": rule}).model_dump_json()
+    )
+    assert again.segment_chain == rule
+    with pytest.raises(ValueError, match="min_one_way"):
+        Turnover(min_one_way=1)
+
+
 def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment() -> None:
     featurizer = SegmentChainFeaturizer(SPEC)
     stream = featurizer.stream
@@ -170,7 +202,7 @@ def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment(
 
 def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:
     again = ChainSpec.model_validate_json(SPEC.model_dump_json())
-    assert again.segment_chain == Turnover(min_new=1, min_gone=1, min_changed=3)
+    assert again.segment_chain == Turnover(min_new=1, min_gone=1, min_changed=3, min_one_way=4)
     with pytest.raises(ValueError, match="min_changed"):
         ChainSpec.model_validate({**SPEC.model_dump(), "segment_chain": {"min_changed": 1}})
     with pytest.raises(ValueError, match="needs a spec with segment_chain"):
@@ -178,3 +210,34 @@ def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:
     featurizer = SegmentChainFeaturizer(SPEC)
     with pytest.raises(ValueError, match=f"float32 \\[{featurizer.state_size}\\]"):
         featurizer.step(np.zeros(3, dtype=np.float32), _keyframe(1))
+
+
+def test_the_segment_forest_trains_on_segments_cut_where_the_tracks_turned_over_both_ways(
+    demos: list[LabelledSequence], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import training.families.chain as chain
+
+    recipe = CHAIN_DEFAULT.with_overrides(**SEGMENT_OPTIONS)
+    assert SPEC.segment_chain is not None and SPEC.segment_chain.min_one_way == 4
+    assert not recipe.one_way_in_training
+    seen: list[ChainSpec] = []
+
+    class Seen(Exception):
+        pass
+
+    def featurize(featurizer: SegmentChainFeaturizer, sequences: object) -> None:
+        seen.append(featurizer.spec)
+        raise Seen
+
+    monkeypatch.setattr(chain, "featurize", featurize)
+    picked = _one_per_action(demos, 8)
+    classes = sorted({d.label for d in picked})
+    for in_training, one_way in ((False, None), (True, 4)):
+        with pytest.raises(Seen):
+            chain.fit(
+                recipe.with_overrides(one_way_in_training=in_training), SPEC, classes, picked, 0
+            )
+        assert seen[-1].segment_chain == Turnover(min_one_way=one_way)
+        assert seen[-1].model_copy(update={"segment_chain": None}) == SPEC.model_copy(
+            update={"segment_chain": None}
+        )

@@ -103,10 +103,18 @@ def test_the_decoder_is_stored_with_the_model_and_described_by_v2(
 ) -> None:
     manifest = setup["manifests"][0]
     assert manifest.family == "chain"
-    stored = {"switch_cost": 0.4, "floor": 0.02, "rule": "margin"}
+    stored = {
+        "switch_cost": 0.4,
+        "floor": 0.02,
+        "rule": "margin",
+        "settle_keyframes": 3,
+        "settle_cost": 1.0,
+    }
     assert manifest.input_spec["segments"] == stored
+    assert manifest.input_spec["segment_chain"]["min_one_way"] == 4
     described = client.get("/v2/models/segments").json()["parameters"]["segments"]
     assert (described["switch_cost"], described["rule"]) == (0.4, "margin")
+    assert (described["settle_keyframes"], described["settle_cost"]) == (3, 1.0)
     assert described["output"] == "segment" and described["datatype"] == "INT64"
     assert described["columns"] == ["action", "since", "ended_action", "ended_start", "ended_end"]
 

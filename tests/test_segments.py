@@ -65,9 +65,9 @@ def test_a_higher_switch_cost_switches_later_never_earlier() -> None:
     assert firsts == sorted(firsts) and firsts[0] < firsts[-1]
 
 
-@pytest.mark.parametrize("rule", ["sticky", "margin"])
+@pytest.mark.parametrize("rule", ["sticky", "margin", "settling"])
 def test_decode_is_the_fold_of_step_and_the_state_survives_float32_transport(rule: str) -> None:
-    dec = decoder() if rule == "sticky" else margin(0.4)
+    dec = {"sticky": decoder(), "margin": margin(0.4), "settling": settling(0.4, 3, 1.5)}[rule]
     rng = np.random.default_rng(3)
     p = rng.dirichlet(np.ones(K) * 0.5, size=200).astype(np.float32)
     fresh, restarts = rng.random(len(p)) > 0.1, rng.random(len(p)) < 0.05
@@ -173,3 +173,45 @@ def test_the_margin_rule_switches_on_a_keyframe_s_lead_alone_and_begins_the_segm
     restart = np.zeros(len(close), dtype=bool)
     restart[5] = True
     assert list(margin(0.5).decode(close, restarts=restart)[:, 0]) == [0] * 5 + [1] * 7
+
+
+def settling(cost: float, keyframes: int, settle_cost: float) -> SegmentDecoder:
+    rule = SegmentDecoding(
+        switch_cost=cost, rule="margin", settle_keyframes=keyframes, settle_cost=settle_cost
+    )
+    return SegmentDecoder(rule, K)
+
+
+def test_a_young_segment_settles_the_answer_changes_there_only_on_a_larger_lead() -> None:
+    # leads of log(0.7 / 0.1) = 1.95 nats: over C = 0.4, under the settling C' = 2.5
+    p = rows((1, 1), (2, 2), (1, 1), (2, 6), sure=0.7)
+    assert list(margin(0.4).decode(p)[:, 0]) == [1, 2, 2, 1, 2, 2, 2, 2, 2, 2]
+    settled = settling(0.4, 3, 2.5).decode(p)
+    # the first three keyframes after the start keep the first answer; the fourth may move
+    assert list(settled[:, 0]) == [1, 1, 1, 1, 2, 2, 2, 2, 2, 2]
+    assert list(settled[-1]) == [2, 4, 1, 0, 3]
+    # a restart begins a young segment again: its first answer is its own leader, then it
+    # settles for three fresh keyframes (a repeated keyframe does not age it)
+    restarts = np.zeros(len(p), dtype=bool)
+    restarts[4] = True
+    p[4:] = rows((3, 1), (2, 5), sure=0.7)
+    fresh = np.ones(len(p), dtype=bool)
+    fresh[6] = False
+    again = settling(0.4, 3, 2.5).decode(p, fresh, restarts)
+    assert list(again[:, 0]) == [1, 1, 1, 1, 3, 3, 3, 3, 3, 2]
+    assert list(margin(0.4).decode(p, fresh, restarts)[:, 0])[4:] == [3, 2, 2, 2, 2, 2]
+
+
+def test_settling_is_stored_with_the_rule_and_refused_without_it() -> None:
+    rule = SegmentDecoding(switch_cost=0.4, rule="margin", settle_keyframes=2, settle_cost=1.0)
+    assert SegmentDecoding.model_validate_json(rule.model_dump_json()) == rule
+    assert SegmentDecoder(rule, K).state_size == margin(0.4).state_size + 1
+    with pytest.raises(ValueError, match="settle_keyframes needs the margin rule"):
+        SegmentDecoding(switch_cost=2.5, settle_keyframes=2, settle_cost=1.0)
+    with pytest.raises(ValueError, match="given together"):
+        SegmentDecoding(switch_cost=0.4, rule="margin", settle_keyframes=2)
+    dec = SegmentDecoder(rule, K)
+    state = dec.step(dec.initial_state(), np.full(K, 0.25))
+    state[2 * K] = -1
+    with pytest.raises(ValueError, match="segment age -1"):
+        dec.check_state(state)

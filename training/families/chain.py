@@ -56,7 +56,9 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
         segments=segment_decoding(recipe),
-        segment_chain=Turnover() if recipe.segment_chain else None,
+        segment_chain=Turnover(min_one_way=recipe.turnover_one_way)
+        if recipe.segment_chain
+        else None,
     )
 
 
@@ -64,7 +66,12 @@ def segment_decoding(recipe: ChainRecipe) -> SegmentDecoding | None:
     if recipe.switch_cost is None:
         return None
     return SegmentDecoding.model_validate(
-        {"switch_cost": recipe.switch_cost, "rule": recipe.switch_rule}
+        {
+            "switch_cost": recipe.switch_cost,
+            "rule": recipe.switch_rule,
+            "settle_keyframes": recipe.settle_keyframes,
+            "settle_cost": recipe.settle_cost,
+        }
     )
 
 
@@ -141,12 +148,22 @@ def fit(
             rng = np.random.default_rng(seed + 2000)
             labels, relation = spec.object_labels, spec.relations[0]
             demos += [add_spurious_object(s, rng, labels, relation) for s in streams]
-    featurizer = chain_featurizer(spec)
+    featurizer = chain_featurizer(training_spec(recipe, spec))
     rows = featurize(featurizer, demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
     split = featurizer.stream_features if isinstance(featurizer, SegmentChainFeaturizer) else None
     forests = fit_forests(recipe, samples, len(classes), seed, split)
     return TrainedChain(recipe, spec, classes, forests, seed, time.perf_counter() - started)
+
+
+def training_spec(recipe: ChainRecipe, spec: ChainSpec) -> ChainSpec:
+    """The spec the training sequences are featurized with: the served one, but with
+    ``one_way_in_training`` off, a segment chain that restarts only where the tracks
+    turned over both ways (the served spec's features differ only past such a restart)."""
+    rule = spec.segment_chain
+    if recipe.one_way_in_training or rule is None or rule.min_one_way is None:
+        return spec
+    return spec.model_copy(update={"segment_chain": rule.model_copy(update={"min_one_way": None})})
 
 
 def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[DemoAnswers]:

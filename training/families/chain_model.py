@@ -60,10 +60,23 @@ class ChainRecipe:
     (:mod:`scene_graph.segments`); None: each keyframe's argmax."""
     switch_rule: str = "sticky"
     """The decoder's rule (``SegmentDecoding.rule``): ``sticky`` or ``margin``."""
+    settle_keyframes: int = 0
+    settle_cost: float | None = None
+    """A segment's first keyframes, and the lead they need to change the answer
+    (``SegmentDecoding.settle_keyframes``, ``settle_cost``; margin rule)."""
     segment_chain: bool = False
     """A segment chain beside the fading ones (:mod:`scene_graph.segment_chain`), read by a
     forest of its own whose answer the recognition head multiplies with the fading
     chains' forest's (:class:`ChainForests`)."""
+    turnover_one_way: int | None = None
+    """The segment chain also restarts where this many tracks came, or went, at one
+    keyframe (``Turnover.min_one_way``); None: only where they turned over both ways."""
+    one_way_in_training: bool = True
+    """Whether the training sequences' segment chains restart there too. Off: they restart
+    only where the tracks turned over both ways, so more training segments span a
+    boundary, as the served ones do wherever a boundary is missed (on the folds'
+    validation streams, 5 seeds: +2 keyframe points on carried and cut streams, +1.2 on
+    single demos, against training with the served rule)."""
     segment_trees: int = 60
     segment_leaf: int = 3
     stream_weight: float = 0.5

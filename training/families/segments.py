@@ -17,7 +17,10 @@ service's default budget. This model is the ``chain`` family again
   (``decode_study.py --spurious-study``);
 * a segment chain (``segment_chain``; :mod:`scene_graph.segment_chain`): the plain
   chain of the ``chain`` model beside the fading ones, restarted where the scene's
-  tracks turn over (:mod:`scene_graph.turnover`), read by a forest of its own
+  tracks turn over (:mod:`scene_graph.turnover`; and where four tracks came, or
+  four went, at once: ``turnover_one_way``, served but not trained on, so that the
+  training segments that span a boundary teach the forest what the served ones
+  that span a missed boundary look like), read by a forest of its own
   (``segment_trees`` of leaf ``segment_leaf``); the recognition head answers the
   product of that forest's answer and the stream forest's to the power
   ``stream_weight`` (in the ONNX graph). A single demo is then read as the chain
@@ -27,13 +30,15 @@ service's default budget. This model is the ``chain`` family again
   the answer changes where a keyframe's leader beats it by 0.4 nats (the margin
   rule: the segment forest's answer already holds the segment's evidence), a new
   segment where the segment chain restarts, each answer saying where its segment
-  began and which one ended last.
+  began and which one ended last; a segment's first three keyframes *settle*
+  (``settle_keyframes``, ``settle_cost``: a lead of 1 nat to change the answer there).
 
 The segment chain, its forest's size and ``stream_weight`` were chosen on the
 folds' validation demos and streams (``scripts/turnover_study.py``; results/
 segment-design.md, session 10); the margin rule and its ``stream_weight`` of 0.25
 in session 11 (``scripts/segment_study.py``, 3 seeds: +2.0 points of single demos,
-+1.7 of carried F1@25 for 1.2 of edit).
++1.7 of carried F1@25 for 1.2 of edit); the one-way turnover and settling in session 12
+(results/segment-design.md).
 """
 
 from __future__ import annotations
@@ -52,4 +57,8 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     "segment_trees": 60,
     "segment_leaf": 3,
     "stream_weight": 0.25,
+    "turnover_one_way": 4,
+    "one_way_in_training": False,
+    "settle_keyframes": 3,
+    "settle_cost": 1.0,
 }
