@@ -104,6 +104,9 @@ class ChainSpec(BaseModel):
                 raise ValueError(f"{name} {unknown} are not in object_labels")
         if overlap := sorted(set(self.hand_labels) & set(self.tool_labels)):
             raise ValueError(f"{overlap} are both hand and tool labels")
+        rule = self.segment_chain
+        if rule is not None and rule.min_handless is not None and not self.hand_labels:
+            raise ValueError("segment_chain.min_handless needs hand_labels: which are hands")
         return self
 
     @property

@@ -26,6 +26,7 @@ from scene_graph.chain_layout import (
     TRANSITION_ROW,
     VERTICAL,
 )
+from scene_graph.chain_spec import ROLES
 from scene_graph.chain_tracks import ALL, ChainTracks
 from scene_graph.schema import Keyframe
 from scene_graph.turnover import Turnover
@@ -33,6 +34,7 @@ from scene_graph.turnover import Turnover
 DECAYED_PAIR_RUNS = (("onsets", "at_start"), ("vertical_moves", "motion_moves"))
 """The pair counters that fade (:data:`DECAYED_PAIR`), as runs of the layout."""
 FADED = np.float32(1e-3)
+HAND = ROLES.index("hand")
 """A decayed counter below this is zero."""
 if DECAYED_SLOT != ("births", "deaths", "path") or COLUMN["deaths"] != COLUMN["births"] + 1:
     raise RuntimeError(f"the fading slot counters {DECAYED_SLOT} are not the ones _fade reads")
@@ -47,6 +49,7 @@ class ChainUpdate(ChainTracks):
     _decays: np.ndarray
     _initial_row: np.ndarray
     _fading: np.ndarray  # the chains that fade (decay < 1)
+    _fixed_role: np.ndarray  # each class's role when its class fixes one, else -1
 
     def _step_chains(
         self, state: np.ndarray, keyframe: Keyframe, turnover: Turnover | None = None
@@ -71,7 +74,10 @@ class ChainUpdate(ChainTracks):
             return new
         if turnover is not None:
             gone = was_alive & (~present | new_tracks)
-            if turnover.counts_hold(int(new_tracks.sum()), int(gone.sum())):
+            hand_seen = not turnover.reads_hands or bool(
+                np.any(self._fixed_role[classes[present].astype(np.int64)] == HAND)
+            )
+            if turnover.counts_hold(int(new_tracks.sum()), int(gone.sum()), hand_seen):
                 self._restart(new[chains], header[0])
                 row_index[chains] = 0
         if new_tracks.any() or turnover is not None:

@@ -160,6 +160,36 @@ def test_with_min_one_way_enough_tracks_coming_or_going_alone_restart_the_segmen
         Turnover(min_one_way=1)
 
 
+def _objects(*ids: int, hand: bool) -> Keyframe:
+    nodes = [Node(id=i, label="Bowl") for i in ids] + ([Node(id=0, label="Hand")] if hand else [])
+    return Keyframe(nodes=nodes, edges=[])
+
+
+@pytest.mark.parametrize(
+    ("before", "after", "restart"),
+    [
+        ((1, 2), (1, 3), True),  # one object for another while no hand is there
+        ((1,), (1, 2, 3), True),  # two brought in with no hand to bring them
+        ((1, 2), (1, 2, 3), False),  # one: an object that had been out of view
+        ((1, 2, 3), (1,), False),  # objects taken away: the hand may have just left
+    ],
+)
+def test_with_min_handless_tracks_that_come_while_no_hand_is_there_restart_the_segment(
+    before: tuple[int, ...], after: tuple[int, ...], restart: bool
+) -> None:
+    rule = Turnover(min_handless=2)
+    featurizer = SegmentChainFeaturizer(SPEC.model_copy(update={"segment_chain": rule}))
+    for hand, restarts in ((False, restart), (True, False)):  # with a hand: never by this
+        frames = [_objects(*before, hand=True), _objects(*before, hand=hand)]
+        frames.append(_objects(*after, hand=hand))
+        got = featurizer.restarted(featurizer.sequence_states(frames)).tolist()
+        assert got == [False, False, restarts], (hand, got)
+    with pytest.raises(ValueError, match="min_handless needs hand_labels"):
+        SPEC.model_validate(
+            {**SPEC.model_dump(), "hand_labels": [], "segment_chain": rule.model_dump()}
+        )
+
+
 def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment() -> None:
     featurizer = SegmentChainFeaturizer(SPEC)
     stream = featurizer.stream
@@ -202,7 +232,8 @@ def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment(
 
 def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:
     again = ChainSpec.model_validate_json(SPEC.model_dump_json())
-    assert again.segment_chain == Turnover(min_new=1, min_gone=1, min_changed=3, min_one_way=4)
+    rule = Turnover(min_new=1, min_gone=1, min_changed=3, min_one_way=4, min_handless=2)
+    assert again.segment_chain == rule
     with pytest.raises(ValueError, match="min_changed"):
         ChainSpec.model_validate({**SPEC.model_dump(), "segment_chain": {"min_changed": 1}})
     with pytest.raises(ValueError, match="needs a spec with segment_chain"):
@@ -218,8 +249,8 @@ def test_the_segment_forest_trains_on_segments_cut_where_the_tracks_turned_over_
     import training.families.chain as chain
 
     recipe = CHAIN_DEFAULT.with_overrides(**SEGMENT_OPTIONS)
-    assert SPEC.segment_chain is not None and SPEC.segment_chain.min_one_way == 4
-    assert not recipe.one_way_in_training
+    assert SPEC.segment_chain == Turnover(min_one_way=4, min_handless=2)
+    assert not recipe.extra_restarts_in_training
     seen: list[ChainSpec] = []
 
     class Seen(Exception):
@@ -232,12 +263,16 @@ def test_the_segment_forest_trains_on_segments_cut_where_the_tracks_turned_over_
     monkeypatch.setattr(chain, "featurize", featurize)
     picked = _one_per_action(demos, 8)
     classes = sorted({d.label for d in picked})
-    for in_training, one_way in ((False, None), (True, 4)):
+    for in_training, served in ((False, Turnover()), (True, SPEC.segment_chain)):
         with pytest.raises(Seen):
             chain.fit(
-                recipe.with_overrides(one_way_in_training=in_training), SPEC, classes, picked, 0
+                recipe.with_overrides(extra_restarts_in_training=in_training),
+                SPEC,
+                classes,
+                picked,
+                0,
             )
-        assert seen[-1].segment_chain == Turnover(min_one_way=one_way)
+        assert seen[-1].segment_chain == served
         assert seen[-1].model_copy(update={"segment_chain": None}) == SPEC.model_copy(
             update={"segment_chain": None}
         )

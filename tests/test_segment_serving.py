@@ -111,7 +111,8 @@ def test_the_decoder_is_stored_with_the_model_and_described_by_v2(
         "settle_cost": 1.0,
     }
     assert manifest.input_spec["segments"] == stored
-    assert manifest.input_spec["segment_chain"]["min_one_way"] == 4
+    rule = manifest.input_spec["segment_chain"]
+    assert (rule["min_one_way"], rule["min_handless"]) == (4, 2)
     described = client.get("/v2/models/segments").json()["parameters"]["segments"]
     assert (described["switch_cost"], described["rule"]) == (0.4, "margin")
     assert (described["settle_keyframes"], described["settle_cost"]) == (3, 1.0)

@@ -56,7 +56,9 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         context_decay=recipe.context_decay,
         forget_after=recipe.forget_after,
         segments=segment_decoding(recipe),
-        segment_chain=Turnover(min_one_way=recipe.turnover_one_way)
+        segment_chain=Turnover(
+            min_one_way=recipe.turnover_one_way, min_handless=recipe.turnover_handless
+        )
         if recipe.segment_chain
         else None,
     )
@@ -158,12 +160,12 @@ def fit(
 
 def training_spec(recipe: ChainRecipe, spec: ChainSpec) -> ChainSpec:
     """The spec the training sequences are featurized with: the served one, but with
-    ``one_way_in_training`` off, a segment chain that restarts only where the tracks
-    turned over both ways (the served spec's features differ only past such a restart)."""
+    ``extra_restarts_in_training`` off, a segment chain that restarts only where the tracks
+    turned over both ways (the served spec's features differ only past another restart)."""
     rule = spec.segment_chain
-    if recipe.one_way_in_training or rule is None or rule.min_one_way is None:
+    if recipe.extra_restarts_in_training or rule is None:
         return spec
-    return spec.model_copy(update={"segment_chain": rule.model_copy(update={"min_one_way": None})})
+    return spec.model_copy(update={"segment_chain": rule.both_ways_only()})
 
 
 def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[DemoAnswers]:

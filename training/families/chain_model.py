@@ -71,9 +71,12 @@ class ChainRecipe:
     turnover_one_way: int | None = None
     """The segment chain also restarts where this many tracks came, or went, at one
     keyframe (``Turnover.min_one_way``); None: only where they turned over both ways."""
-    one_way_in_training: bool = True
-    """Whether the training sequences' segment chains restart there too. Off: they restart
-    only where the tracks turned over both ways, so more training segments span a
+    turnover_handless: int | None = None
+    """And, with no hand in the keyframe, where this many came or went, one of them new
+    (``Turnover.min_handless``)."""
+    extra_restarts_in_training: bool = True
+    """Whether the training sequences' segment chains restart at those two too. Off: they
+    restart only where the tracks turned over both ways, so more training segments span a
     boundary, as the served ones do wherever a boundary is missed (on the folds'
     validation streams, 5 seeds: +2 keyframe points on carried and cut streams, +1.2 on
     single demos, against training with the served rule)."""

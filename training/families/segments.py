@@ -18,7 +18,8 @@ service's default budget. This model is the ``chain`` family again
 * a segment chain (``segment_chain``; :mod:`scene_graph.segment_chain`): the plain
   chain of the ``chain`` model beside the fading ones, restarted where the scene's
   tracks turn over (:mod:`scene_graph.turnover`; and where four tracks came, or
-  four went, at once: ``turnover_one_way``, served but not trained on, so that the
+  four went, at once, ``turnover_one_way``, or two came and went with no hand in
+  view, ``turnover_handless``: both served but not trained on, so that the
   training segments that span a boundary teach the forest what the served ones
   that span a missed boundary look like), read by a forest of its own
   (``segment_trees`` of leaf ``segment_leaf``); the recognition head answers the
@@ -58,7 +59,8 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     "segment_leaf": 3,
     "stream_weight": 0.25,
     "turnover_one_way": 4,
-    "one_way_in_training": False,
+    "turnover_handless": 2,
+    "extra_restarts_in_training": False,
     "settle_keyframes": 3,
     "settle_cost": 1.0,
 }
