@@ -23,7 +23,7 @@ from scene_graph.chain_layout import (
     Layout,
     transitions,
 )
-from scene_graph.chain_spec import ROLES, ChainSpec
+from scene_graph.chain_spec import ERRATIC_HOLD, ERRATIC_PARTNERS, ROLES, ChainSpec
 
 MOVED_ROLES = np.array([ROLES.index(name) for name in ("tool", "manipulated", "support")])
 
@@ -85,6 +85,14 @@ class ChainReadout:
         first = v["first_touch"][:, between].astype(np.float64)
         diagonal = np.arange(len(live))
         touches[:, diagonal, diagonal] = 0
+        if self.spec.erratic_onsets is not None:
+            onsets = v["onsets"].sum(axis=1)[:, between]
+            onsets[:, diagonal, diagonal] = 0
+            began, held = onsets.sum(axis=2), touches.sum(axis=2)  # [N, L]
+            partners = (onsets > 0).sum(axis=2)
+            erratic = (began >= self.spec.erratic_onsets) & (held <= ERRATIC_HOLD * began)
+            erratic &= partners >= ERRATIC_PARTNERS
+            role[erratic] = -1
         never = np.float64(np.inf)
         rows = np.arange(len(role))
         for name, partner_roles in (

@@ -17,6 +17,8 @@ from scene_graph.spec import InputSpec
 from scene_graph.turnover import Turnover
 
 ROLES = ("hand", "tool", "manipulated", "support", "other")
+ERRATIC_HOLD = 1.25  # keyframes in contact per onset, at most, of an erratic track
+ERRATIC_PARTNERS = 3  # the tracks it began a contact with, at least
 
 
 class ChainSpec(BaseModel):
@@ -86,6 +88,14 @@ class ChainSpec(BaseModel):
         "(no fading, no forgetting) but restarted where the scene's tracks turn over "
         "(scene_graph.turnover), its features appended as segment.* with the keyframes it "
         "has read (None: no segment chain).",
+    )
+    erratic_onsets: int | None = Field(
+        default=None,
+        ge=2,
+        description="A track with at least this many contact onsets, with "
+        f"{ERRATIC_PARTNERS} partners or more, its contacts lasting {ERRATIC_HOLD:g} "
+        "keyframes or less on average, is read as no track: a detector's ghost that touches "
+        "a new partner at every keyframe (None: every track is read).",
     )
     near: float = Field(default=0.6, gt=0)
     level: float = Field(default=0.25, gt=0)

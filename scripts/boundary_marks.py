@@ -77,7 +77,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for k in sorted(set(at) | set(other), key=lambda k: (-at[k], -other[k])):
         if at[k] or other[k] > 50:
-            print(f"| {k[0]} | {k[1]} | {'yes' if k[2] else 'no'} | {at[k]} | {other[k]} | {inside[k]} |")
+            hand = "yes" if k[2] else "no"
+            print(f"| {k[0]} | {k[1]} | {hand} | {at[k]} | {other[k]} | {inside[k]} |")
 
 
 if __name__ == "__main__":

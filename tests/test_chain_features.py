@@ -10,7 +10,8 @@ import pytest
 
 from scene_graph import Edge, FeaturizationError, Keyframe, Node
 from scene_graph.chain import ChainFeaturizer
-from scene_graph.chain_spec import ChainSpec
+from scene_graph.chain_layout import COLUMN
+from scene_graph.chain_spec import ROLES, ChainSpec
 from tests.chain_reference import reference_features
 from training.data.labelled import LabelledSequence
 from training.data.maniac import load_maniac
@@ -299,3 +300,56 @@ def test_the_spec_refuses_roles_outside_its_vocabulary() -> None:
             hand_labels=["Hand"],
             tool_labels=["Hand"],
         )
+
+
+def _scene(ghost: bool) -> list[Keyframe]:
+    """A hand cutting on a plate, every keyframe another; with ``ghost``, a track that
+    touches another of the four real nodes at every keyframe."""
+    names = {0: "Hand", 1: "Knife", 2: "Cucumber", 3: "Plate"}
+    # the knife held, the cucumber on the plate, the knife touching it at every other
+    # keyframe (brief contacts again and again, with one partner: not erratic)
+    contacts = [[(0, 1), (2, 3)], [(0, 1), (1, 2), (2, 3)]]
+    frames = []
+    for t in range(12):
+        nodes = [Node(id=i, label=label) for i, label in names.items()]
+        edges = [Edge(source=a, target=b, relation="touching") for a, b in contacts[t % 2]]
+        if ghost:
+            nodes.append(Node(id=9, label="Bowl"))
+            edges.append(Edge(source=(t * 3) % 4, target=9, relation="touching"))
+        frames.append(Keyframe(nodes=nodes, edges=edges))
+    return frames
+
+
+def test_a_ghost_that_touches_a_new_partner_at_every_keyframe_is_read_as_no_track(
+    demos: list[LabelledSequence],
+) -> None:
+    spec = chain_spec().model_copy(update={"erratic_onsets": 5})
+    erratic, plain = ChainFeaturizer(spec), ChainFeaturizer(chain_spec())
+    ghosted = erratic.sequence_states(_scene(ghost=True))
+    roles = [erratic.roles(state)[4] for state in ghosted]  # the ghost's slot
+    # touched by the hand first, it passes for the manipulated object; from its fifth
+    # onset it is no track, and the scene reads as without it, as without the rule
+    assert roles == [ROLES.index("manipulated")] * 4 + [-1] * 8
+    np.testing.assert_array_equal(
+        erratic.features_many(ghosted)[4:], plain.sequence_features(_scene(ghost=False))[4:]
+    )
+    assert not np.array_equal(
+        plain.sequence_features(_scene(ghost=True))[4:],
+        plain.sequence_features(_scene(ghost=False))[4:],
+    )
+    # on MANIAC's demos, the spurious object of training/perturb.py: read as no track by
+    # the end of most, and real tracks are erratic in few
+    rng = np.random.default_rng(0)
+    read_as_none = unchanged = 0
+    for demo in demos[::6]:
+        frames = demo.sequence.keyframes
+        same = erratic.sequence_features(frames) == plain.sequence_features(frames)
+        unchanged += int(same.all())
+        spurious = add_spurious_object(demo, rng, spec.object_labels, "touching")
+        last = erratic.sequence_states(spurious.sequence.keyframes)[-1]
+        slots = erratic.slots_of(last)
+        ids = slots[:, COLUMN["id_hi"]].astype(np.int64) * 65536 + slots[:, COLUMN["id_lo"]]
+        ghost = 1 + max(n.id for k in frames for n in k.nodes)
+        slot = int(np.flatnonzero((ids == ghost) & (slots[:, COLUMN["used"]] > 0))[0])
+        read_as_none += int(erratic.roles(last)[slot] == -1)
+    assert read_as_none >= 12 and unchanged >= 18, (read_as_none, unchanged)  # of 20 (15, 19)

@@ -72,7 +72,9 @@ def test_the_segment_chain_restarts_where_the_tracks_turn_over_and_reads_as_a_fr
 def test_a_single_demo_is_one_segment_read_as_the_chain_model_reads_it(
     demos: list[LabelledSequence], featurizer: SegmentChainFeaturizer
 ) -> None:
-    plain = ChainFeaturizer(chain_spec())
+    # (the chain model with the segments model's rule for erratic tracks: the one real
+    # track of MANIAC's that it reads as none, in Hiding_05, reads so in both)
+    plain = ChainFeaturizer(chain_spec().model_copy(update={"erratic_onsets": SPEC.erratic_onsets}))
     split = featurizer.stream_features
     restarted = 0
     for demo in demos:
@@ -243,14 +245,15 @@ def test_the_rule_is_stored_with_the_spec_and_bad_rules_are_refused() -> None:
         featurizer.step(np.zeros(3, dtype=np.float32), _keyframe(1))
 
 
-def test_the_segment_forest_trains_on_segments_cut_where_the_tracks_turned_over_both_ways(
+def test_the_forests_train_on_segments_cut_both_ways_and_on_every_track_they_are_served_less(
     demos: list[LabelledSequence], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import training.families.chain as chain
 
     recipe = CHAIN_DEFAULT.with_overrides(**SEGMENT_OPTIONS)
     assert SPEC.segment_chain == Turnover(min_one_way=4, min_handless=2)
-    assert not recipe.extra_restarts_in_training
+    assert SPEC.erratic_onsets == 5
+    assert not recipe.extra_restarts_in_training and not recipe.erratic_in_training
     seen: list[ChainSpec] = []
 
     class Seen(Exception):
@@ -263,16 +266,13 @@ def test_the_segment_forest_trains_on_segments_cut_where_the_tracks_turned_over_
     monkeypatch.setattr(chain, "featurize", featurize)
     picked = _one_per_action(demos, 8)
     classes = sorted({d.label for d in picked})
-    for in_training, served in ((False, Turnover()), (True, SPEC.segment_chain)):
-        with pytest.raises(Seen):
-            chain.fit(
-                recipe.with_overrides(extra_restarts_in_training=in_training),
-                SPEC,
-                classes,
-                picked,
-                0,
+    for restarts in (False, True):
+        for erratic in (False, True):
+            flags = {"extra_restarts_in_training": restarts, "erratic_in_training": erratic}
+            with pytest.raises(Seen):
+                chain.fit(recipe.with_overrides(**flags), SPEC, classes, picked, 0)
+            rule = SPEC.segment_chain if restarts else Turnover()
+            onsets = SPEC.erratic_onsets if erratic else None
+            assert seen[-1] == SPEC.model_copy(
+                update={"segment_chain": rule, "erratic_onsets": onsets}
             )
-        assert seen[-1].segment_chain == served
-        assert seen[-1].model_copy(update={"segment_chain": None}) == SPEC.model_copy(
-            update={"segment_chain": None}
-        )

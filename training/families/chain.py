@@ -51,6 +51,7 @@ def chain_spec_for(vocabulary: Vocabulary, recipe: ChainRecipe = CHAIN_DEFAULT) 
         hand_labels=list(vocabulary.hand_labels),
         tool_labels=list(vocabulary.tool_labels),
         object_classes=recipe.object_classes,
+        erratic_onsets=recipe.erratic_onsets,
         positions=recipe.positions,
         decay=recipe.decay,
         context_decay=recipe.context_decay,
@@ -161,11 +162,14 @@ def fit(
 def training_spec(recipe: ChainRecipe, spec: ChainSpec) -> ChainSpec:
     """The spec the training sequences are featurized with: the served one, but with
     ``extra_restarts_in_training`` off, a segment chain that restarts only where the tracks
-    turned over both ways (the served spec's features differ only past another restart)."""
+    turned over both ways, and with ``erratic_in_training`` off, every track read."""
+    update: dict[str, Any] = {}
     rule = spec.segment_chain
-    if recipe.extra_restarts_in_training or rule is None:
-        return spec
-    return spec.model_copy(update={"segment_chain": rule.both_ways_only()})
+    if not recipe.extra_restarts_in_training and rule is not None:
+        update["segment_chain"] = rule.both_ways_only()
+    if not recipe.erratic_in_training:
+        update["erratic_onsets"] = None
+    return spec.model_copy(update=update) if update else spec
 
 
 def answers(trained: TrainedChain, demos: Sequence[LabelledSequence]) -> list[DemoAnswers]:

@@ -41,6 +41,12 @@ class ChainRecipe:
     augment: tuple[str, ...] = ("no_positions", "spurious")
     """Each training demo also seen without positions, and with one spurious object."""
     object_classes: bool = True
+    erratic_onsets: int | None = None
+    """Tracks whose contacts begin this often and last no longer are read as no track
+    (``ChainSpec.erratic_onsets``); None: every track is read."""
+    erratic_in_training: bool = True
+    """Whether the training sequences are read so too (off: their spurious copies keep
+    their ghost, and the trees learn to read a scene with one)."""
     positions: bool = True
     horizon: int = 1
     decay: float = 1.0

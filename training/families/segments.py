@@ -11,6 +11,10 @@ service's default budget. This model is the ``chain`` family again
   keyframes, trees grown on chained streams beside the demos);
 * compact forests: ``trees`` and ``min_samples_leaf`` chosen on the folds'
   validation demos against size (``scripts/decode_study.py``);
+* a track that touches a new partner at every keyframe (five contact onsets or more,
+  with three partners or more, each contact a keyframe or so: ``erratic_onsets``) read
+  as no track, served but not trained on: the training demos' spurious copies keep
+  their ghost, so the trees still read a scene before its ghost is known;
 * not ``spurious_streams``: a spurious copy of each training stream took the
   spurious object's cost on validation demos from 5.0 points to -1.3, but lost
   5 keyframe and 6 edit points on the validation streams
@@ -63,4 +67,6 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     "extra_restarts_in_training": False,
     "settle_keyframes": 3,
     "settle_cost": 1.0,
+    "erratic_onsets": 5,
+    "erratic_in_training": False,
 }
