@@ -17,8 +17,8 @@ from scene_graph.spec import InputSpec
 from scene_graph.turnover import Turnover
 
 ROLES = ("hand", "tool", "manipulated", "support", "other")
-ERRATIC_HOLD = 1.25  # keyframes in contact per onset, at most, of an erratic track
-ERRATIC_PARTNERS = 3  # the tracks it began a contact with, at least
+ERRATIC_HOLD = 1.5  # keyframes in contact per onset, at most, of an erratic track
+ERRATIC_PARTNERS = 4  # the tracks it began a contact with, at least
 
 
 class ChainSpec(BaseModel):

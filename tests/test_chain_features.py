@@ -352,4 +352,4 @@ def test_a_ghost_that_touches_a_new_partner_at_every_keyframe_is_read_as_no_trac
         ghost = 1 + max(n.id for k in frames for n in k.nodes)
         slot = int(np.flatnonzero((ids == ghost) & (slots[:, COLUMN["used"]] > 0))[0])
         read_as_none += int(erratic.roles(last)[slot] == -1)
-    assert read_as_none >= 12 and unchanged >= 18, (read_as_none, unchanged)  # of 20 (15, 19)
+    assert read_as_none >= 12 and unchanged >= 19, (read_as_none, unchanged)  # of 20 (15, 20)

@@ -73,7 +73,7 @@ def test_a_single_demo_is_one_segment_read_as_the_chain_model_reads_it(
     demos: list[LabelledSequence], featurizer: SegmentChainFeaturizer
 ) -> None:
     # (the chain model with the segments model's rule for erratic tracks: the one real
-    # track of MANIAC's that it reads as none, in Hiding_05, reads so in both)
+    # track of MANIAC's that it reads as none, in Cutting_13, reads so in both)
     plain = ChainFeaturizer(chain_spec().model_copy(update={"erratic_onsets": SPEC.erratic_onsets}))
     split = featurizer.stream_features
     restarted = 0

@@ -12,7 +12,7 @@ service's default budget. This model is the ``chain`` family again
 * compact forests: ``trees`` and ``min_samples_leaf`` chosen on the folds'
   validation demos against size (``scripts/decode_study.py``);
 * a track that touches a new partner at every keyframe (five contact onsets or more,
-  with three partners or more, each contact a keyframe or so: ``erratic_onsets``) read
+  with four partners or more, 1.5 keyframes a contact or less: ``erratic_onsets``) read
   as no track, served but not trained on: the training demos' spurious copies keep
   their ghost, so the trees still read a scene before its ghost is known;
 * not ``spurious_streams``: a spurious copy of each training stream took the
