@@ -34,8 +34,8 @@ from scene_graph.turnover import Turnover
 DECAYED_PAIR_RUNS = (("onsets", "at_start"), ("vertical_moves", "motion_moves"))
 """The pair counters that fade (:data:`DECAYED_PAIR`), as runs of the layout."""
 FADED = np.float32(1e-3)
-HAND = ROLES.index("hand")
 """A decayed counter below this is zero."""
+HAND = ROLES.index("hand")
 if DECAYED_SLOT != ("births", "deaths", "path") or COLUMN["deaths"] != COLUMN["births"] + 1:
     raise RuntimeError(f"the fading slot counters {DECAYED_SLOT} are not the ones _fade reads")
 if COUNTERS != ("onsets", "offsets", "in_contact", "initial", "at_start"):

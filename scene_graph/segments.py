@@ -37,8 +37,8 @@ Under the margin rule a segment's first keyframes may *settle* (``settle_keyfram
 m, ``settle_cost`` C'): for the m fresh keyframes after the sequence's start or a
 restart, the answer changes only on a lead of C'. What answers a young segment has
 read little of it, and look-alike actions trade the lead there: on the folds'
-validation streams, two keyframes at C' = 1 nat cut the pieces a segment breaks
-into (carried edit +2.4, cut +3.8, 3 seeds) for no keyframe accuracy.
+validation streams, three keyframes at C' = 1 nat cut the pieces a segment breaks
+into (carried edit +2.7, cut +4.3, 3 seeds) for no keyframe accuracy.
 
 The state is a float32 vector of ``2 K + 6`` values (the sticky rule's scores and
 each class's entry keyframe, and the keyframes read, the current action and its
@@ -179,7 +179,8 @@ class SegmentDecoder:
             best = int(np.argmax(scores))
             if self._margin and t > 0 and not restart:
                 now = int(state[-HEADER + 1])
-                best = best if -scores[now] > self._lead_needed(out) else now  # scores[best]: 0
+                age = out[self._age] if self._settle else 0
+                best = best if -scores[now] > self._lead_needed(age) else now  # scores[best]: 0
         else:
             order = np.argsort(scores, kind="stable")
             other = np.full(k, scores[order[-1]], dtype=np.float32)
@@ -201,11 +202,10 @@ class SegmentDecoder:
         header[0] = t + 1
         return out
 
-    def _lead_needed(self, state: np.ndarray) -> np.float32:
-        """The lead a new action needs at the next keyframe of ``state``'s segment."""
-        if self._settle and state[self._age] < self._settle:
-            return self._settle_cost
-        return self._cost
+    def _lead_needed(self, age: float) -> np.float32:
+        """The lead a new action needs at the next keyframe of a segment that has read
+        ``age`` fresh keyframes since it began (settling, while fewer than its keyframes)."""
+        return self._settle_cost if age < self._settle else self._cost
 
     def columns(self, state: np.ndarray) -> np.ndarray:
         """The answer as int64 [5] (``contract.SEGMENT_COLUMNS``): action, since, ended
@@ -258,7 +258,7 @@ class SegmentDecoder:
                 now = int(leaders[0])
             elif fresh[t]:
                 best = int(leaders[t])
-                lead = self._settle_cost if self._settle and age < self._settle else self._cost
+                lead = self._lead_needed(age)
                 if best != now and (restarts[t] or -scores[t, now] > lead):
                     ended, now, since = (now, since, t - 1), best, t
                 age = 0 if restarts[t] else age + 1

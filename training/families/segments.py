@@ -42,8 +42,8 @@ The segment chain, its forest's size and ``stream_weight`` were chosen on the
 folds' validation demos and streams (``scripts/turnover_study.py``; results/
 segment-design.md, session 10); the margin rule and its ``stream_weight`` of 0.25
 in session 11 (``scripts/segment_study.py``, 3 seeds: +2.0 points of single demos,
-+1.7 of carried F1@25 for 1.2 of edit); the one-way turnover and settling in session 12
-(results/segment-design.md).
++1.7 of carried F1@25 for 1.2 of edit); the one-way and hand-less restarts, settling and
+the erratic tracks in session 12 (results/segment-design.md).
 """
 
 from __future__ import annotations
