@@ -40,10 +40,21 @@ read little of it, and look-alike actions trade the lead there: on the folds'
 validation streams, three keyframes at C' = 1 nat cut the pieces a segment breaks
 into (carried edit +2.7, cut +4.3, 3 seeds) for no keyframe accuracy.
 
+And for the first ``young_keyframes`` of a segment, an action whose
+``young_reliability`` at that age (the share of keyframes it was right where it led
+there, on held-out training demos: training/families/reliability.py) is below
+``reliability_floor`` does not take the answer, at a restart either: the answer
+stays with the action before until the segment is older or another one leads. On
+the folds' validation streams the model's *pushing* in a segment's first three
+keyframes was right about a third of the time (the hand moves an object before the
+action shows what for) and started many false segments; held back there, carried
+edit +1.2 and F1@25 +1.3 for no keyframe accuracy (3 seeds).
+
 The state is a float32 vector of ``2 K + 6`` values (the sticky rule's scores and
 each class's entry keyframe, and the keyframes read, the current action and its
 start, the last ended segment's action, start and end), one more before the last
-six where segments settle (the fresh keyframes read since the segment began),
+six where segments settle or are young (the fresh keyframes read since the segment
+began),
 carried in a sequence's state like the chain's counters; indices are exact up to
 2^24 keyframes.
 Training and the service fold the same :meth:`SegmentDecoder.step`, so what
@@ -98,12 +109,49 @@ class SegmentDecoding(BaseModel):
         description="The lead (nats) a segment's first settle_keyframes need (with them).",
     )
 
+    young_keyframes: int = Field(
+        default=0,
+        ge=0,
+        le=100,
+        description="margin rule: the fresh keyframes after a segment begins during which an "
+        "action whose young_reliability there is below reliability_floor does not take the "
+        "answer (0: none).",
+    )
+    young_reliability: list[list[float]] | None = Field(
+        default=None,
+        description="Per class (rows, the model's class order), per segment age 0 .. "
+        "young_keyframes - 1: the share of keyframes that class was right where it led, on "
+        "held-out training demos (the family estimates it when it trains).",
+    )
+    reliability_floor: float | None = Field(
+        default=None,
+        gt=0,
+        lt=1,
+        description="The young_reliability an action needs to take the answer in a young "
+        "segment (with young_keyframes).",
+    )
+
     @model_validator(mode="after")
     def _settling_needs_the_margin_rule(self) -> SegmentDecoding:
         if self.settle_keyframes and self.rule != "margin":
             raise ValueError("settle_keyframes needs the margin rule")
         if bool(self.settle_keyframes) != (self.settle_cost is not None):
             raise ValueError("settle_keyframes and settle_cost are given together")
+        young = (self.young_reliability is not None, self.reliability_floor is not None)
+        if young != (bool(self.young_keyframes),) * 2:
+            raise ValueError(
+                "young_keyframes, young_reliability and reliability_floor are given together"
+            )
+        if self.young_keyframes and self.rule != "margin":
+            raise ValueError("young_keyframes needs the margin rule")
+        for k, row in enumerate(self.young_reliability or []):
+            if len(row) != self.young_keyframes:
+                raise ValueError(
+                    f"young_reliability[{k}] has {len(row)} ages, young_keyframes is "
+                    f"{self.young_keyframes}"
+                )
+            if not all(0.0 <= r <= 1.0 for r in row):
+                raise ValueError(f"young_reliability[{k}] holds a share outside [0, 1]")
         return self
 
 
@@ -116,8 +164,17 @@ class SegmentDecoder:
         self.decoding = decoding
         self.num_classes = num_classes
         self._settle = decoding.settle_keyframes
-        self._age = 2 * num_classes  # where segments settle: fresh keyframes since it began
-        self.state_size = 2 * num_classes + (1 if self._settle else 0) + HEADER
+        self._young = decoding.young_keyframes
+        self._aged = bool(self._settle or self._young)
+        self._age = 2 * num_classes  # where segments age: fresh keyframes since one began
+        self.state_size = 2 * num_classes + (1 if self._aged else 0) + HEADER
+        reliability = np.asarray(decoding.young_reliability or np.zeros((num_classes, 0)))
+        if reliability.shape != (num_classes, self._young):
+            raise ValueError(
+                f"young_reliability is {list(reliability.shape)}, the model has "
+                f"{num_classes} classes and young_keyframes is {self._young}"
+            )
+        self._unreliable = reliability < (decoding.reliability_floor or 0.0)
         self._cost = np.float32(decoding.switch_cost)
         self._settle_cost = np.float32(decoding.settle_cost or 0)
         self._floor = np.float32(decoding.floor)
@@ -140,7 +197,7 @@ class SegmentDecoder:
         seen, current = state[-HEADER], state[-HEADER + 1]
         if seen < 0 or seen != np.floor(seen) or not 0 <= current < self.num_classes:
             raise ValueError(f"{where}: not a segment decoder's state (keyframes {seen:g})")
-        if self._settle and not (
+        if self._aged and not (
             state[self._age] >= 0 and state[self._age] == np.floor(state[self._age])
         ):
             raise ValueError(
@@ -177,10 +234,13 @@ class SegmentDecoder:
             scores[:] = log_p - log_p.max()
             entered[:] = t
             best = int(np.argmax(scores))
-            if self._margin and t > 0 and not restart:
+            if self._margin and t > 0:
                 now = int(state[-HEADER + 1])
-                age = out[self._age] if self._settle else 0
-                best = best if -scores[now] > self._lead_needed(age) else now  # scores[best]: 0
+                age = out[self._age] if self._aged else 0
+                if not restart:
+                    best = best if -scores[now] > self._lead_needed(age) else now  # best: 0
+                if self._too_young(best, 0 if restart else age + 1):
+                    best = now
         else:
             order = np.argsort(scores, kind="stable")
             other = np.full(k, scores[order[-1]], dtype=np.float32)
@@ -190,7 +250,7 @@ class SegmentDecoder:
             entered[switched] = t
             scores -= scores.max()
             best = int(np.argmax(scores))
-        if self._settle:
+        if self._aged:
             out[self._age] = 0 if t == 0 or restart else out[self._age] + 1
         header = out[-HEADER:]
         if t == 0:
@@ -206,6 +266,13 @@ class SegmentDecoder:
         """The lead a new action needs at the next keyframe of a segment that has read
         ``age`` fresh keyframes since it began (settling, while fewer than its keyframes)."""
         return self._settle_cost if age < self._settle else self._cost
+
+    def _too_young(self, action: int, age: float) -> bool:
+        """Whether ``action`` may not take the answer at a keyframe of segment age ``age``:
+        in held-out training demos it was right less often than ``reliability_floor`` where
+        it led at that age (pushing, in a segment's first three keyframes: the hand moves an
+        object before the action shows what for)."""
+        return age < self._young and bool(self._unreliable[action, int(age)])
 
     def columns(self, state: np.ndarray) -> np.ndarray:
         """The answer as int64 [5] (``contract.SEGMENT_COLUMNS``): action, since, ended
@@ -259,8 +326,13 @@ class SegmentDecoder:
             elif fresh[t]:
                 best = int(leaders[t])
                 lead = self._lead_needed(age)
-                if best != now and (restarts[t] or -scores[t, now] > lead):
+                new_age = 0 if restarts[t] else age + 1
+                if (
+                    best != now
+                    and (restarts[t] or -scores[t, now] > lead)
+                    and not self._too_young(best, new_age)
+                ):
                     ended, now, since = (now, since, t - 1), best, t
-                age = 0 if restarts[t] else age + 1
+                age = new_age
             out[t] = (now, since, *ended)
         return out

@@ -107,6 +107,13 @@ def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Pa
         "spurious": answers_of(trained, spurious),
         **{b: answers_of(trained, fd.streams[b], oracle) for b in fd.streams},
     }
+    if trained.spec.segments is not None and trained.spec.segments.young_keyframes:
+        young = trained.spec.segments.model_dump(
+            include={"young_keyframes", "young_reliability", "reliability_floor"}
+        )
+        for runs in kept.values():
+            for r in runs:
+                r["young"] = young
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(pickle.dumps(kept))
     return path
@@ -120,11 +127,13 @@ def decoded(
     keep: float = 1.0,
     settle: float = 0,
     settle_cost: float = 0.0,
+    floor: float = 0.0,
 ) -> np.ndarray:
     """The sticky decoder (``stay`` 0, ``keep`` 1), or a variant: the previous action's head
     start of ``stay`` nats where the segment chain restarts, and scores that keep ``keep``
     of themselves each keyframe (1: a segment's whole evidence; below: the recent); ``keep``
-    0: the margin rule, whose segments settle for ``settle`` keyframes at ``settle_cost``."""
+    0: the margin rule, whose segments settle for ``settle`` keyframes at ``settle_cost``, and
+    where the fit estimated young reliabilities, hold back actions below ``floor`` (0: none)."""
     p = product(run["segment"], run["stream"], weight)
     if cost == 0:
         return p.argmax(axis=1)
@@ -134,6 +143,7 @@ def decoded(
             rule="margin",
             settle_keyframes=int(settle),
             settle_cost=settle_cost if settle else None,
+            **({**run["young"], "reliability_floor": floor} if floor and "young" in run else {}),
         )
         return SegmentDecoder(rule, p.shape[1]).decode(p, run["fresh"], run["restarts"])[:, 0]
     if stay == 0 and keep == 1:
@@ -193,6 +203,7 @@ def main() -> None:
     parser.add_argument("--stays", default="0")
     parser.add_argument("--keeps", default="1", help="0: the margin rule")
     parser.add_argument("--settles", default="0:0", help="margin rule: keyframes:cost, ...")
+    parser.add_argument("--floors", default="0", help="margin rule: reliability floors, ...")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     variant = json.loads(args.variant)
@@ -205,14 +216,15 @@ def main() -> None:
     kept = [pickle.loads(p.read_bytes()) for p in paths]
     print(f"{args.name} {variant}, seeds {args.seeds}: the mean of the folds, then ± over seeds")
     heads = " | ".join(f"{b[:5]} {k}" for b, k in ROWS)
-    print(f"| w | C | stay | keep | settle | C' | {heads} |")
+    print(f"| w | C | stay | keep | settle | C' | floor | {heads} |")
     grid = [
-        (float(w), float(c), float(s), float(k), *map(float, settle.split(":")))
+        (float(w), float(c), float(s), float(k), *map(float, settle.split(":")), floor)
         for w in args.weights.split(",")
         for c in args.costs.split(",")
         for s in args.stays.split(",")
         for k in args.keeps.split(",")
         for settle in args.settles.split(",")
+        for floor in map(float, args.floors.split(","))
     ]
     for how in grid:
         figs = [score(k, fd, *how) for k, fd in zip(kept, fds, strict=True)]

@@ -134,6 +134,9 @@ def _segments_parameter(manifest: Manifest) -> dict[str, Any]:
             "rule": spec.segments.rule,
             "settle_keyframes": spec.segments.settle_keyframes,
             "settle_cost": spec.segments.settle_cost,
+            "young_keyframes": spec.segments.young_keyframes,
+            "young_reliability": spec.segments.young_reliability,
+            "reliability_floor": spec.segments.reliability_floor,
         }
     }
 

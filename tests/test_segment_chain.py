@@ -259,11 +259,11 @@ def test_the_forests_train_on_segments_cut_both_ways_and_on_every_track_they_are
     class Seen(Exception):
         pass
 
-    def featurize(featurizer: SegmentChainFeaturizer, sequences: object) -> None:
+    def featurize_aged(featurizer: SegmentChainFeaturizer, sequences: object) -> None:
         seen.append(featurizer.spec)
         raise Seen
 
-    monkeypatch.setattr(chain, "featurize", featurize)
+    monkeypatch.setattr(chain, "featurize_aged", featurize_aged)
     picked = _one_per_action(demos, 8)
     classes = sorted({d.label for d in picked})
     for restarts in (False, True):

@@ -109,13 +109,21 @@ def test_the_decoder_is_stored_with_the_model_and_described_by_v2(
         "rule": "margin",
         "settle_keyframes": 3,
         "settle_cost": 1.0,
+        "young_keyframes": 4,
+        "reliability_floor": 0.4,
     }
-    assert manifest.input_spec["segments"] == stored
+    segments = dict(manifest.input_spec["segments"])
+    table = segments.pop("young_reliability")
+    assert segments == stored
+    assert table == setup["trained"].spec.segments.young_reliability
+    assert np.array(table).shape == (len(CLASSES), 4)
     rule = manifest.input_spec["segment_chain"]
     assert (rule["min_one_way"], rule["min_handless"]) == (4, 2)
     described = client.get("/v2/models/segments").json()["parameters"]["segments"]
     assert (described["switch_cost"], described["rule"]) == (0.4, "margin")
     assert (described["settle_keyframes"], described["settle_cost"]) == (3, 1.0)
+    assert (described["young_keyframes"], described["reliability_floor"]) == (4, 0.4)
+    assert described["young_reliability"] == table
     assert described["output"] == "segment" and described["datatype"] == "INT64"
     assert described["columns"] == ["action", "since", "ended_action", "ended_start", "ended_end"]
 

@@ -215,3 +215,87 @@ def test_settling_is_stored_with_the_rule_and_refused_without_it() -> None:
     state[2 * K] = -1
     with pytest.raises(ValueError, match="segment age -1"):
         dec.check_state(state)
+
+
+def gated(young: int, unreliable: dict[int, list[int]], floor: float = 0.5) -> SegmentDecoder:
+    """The margin rule at C = 0.4 where each action of ``unreliable`` was right 0.2 of the
+    time at the ages listed, every other one 0.9."""
+    table = [[0.9] * young for _ in range(K)]
+    for action, ages in unreliable.items():
+        for age in ages:
+            table[action][age] = 0.2
+    rule = SegmentDecoding(
+        switch_cost=0.4,
+        rule="margin",
+        young_keyframes=young,
+        young_reliability=table,
+        reliability_floor=floor,
+    )
+    return SegmentDecoder(rule, K)
+
+
+def test_an_unreliable_action_does_not_take_a_young_segment_s_answer() -> None:
+    # action 3 leads from a restart at keyframe 4 on: it was right 0.2 of the time in a
+    # segment's first three keyframes, so the answer stays 1 until the segment is 3 old
+    p = rows((1, 4), (3, 6))
+    restarts = np.zeros(len(p), dtype=bool)
+    restarts[4] = True
+    assert list(margin(0.4).decode(p, None, restarts)[:, 0]) == [1] * 4 + [3] * 6
+    held = gated(4, {3: [0, 1, 2]}).decode(p, None, restarts)
+    assert list(held[:, 0]) == [1] * 7 + [3] * 3
+    assert list(held[-1]) == [3, 7, 1, 0, 6]
+    # a repeated keyframe does not age the segment; a reliable action takes over at once
+    fresh = np.ones(len(p), dtype=bool)
+    fresh[5] = False
+    assert list(gated(4, {3: [0, 1, 2]}).decode(p, fresh, restarts)[:, 0]) == [1] * 8 + [3] * 2
+    assert list(gated(4, {2: [0, 1, 2, 3]}).decode(p, None, restarts)[:, 0]) == [1] * 4 + [3] * 6
+    # at the floor itself an action is reliable enough; the sequence's first answer is its
+    # leader whatever its age's share (there is no answer to keep)
+    assert list(gated(4, {3: [0, 1, 2]}, floor=0.2).decode(p, None, restarts)[:, 0]) == (
+        [1] * 4 + [3] * 6
+    )
+    assert gated(4, {1: [0, 1, 2, 3]}).decode(p)[0, 0] == 1
+
+
+def test_gating_folds_the_same_in_step_and_decode() -> None:
+    dec = gated(5, {0: [0, 1, 2], 2: [1, 3, 4]})
+    rng = np.random.default_rng(5)
+    p = rng.dirichlet(np.ones(K) * 0.5, size=300).astype(np.float32)
+    fresh, restarts = rng.random(len(p)) > 0.1, rng.random(len(p)) < 0.08
+    decoded = dec.decode(p, fresh, restarts)
+    assert not np.array_equal(decoded, margin(0.4).decode(p, fresh, restarts))
+    state = dec.initial_state()
+    for t, row in enumerate(p):
+        state = dec.step(state, row, bool(fresh[t]), bool(restarts[t]))
+        state = np.frombuffer(state.tobytes(), dtype=np.float32).copy()
+        dec.check_state(state, read=t + 1)
+        assert list(decoded[t]) == list(dec.columns(state))
+
+
+def test_young_reliability_is_stored_with_the_rule_and_refused_when_malformed() -> None:
+    rule = gated(2, {1: [0]}).decoding
+    assert SegmentDecoding.model_validate_json(rule.model_dump_json()) == rule
+    assert SegmentDecoder(rule, K).state_size == margin(0.4).state_size + 1
+    base = {"switch_cost": 0.4, "rule": "margin", "young_keyframes": 2}
+    with pytest.raises(ValueError, match="given together"):
+        SegmentDecoding.model_validate({**base, "reliability_floor": 0.5})
+    table = [[0.5, 0.5]] * K
+    with pytest.raises(ValueError, match="young_keyframes needs the margin rule"):
+        SegmentDecoding.model_validate(
+            {**base, "rule": "sticky", "young_reliability": table, "reliability_floor": 0.5}
+        )
+    with pytest.raises(ValueError, match=r"young_reliability\[1\] has 3 ages"):
+        SegmentDecoding.model_validate(
+            {**base, "young_reliability": [[0.5, 0.5], [0.5] * 3], "reliability_floor": 0.5}
+        )
+    with pytest.raises(ValueError, match=r"young_reliability\[0\] holds a share outside"):
+        SegmentDecoding.model_validate(
+            {**base, "young_reliability": [[1.5, 0.5]], "reliability_floor": 0.5}
+        )
+    with pytest.raises(ValueError, match="model has 4 classes"):
+        SegmentDecoder(
+            SegmentDecoding.model_validate(
+                {**base, "young_reliability": [[0.5, 0.5]] * 3, "reliability_floor": 0.5}
+            ),
+            K,
+        )

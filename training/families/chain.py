@@ -29,6 +29,7 @@ from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vo
 from training.data.labelled import LabelledSequence
 from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
+from training.families.reliability import deal, segment_ages, young_reliability
 from training.perturb import add_spurious_object, without_positions
 from training.streams.chained import BOUNDARIES, make_streams
 
@@ -96,6 +97,25 @@ def featurize(featurizer: Featurizer, demos: Sequence[LabelledSequence]) -> list
     return [featurizer.sequence_features(d.sequence.keyframes) for d in demos]
 
 
+def featurize_aged(
+    featurizer: Featurizer, demos: Sequence[LabelledSequence]
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """:func:`featurize`, and each keyframe's segment age (-1 where it repeated the one
+    before: the decoder does not read it; :func:`~training.families.reliability.segment_ages`)."""
+    rows, ages = [], []
+    for demo in demos:
+        states = featurizer.sequence_states(demo.sequence.keyframes)
+        if not len(states):
+            rows.append(np.zeros((0, featurizer.num_features), dtype=np.float32))
+            ages.append(np.zeros(0, dtype=np.int64))
+            continue
+        rows.append(featurizer.features_many(states))
+        fresh = featurizer.fresh(states)
+        fresh[0] = True
+        ages.append(np.where(fresh, segment_ages(fresh, featurizer.restarted(states)), -1))
+    return rows, ages
+
+
 def augmented(
     demos: Sequence[LabelledSequence], recipe: ChainRecipe, spec: ChainSpec, seed: int
 ) -> list[LabelledSequence]:
@@ -139,6 +159,11 @@ def fit(
     if missing := sorted(set(classes) - {d.label for d in training}):
         raise ValueError(f"no training demo of {missing}")
     demos = augmented(training, recipe, spec, seed)
+    young = bool(recipe.young_keyframes and spec.segments is not None)
+    # demos and their copies in parts to estimate young reliabilities by (streams: none)
+    part = list(
+        np.tile(deal(training, recipe.reliability_parts, seed), len(demos) // len(training))
+    )
     if recipe.training_streams:
         rng = np.random.default_rng(seed + 1000)
         streams: list[LabelledSequence] = []
@@ -146,16 +171,29 @@ def fit(
             streams += make_streams(
                 training, boundary, recipe.training_streams, rng, spec.hand_labels
             )
+        part += [-1] * len(streams)
         demos += streams
         if recipe.spurious_streams:  # a copy of each with one spurious object
             rng = np.random.default_rng(seed + 2000)
             labels, relation = spec.object_labels, spec.relations[0]
             demos += [add_spurious_object(s, rng, labels, relation) for s in streams]
+            part += [-1] * len(streams)
     featurizer = chain_featurizer(training_spec(recipe, spec))
-    rows = featurize(featurizer, demos)
+    rows, ages = featurize_aged(featurizer, demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
     split = featurizer.stream_features if isinstance(featurizer, SegmentChainFeaturizer) else None
     forests = fit_forests(recipe, samples, len(classes), seed, split)
+    if young and spec.segments is not None:
+        table = young_reliability(recipe, classes, demos, rows, ages, part, seed, split)
+        decoding = SegmentDecoding.model_validate(
+            {
+                **spec.segments.model_dump(),
+                "young_keyframes": recipe.young_keyframes,
+                "young_reliability": table,
+                "reliability_floor": recipe.reliability_floor,
+            }
+        )
+        spec = spec.model_copy(update={"segments": decoding})
     return TrainedChain(recipe, spec, classes, forests, seed, time.perf_counter() - started)
 
 

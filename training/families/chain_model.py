@@ -70,6 +70,14 @@ class ChainRecipe:
     settle_cost: float | None = None
     """A segment's first keyframes, and the lead they need to change the answer
     (``SegmentDecoding.settle_keyframes``, ``settle_cost``; margin rule)."""
+    young_keyframes: int = 0
+    """Margin rule: a segment's first keyframes during which an action that held-out training
+    demos found unreliable at that age does not take the answer
+    (``SegmentDecoding.young_keyframes``; :mod:`training.families.reliability`)."""
+    reliability_floor: float | None = None
+    """The held-out share right an action needs there (``SegmentDecoding.reliability_floor``)."""
+    reliability_parts: int = 3
+    """The parts the training demos are dealt into to estimate it (each held out once)."""
     segment_chain: bool = False
     """A segment chain beside the fading ones (:mod:`scene_graph.segment_chain`), read by a
     forest of its own whose answer the recognition head multiplies with the fading

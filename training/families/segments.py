@@ -36,14 +36,20 @@ service's default budget. This model is the ``chain`` family again
   rule: the segment forest's answer already holds the segment's evidence), a new
   segment where the segment chain restarts, each answer saying where its segment
   began and which one ended last; a segment's first three keyframes *settle*
-  (``settle_keyframes``, ``settle_cost``: a lead of 1 nat to change the answer there).
+  (``settle_keyframes``, ``settle_cost``: a lead of 1 nat to change the answer there),
+  and in its first four (``young_keyframes``) an action does not take the answer where
+  held-out training demos found it right less than 0.4 of the time at that age
+  (``reliability_floor``; :mod:`training.families.reliability`: *pushing*, read off a
+  hand that moves an object before the action shows what for, starts many false
+  segments there).
 
 The segment chain, its forest's size and ``stream_weight`` were chosen on the
 folds' validation demos and streams (``scripts/turnover_study.py``; results/
 segment-design.md, session 10); the margin rule and its ``stream_weight`` of 0.25
 in session 11 (``scripts/segment_study.py``, 3 seeds: +2.0 points of single demos,
 +1.7 of carried F1@25 for 1.2 of edit); the one-way and hand-less restarts, settling and
-the erratic tracks in session 12 (results/segment-design.md).
+the erratic tracks in session 12; the young reliabilities in session 13 (results/
+segment-design.md).
 """
 
 from __future__ import annotations
@@ -69,4 +75,6 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     "settle_cost": 1.0,
     "erratic_onsets": 5,
     "erratic_in_training": False,
+    "young_keyframes": 4,
+    "reliability_floor": 0.4,
 }
