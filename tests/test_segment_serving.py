@@ -98,6 +98,17 @@ def _same(got: list[dict[str, np.ndarray]], want: list[dict[str, np.ndarray]]) -
         assert list(g["segment"]) == list(w["segment"]), t
 
 
+def test_the_fading_chains_forests_draw_a_tenth_of_their_features_the_segment_s_its_root(
+    setup: dict[str, Any],
+) -> None:
+    forests = setup["trained"].forests
+    assert forests.segment is not None and forests.segment.max_features == "sqrt"
+    assert {f.max_features for f in forests.forests.values()} == {0.1}
+    split = forests.stream_features
+    assert forests.forests["recognition"].n_features_in_ == split
+    assert forests.segment.n_features_in_ == setup["trained"].featurizer.num_features - split
+
+
 def test_the_decoder_is_stored_with_the_model_and_described_by_v2(
     setup: dict[str, Any], client: httpx.Client
 ) -> None:

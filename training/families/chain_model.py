@@ -96,6 +96,8 @@ class ChainRecipe:
     single demos, against training with the served rule)."""
     segment_trees: int = 60
     segment_leaf: int = 3
+    segment_max_features: str | float | None = None
+    """The segment forest's ``max_features``; None: ``max_features``."""
     stream_weight: float = 0.5
     """The fading chains' forest's exponent in that product (the segment chain's: 1)."""
 
@@ -241,7 +243,14 @@ def fit_forests(
             raise ValueError("a segment chain recipe needs the fading chains' feature count")
         own = replace(samples, x=samples.x[:, :stream_features])
         mine = replace(samples, x=samples.x[:, stream_features:])
-        sized = replace(recipe, trees=recipe.segment_trees, min_samples_leaf=recipe.segment_leaf)
+        sized = replace(
+            recipe,
+            trees=recipe.segment_trees,
+            min_samples_leaf=recipe.segment_leaf,
+            max_features=recipe.max_features
+            if recipe.segment_max_features is None
+            else recipe.segment_max_features,
+        )
         segment = _grow(sized, mine, rec, seed + 13)
     recognition = _grow(recipe, own, rec, seed)
     if np.array_equal(rec, pred):

@@ -10,7 +10,12 @@ service's default budget. This model is the ``chain`` family again
   counters fading by 0.8 beside a 0.97 context chain, tracks let go after 3
   keyframes, trees grown on chained streams beside the demos);
 * compact forests: ``trees`` and ``min_samples_leaf`` chosen on the folds'
-  validation demos against size (``scripts/decode_study.py``);
+  validation demos against size (``scripts/decode_study.py``); the fading chains'
+  forests draw a tenth of their 2,174 features at each split (``max_features``; the
+  segment forest the square root of its 1,087, ``segment_max_features``): on the
+  validation folds, 3 seeds, carried keyframe +1.3, edit +1.3, cut keyframe +1.4,
+  window_bal +1.4, single demos +0.8 against the square root (a twentieth: none; a
+  fifth: single demos −0.5);
 * a track that touches a new partner at every keyframe (five contact onsets or more,
   with four partners or more, 1.5 keyframes a contact or less: ``erratic_onsets``) read
   as no track, served but not trained on: the training demos' spurious copies keep
@@ -62,6 +67,8 @@ SEGMENT_OPTIONS: dict[str, Any] = {
     **STREAM_OPTIONS,
     "trees": 30,
     "min_samples_leaf": 5,
+    "max_features": 0.1,
+    "segment_max_features": "sqrt",
     "switch_cost": 0.4,
     "switch_rule": "margin",
     "segment_chain": True,
