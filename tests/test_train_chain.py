@@ -66,13 +66,13 @@ def test_spurious_streams_add_a_copy_of_each_training_stream_with_one_more_track
     import training.families.chain as chain_family
 
     seen: list[list[Any]] = []  # the sequences each fit featurises
-    real = chain_family.featurize
+    real = chain_family.featurize_aged
 
     def recording(featurizer: Any, demos: Any) -> Any:
         seen.append(list(demos))
         return real(featurizer, demos)
 
-    monkeypatch.setattr(chain_family, "featurize", recording)
+    monkeypatch.setattr(chain_family, "featurize_aged", recording)
     dataset = maniac_dataset(data_root)
     by_action = {
         c: [d for d in dataset.splits["training"] if d.label == c] for c in dataset.classes
