@@ -29,7 +29,7 @@ from training.data.dataset import Dataset, Vocabulary, maniac_dataset, maniac_vo
 from training.data.labelled import LabelledSequence
 from training.demo_answers import HEADS, PERTURBATIONS, DemoAnswers, sequence_answers
 from training.families.chain_model import ChainForests, ChainRecipe, fit_forests, samples_of
-from training.families.reliability import deal, segment_ages, young_reliability
+from training.families.reliability import segment_ages, young_reliability
 from training.perturb import add_spurious_object, without_positions
 from training.streams.chained import BOUNDARIES, make_streams
 
@@ -159,11 +159,6 @@ def fit(
     if missing := sorted(set(classes) - {d.label for d in training}):
         raise ValueError(f"no training demo of {missing}")
     demos = augmented(training, recipe, spec, seed)
-    young = bool(recipe.young_keyframes and spec.segments is not None)
-    # demos and their copies in parts to estimate young reliabilities by (streams: none)
-    part = list(
-        np.tile(deal(training, recipe.reliability_parts, seed), len(demos) // len(training))
-    )
     if recipe.training_streams:
         rng = np.random.default_rng(seed + 1000)
         streams: list[LabelledSequence] = []
@@ -171,20 +166,18 @@ def fit(
             streams += make_streams(
                 training, boundary, recipe.training_streams, rng, spec.hand_labels
             )
-        part += [-1] * len(streams)
         demos += streams
         if recipe.spurious_streams:  # a copy of each with one spurious object
             rng = np.random.default_rng(seed + 2000)
             labels, relation = spec.object_labels, spec.relations[0]
             demos += [add_spurious_object(s, rng, labels, relation) for s in streams]
-            part += [-1] * len(streams)
     featurizer = chain_featurizer(training_spec(recipe, spec))
     rows, ages = featurize_aged(featurizer, demos)
     samples = samples_of(rows, demos, classes, recipe.horizon)
     split = featurizer.stream_features if isinstance(featurizer, SegmentChainFeaturizer) else None
     forests = fit_forests(recipe, samples, len(classes), seed, split)
-    if young and spec.segments is not None:
-        table = young_reliability(recipe, classes, demos, rows, ages, part, seed, split)
+    if recipe.young_keyframes and spec.segments is not None:
+        table = young_reliability(recipe, classes, demos, rows, ages, len(training), seed, split)
         decoding = SegmentDecoding.model_validate(
             {
                 **spec.segments.model_dump(),

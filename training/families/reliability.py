@@ -57,17 +57,22 @@ def young_reliability(
     demos: Sequence[LabelledSequence],
     rows: Sequence[np.ndarray],
     ages: Sequence[np.ndarray],
-    part: Sequence[int],
+    originals: int,
     seed: int,
     stream_features: int | None,
 ) -> list[list[float]]:
     """``[class][age]`` for ages below ``recipe.young_keyframes``, from the training
-    sequences ``demos`` (demos, their augmented copies and streams), their features
-    ``rows``, each keyframe's segment age ``ages`` (-1: not read) and each sequence's
-    ``part`` (:func:`deal`; -1: in no part, so in no sub-fit: a stream chains demos of
-    several parts)."""
+    sequences ``demos`` in :func:`~training.families.chain.augmented`'s order (the
+    ``originals`` first, then each augmentation's copies of them, then any streams),
+    their features ``rows`` and each keyframe's segment age ``ages`` (-1: not read).
+    A copy is in its original's part (:func:`deal`); a stream, which chains demos of
+    several parts, is in none, so in no sub-fit."""
     k, young = len(classes), recipe.young_keyframes
-    parts = np.asarray(part, dtype=np.int64)
+    dealt = np.tile(
+        deal(demos[:originals], recipe.reliability_parts, seed), 1 + len(recipe.augment)
+    )
+    parts = np.full(len(demos), -1, dtype=np.int64)
+    parts[: len(dealt)] = dealt
     hits, seen = np.ones((k, young)), np.full((k, young), 2.0)
     index = {c: i for i, c in enumerate(classes)}
     for p in range(int(parts.max()) + 1):
