@@ -130,7 +130,9 @@ async def phase(
     if abuser is not None:
         key, body, concurrency = abuser
         process = multiprocessing.Process(
-            target=_abuser_process, args=(url, key, body, seconds, concurrency, results)
+            target=_abuser_process,
+            args=(url, key, body, seconds, concurrency, results),
+            daemon=True,  # ended with the benchmark, whatever ends it
         )
         process.start()
     started = time.perf_counter()

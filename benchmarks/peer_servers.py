@@ -23,6 +23,7 @@ from importlib.metadata import version
 from pathlib import Path
 from types import TracebackType
 
+from benchmarks import processes
 from benchmarks.common import BENCH, WORK
 
 VENVS = BENCH / ".peers-venv"
@@ -78,7 +79,7 @@ class PeerProcess:
         self.url = f"http://127.0.0.1:{port}"
         self.log_path = PEER_WORK / f"{name}.log"
         self._log = self.log_path.open("w")
-        self.proc = subprocess.Popen(
+        self.proc = processes.start(
             ["taskset", "-c", cpus, *command],
             cwd=cwd,
             env={**os.environ, **(env or {})},
@@ -88,8 +89,12 @@ class PeerProcess:
         )
         self.pid = self.proc.pid
         deadline = time.monotonic() + 180
-        for path in ready_paths:
-            self._wait(path, deadline)
+        try:
+            for path in ready_paths:
+                self._wait(path, deadline)
+        except BaseException:  # never ready for the benchmark: never left running
+            self.stop()
+            raise
 
     def _wait(self, path: str, deadline: float) -> None:
         while time.monotonic() < deadline:
@@ -105,12 +110,7 @@ class PeerProcess:
         raise RuntimeError(f"{self.name} not ready at {path} in time; log {self.log_path}")
 
     def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=20)
+        processes.stop(self.proc, grace_s=20)
         self._log.close()
 
     def __enter__(self) -> PeerProcess:

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from benchmarks import processes
 from benchmarks.common import WORK, build_store, guard, load_inputs, save, table
 from benchmarks.http_load import WRK_SCRIPT, write_bodies
 from benchmarks.server import Server
@@ -85,7 +86,7 @@ def load_command(url: str, bodies: Path, seconds: int) -> list[str]:
 
 
 def profile(server: Server, url: str, bodies: Path, seconds: int, out: Path) -> dict[str, float]:
-    load = subprocess.Popen(load_command(url, bodies, seconds + 4), stdout=subprocess.DEVNULL)
+    load = processes.start(load_command(url, bodies, seconds + 4), stdout=subprocess.DEVNULL)
     time.sleep(2)
     spy = Path(sys.executable).with_name("py-spy")
     subprocess.run(

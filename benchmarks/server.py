@@ -19,6 +19,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from benchmarks import processes
 from benchmarks.common import REPO, STORE, WORK
 
 GNET = Path(sys.executable).with_name("gnet")
@@ -47,16 +48,21 @@ class Server:
         tree: Path | None = None,
         python_path: str | None = None,
         cpus: str | None = None,
+        ready_timeout_s: float = 90.0,
         **settings: str,
     ) -> None:
         """``tree``: serve another checkout's code (``python -m gnet_cli`` from there,
         ``python_path`` put in front of it), e.g. the code before a change. ``cpus``:
-        pin the server to these CPUs (``taskset -c``), e.g. ``"0"``."""
+        pin the server to these CPUs (``taskset -c``), e.g. ``"0"``. The process is
+        stopped however the benchmark ends (:mod:`benchmarks.processes`), and at once
+        when it is not ready within ``ready_timeout_s``."""
         WORK.mkdir(parents=True, exist_ok=True)
         if tree is None and os.environ.get(SERVE_TREE):  # e.g. a baseline's code
             tree = Path(os.environ[SERVE_TREE])
         self.log_path = WORK / f"{log_name}.log"
         env = {k: v for k, v in os.environ.items() if not k.startswith("GNET_")}
+        if not str(store).startswith(("s3://", "http://", "https://")):
+            store = Path(store).resolve()  # the server may run in another tree's folder
         env.update(GNET_STORE=str(store), GNET_HOST="127.0.0.1", GNET_GRPC_PORT="0")
         # A load test is one caller (127.0.0.1) at up to 64 clients: the admission and
         # per-caller quotas of issue 18 would shed it, so they are lifted unless given.
@@ -70,7 +76,7 @@ class Server:
             command = ["taskset", "-c", cpus, *command]
         self._log = self.log_path.open("w")
         started = time.perf_counter()
-        self.proc = subprocess.Popen(
+        self.proc = processes.start(
             command,
             cwd=tree or REPO,
             env=env,
@@ -79,8 +85,12 @@ class Server:
             stderr=subprocess.STDOUT,
         )
         self.pid = self.proc.pid
-        self.url = self._wait_listening(started + 60)
-        self._wait_ready(started + 90)
+        try:
+            self.url = self._wait_listening(started + ready_timeout_s * 2 / 3)
+            self._wait_ready(started + ready_timeout_s)
+        except BaseException:  # never started for the benchmark: never left running
+            self.stop()
+            raise
         self.ready_s = time.perf_counter() - started
 
     def _lines(self) -> list[dict[str, Any]]:
@@ -128,12 +138,7 @@ class Server:
         return sum(1 for line in self._lines() if line.get("level") == "error")
 
     def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=15)
+        processes.stop(self.proc)
         self._log.close()
 
     def __enter__(self) -> Server:

@@ -16,6 +16,7 @@ import subprocess
 import time
 from typing import Any
 
+from benchmarks import processes
 from benchmarks.common import build_store, save, table
 from benchmarks.http_load import WRK_SCRIPT, write_bodies
 from benchmarks.server import Server
@@ -33,7 +34,7 @@ def main() -> None:
         rss_ready = server.rss_mib()
         base = f"{server.url}/v1/models"
         jobs = [
-            subprocess.Popen(
+            processes.start(
                 [
                     "wrk",
                     "-t1",

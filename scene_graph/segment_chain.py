@@ -66,16 +66,13 @@ class SegmentChainFeaturizer(StateFolding):
         return self.stream._step_chains(rows, keyframe, self.rule).reshape(-1)
 
     def _read_states(self, states: np.ndarray) -> np.ndarray:
-        # Every chain row, the segment chain's with the fading ones', read in one pass.
-        n, chains, own = len(states), self.stream.chains, self.stream.own_size
-        segment = states[:, self._split :]
-        read = self.stream.read_rows(
-            np.concatenate([states[:, : self._split].reshape(n * chains, own), segment])
-        )
-        length = self.segment.steps_of(segment).astype(np.float32)[:, None]
+        # Every chain row, the segment chain's with the fading ones', read in one pass: a
+        # state is its rows end to end, so the states are the rows as they lie (no copy).
+        n, rows, own = len(states), self.stream.chains + 1, self.stream.own_size
+        read = self.stream.read_rows(states.reshape(n * rows, own)).reshape(n, rows, -1)
+        length = self.segment.steps_of(states[:, self._split :]).astype(np.float32)[:, None]
         return np.concatenate(
-            [read[: n * chains].reshape(n, self.stream_features), read[n * chains :], length],
-            axis=1,
+            [read[:, :-1].reshape(n, self.stream_features), read[:, -1], length], axis=1
         )
 
     def steps_of(self, states: np.ndarray) -> np.ndarray:

@@ -5,8 +5,9 @@ model path (featurize, onnxruntime, the worker-thread handoff) and eight
 requests in eight worker threads fought over the GIL
 (``benchmarks/README.md``). So concurrent work for one model version is
 queued here and run together: ``/predict`` windows (featurized as their
-request arrives) and sequence steps (prepared by the model's predictor) each
-have a queue per loaded version; the queued items go through onnxruntime
+request arrives), a stateful family's whole ``/predict`` sequences (folded and
+read together in the batch's thread) and sequence steps (prepared by the
+model's predictor) each have a queue per loaded version; the queued items go through onnxruntime
 (``GNET_ORT_CHUNK`` windows a call) in a worker thread, and each caller gets
 its row back. ``/predict/batch`` runs its instances as one such call.
 
@@ -93,6 +94,22 @@ def run_steps(
     ]
 
 
+def run_sequences(
+    model: LoadedModel, sequences: SequenceOf[Sequence]
+) -> list[dict[str, np.ndarray] | Exception]:
+    """Whole sequences of separate requests through one call of the predictor: head →
+    [1, C] each (the answer after its last keyframe). A call that fails (a bad keyframe,
+    a non-finite row) is run again sequence by sequence, so that only the offending
+    request hears of it, with its own field path."""
+    try:
+        together = model.predict_sequences(sequences)
+    except Exception as error:
+        if len(sequences) == 1:
+            return [error]
+        return [row for sequence in sequences for row in run_sequences(model, [sequence])]
+    return [{head: p[i : i + 1] for head, p in together.items()} for i in range(len(sequences))]
+
+
 @dataclass(eq=False)
 class _Queue(Generic[T, R]):
     """The waiting items of one queue, and whether a batch is out."""
@@ -152,14 +169,21 @@ class MicroBatcher:
         """Head → [B, C], the answer after each sequence's last keyframe (``/predict``,
         ``/predict/batch``; all or nothing).
 
-        A windowed model's single window joins the micro-batch; a batch request runs
-        as one call; a stateful family folds its step over each sequence
-        (:meth:`LoadedModel.predict_sequences`).
+        A windowed model's single window joins the micro-batch; a stateful family's
+        single sequence joins the sequences of concurrent requests, folded in one
+        worker thread and read and run as one call (:func:`run_sequences`: eight
+        whole demos in eight threads fought over the GIL and ran a third as fast); a
+        batch request runs as one call (:meth:`LoadedModel.predict_sequences`).
         """
         if model.predictor.joins_window_batch and not batch:
             (sequence,) = sequences
             row = await self.predict(model, sequence)
             return {head: p[np.newaxis] for head, p in row.items()}
+        if not batch:  # a stateful family's whole sequences: folded and read together
+            (sequence,) = sequences
+            return await self.submit(
+                model, "sequences", sequence, lambda ss: run_sequences(model, ss)
+            )
         return await self.call(lambda: model.predict_sequences(sequences, batch))
 
     async def infer(

@@ -5,7 +5,8 @@ dependency resolution and response handling were a large share of a v2 infer's
 and a ``/predict``'s server time, for work the HTTP entry had already done
 (identify, admit, read the body). So :func:`direct_route` recognises the model
 work it can answer — ``/v1/models/{name}/predict``, ``/predict/batch``, the bench
-``echo``, and v2 ``infer`` with or without ``/versions/{v}`` — and :func:`answer`
+``echo``, a REST sequence step (``POST /v1/models/{name}/sequences/{id}``), and v2
+``infer`` with or without ``/versions/{v}`` — and :func:`answer`
 decodes the body, hands it to :class:`~service.dataplane.entry.DataPlane`, and
 encodes the answer, each error through the one HTTP mapping
 (:func:`service.errors.http_error_of`). Anything unusual in the path or query (a
@@ -33,12 +34,14 @@ from service.bodies import MODEL_SCOPE_KEY, OFF_LOOP_BYTES, counted_then_parsed
 from service.dataplane.recording import note_model
 from service.errors import ApiError, error_response, http_error_of
 from service.middleware import header
-from service.schemas import BatchRequest
+from service.routes.sequences import step_response
+from service.schemas import BatchRequest, StepRequest
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")  # deps.NAME_PATTERN, max_length 128
 _VERSION = re.compile(r"[1-9][0-9]{0,9}")
 _MAX_VERSION = 2**31 - 1
 _V1 = re.compile(r"/v1/models/([^/]+)/(predict|predict/batch|echo)")
+_STEP = re.compile(r"/v1/models/([^/]+)/sequences/([A-Za-z0-9._:-]{1,128})")
 _V2 = re.compile(r"/v2/models/([^/]+)(?:/versions/([^/]+))?/infer")
 
 
@@ -52,10 +55,11 @@ class Route:
 @dataclass(frozen=True)
 class DirectRoute:
     route: Route
-    operation: str  # predict, predict/batch, echo, infer
+    operation: str  # predict, predict/batch, echo, infer, step
     name: str
     version: int | None = None
     alias: str | None = None
+    sequence_id: str | None = None
 
 
 _ROUTES = {
@@ -63,6 +67,7 @@ _ROUTES = {
 } | {
     "infer": Route("/v2/models/{name}/infer"),
     "infer-version": Route("/v2/models/{name}/versions/{version}/infer"),
+    "step": Route("/v1/models/{name}/sequences/{sequence_id}"),
 }
 
 
@@ -85,9 +90,13 @@ def direct_route(scope: Scope, echo: bool) -> DirectRoute | None:
             return None  # the v2 route takes no query: whatever came, FastAPI answers it
         route = _ROUTES["infer" if text is None else "infer-version"]
         return DirectRoute(route, "infer", name, version or None)
-    if (found := _V1.fullmatch(path)) is None:
+    sequence_id = None
+    if (found := _V1.fullmatch(path)) is not None:
+        name, operation = found.groups()
+    elif scope.get("method") == "POST" and (found := _STEP.fullmatch(path)) is not None:
+        (name, sequence_id), operation = found.groups(), "step"
+    else:
         return None
-    name, operation = found.groups()
     if _NAME.fullmatch(name) is None or (operation == "echo" and not echo):
         return None
     query = parse_qsl(scope.get("query_string", b"").decode("latin-1"), keep_blank_values=True)
@@ -97,7 +106,7 @@ def direct_route(scope: Scope, echo: bool) -> DirectRoute | None:
     version, alias = _version(given.get("version")), given.get("alias")
     if version is False or (alias is not None and _NAME.fullmatch(alias) is None):
         return None
-    return DirectRoute(_ROUTES[operation], operation, name, version or None, alias)
+    return DirectRoute(_ROUTES[operation], operation, name, version or None, alias, sequence_id)
 
 
 def inflated(raw: bytes, encoding: str, limit: int) -> bytes:
@@ -159,6 +168,32 @@ async def infer_response(
     )
 
 
+async def _step_response(
+    service: Service, route: DirectRoute, raw: bytes, scope: Scope, caller: str
+) -> Response:
+    """One REST sequence step, as ``service/routes/sequences.py``'s route answers it: the
+    model known before the body is read (404 first), then the step through the engine."""
+    service.registry.served(route.name)
+    body = await counted_then_parsed(
+        service, raw, header(scope, b"content-type"), StepRequest, None
+    )
+    service.limits.keyframes(body.keyframes)
+    assert route.sequence_id is not None
+    answer = await service.sequences.step(
+        route.name,
+        route.sequence_id,
+        body.keyframes,
+        start=body.start,
+        end=body.end,
+        token=body.state,
+        version=route.version,
+        alias=route.alias,
+        caller=caller,
+    )
+    note_model(answer.model.name, answer.model.version)
+    return Response(step_response(answer).model_dump_json().encode(), media_type="application/json")
+
+
 async def _v1_response(service: Service, route: DirectRoute, raw: bytes, scope: Scope) -> Response:
     plane = service.dataplane
     model = await plane.resolve(route.name, route.version, route.alias)
@@ -188,6 +223,8 @@ async def answer(
         if route.operation == "infer":  # a compressed body came inflated (http_entry.py)
             length = header(scope, b"inference-header-content-length")
             response = await infer_response(service, route.name, route.version, raw, length, caller)
+        elif route.operation == "step":
+            response = await _step_response(service, route, raw, scope, caller)
         else:
             response = await _v1_response(service, route, raw, scope)
     except Exception as error:

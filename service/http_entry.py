@@ -42,8 +42,8 @@ class HttpEntry:
     in-flight limit; a caller over its byte rate waits on itself in that place (its
     declared length charged, its body unread meanwhile), refused only past
     ``GNET_CALLER_MAX_WAIT_S``; then its body read whole (a chunked body charged to the
-    byte rate as it arrives) and inflated if compressed (charged on its inflated
-    size), and only then one of the server's places taken, its turn given fairly by
+    byte rate as it arrives, and read at that rate) and inflated if compressed (charged
+    on its inflated size), and only then one of the server's places taken, its turn given fairly by
     cost among the callers waiting (:mod:`service.dataplane.admission`), the request
     leaving the queue if its client goes. A slow body so holds a connection (which
     ``service/connection_guard.py`` times out) and its own caller's place, never one of
@@ -167,12 +167,15 @@ def header_values(scope: Scope, name: bytes) -> list[str]:
 async def _read_body(
     receive: Receive, callers: Callers, chunked_caller: str | None
 ) -> tuple[bytes | None, QuotaExceeded | None]:
-    """The whole body (None if the client disconnected first); each chunk of a body of
-    no declared length charged to ``chunked_caller``'s byte rate as it arrives — past
-    the rate the rest is read and dropped, and the refusal returned beside it (a client
-    still sending would otherwise see its connection reset, not the 429)."""
+    """The whole body (None if the client disconnected first); a body of no declared
+    length charged to ``chunked_caller``'s byte rate chunk by chunk as it arrives and read
+    at that rate (the next chunk waits, as a declared length waits before its body), and
+    past ``GNET_CALLER_MAX_WAIT_S`` of waiting in all the rest read and dropped, the
+    refusal returned beside it (a client still sending would otherwise see its
+    connection reset, not the 429)."""
     chunks: list[bytes] = []
     refusal: QuotaExceeded | None = None
+    waited = 0.0
     while True:
         message = await receive()
         if message["type"] == "http.disconnect":
@@ -181,7 +184,10 @@ async def _read_body(
         if chunk and refusal is None:
             try:
                 if chunked_caller is not None:
-                    callers.charge_bytes(chunked_caller, len(chunk))
+                    wait = callers.bytes_wait(chunked_caller, len(chunk), waited)
+                    if wait > 0:
+                        await asyncio.sleep(wait)
+                        waited += wait
                 chunks.append(chunk)
             except QuotaExceeded as error:
                 refusal, chunks = error, []

@@ -102,18 +102,39 @@ def test_starts_per_second_per_caller(tmp_path: Path) -> None:
 
 def test_bytes_per_second_per_caller_allow_one_largest_body(tmp_path: Path) -> None:
     clock = Clock()
-    settings = Settings(store=tmp_path, caller_bytes_per_s=1000, max_body_bytes=4000)
+    settings = Settings(
+        store=tmp_path, caller_bytes_per_s=1000, max_body_bytes=4000, caller_max_wait_s=1
+    )
     callers = Callers(settings, clock=clock)
-    callers.charge_bytes("peer:a", 4000)  # the burst is one largest body
-    with pytest.raises(QuotaExceeded, match="GNET_CALLER_BYTES_PER_S") as caught:
-        callers.charge_bytes("peer:a", 500)
-    assert caught.value.retry_after_s == pytest.approx(0.5)
-    callers.charge_bytes("peer:b", 4000)
+    assert callers.bytes_wait("peer:a", 4000) == 0  # the burst is one largest body
+    assert callers.bytes_wait("peer:a", 500) == pytest.approx(0.5)  # waits, not refused
+    with pytest.raises(QuotaExceeded, match="GNET_CALLER_MAX_WAIT_S = 1") as caught:
+        callers.bytes_wait("peer:a", 600)  # 1.1 s behind: past the wait bound
+    assert caught.value.retry_after_s == pytest.approx(0.1)
+    assert callers.bytes_wait("peer:b", 4000) == 0  # another caller is not slowed
     clock.now += 0.5
-    callers.charge_bytes("peer:a", 500)
+    assert callers.bytes_wait("peer:a", 500) == pytest.approx(0.5)  # the refused took nothing
     unlimited = Callers(Settings(store=tmp_path), clock=clock)  # the default: off
     for _ in range(100):
-        unlimited.charge_bytes("peer:a", 4000)
+        assert unlimited.bytes_wait("peer:a", 4000) == 0
+
+
+def test_a_chunked_body_is_bounded_by_its_wait_in_all(tmp_path: Path) -> None:
+    """Each chunk's wait is small, but a body's chunks together wait at most the bound."""
+    clock = Clock()
+    settings = Settings(
+        store=tmp_path, caller_bytes_per_s=1000, max_body_bytes=4000, caller_max_wait_s=1
+    )
+    callers = Callers(settings, clock=clock)
+    callers.bytes_wait("peer:a", 4000)
+    waited = 0.0
+    for _ in range(2):
+        wait = callers.bytes_wait("peer:a", 400, waited)
+        assert wait == pytest.approx(0.4)
+        clock.now += wait
+        waited += wait
+    with pytest.raises(QuotaExceeded, match=r"would wait 1\.2 s"):
+        callers.bytes_wait("peer:a", 400, waited)
 
 
 def test_websocket_slots_per_caller(tmp_path: Path) -> None:

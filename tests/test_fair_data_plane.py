@@ -121,6 +121,41 @@ def test_model_work_answers_alike_directly_and_through_fastapi(
         assert _without_request_id(direct.json()) == _without_request_id(routed.json())
 
 
+def test_a_rest_sequence_step_answers_alike_directly_and_through_fastapi(
+    gnet_server: Server, frames: list[dict[str, Any]]
+) -> None:
+    """A REST sequence step takes the direct path too (before: FastAPI's routing), and
+    answers every step of a sequence, a bad keyframe, an unknown sequence and an unknown
+    model as the FastAPI route does (``?unknown=1`` sends it there), counted under the
+    route's template."""
+    step = {"path": "/v1/models/maniac/sequences/s-1", "query_string": b"", "method": "POST"}
+    assert direct_route(step, echo=False) is not None
+    assert direct_route({**step, "method": "DELETE"}, echo=False) is None
+    assert direct_route({**step, "path": "/v1/models/maniac/sequences/a%20b"}, echo=False) is None
+    template = "/v1/models/{name}/sequences/{sequence_id}"
+    before = _route_count(gnet_server, template)
+    bodies: list[tuple[str, dict[str, Any]]] = [
+        ("maniac", {"keyframes": frames[:2], "start": True}),
+        ("maniac", {"keyframes": frames[2:3]}),
+        ("maniac", {"keyframes": [{"nodes": [{"id": 1, "label": "Nope"}]}]}),
+        ("maniac", {"keyframes": frames[3:4], "end": True}),
+        ("maniac", {"keyframes": frames[4:5]}),  # ended: unknown now
+        ("nope", {"keyframes": frames[:1], "start": True}),
+    ]
+    for model, body in bodies:
+        base = f"{gnet_server.url}/v1/models/{model}/sequences"
+        direct = httpx.post(f"{base}/direct", json=body, timeout=30)
+        routed = httpx.post(f"{base}/routed?unknown=1", json=body, timeout=30)
+        assert direct.status_code == routed.status_code, (direct.text, routed.text)
+        mine, theirs = _without_request_id(direct.json()), _without_request_id(routed.json())
+        if direct.status_code == 200:
+            assert mine.pop("sequence_id") == "direct" and theirs.pop("sequence_id") == "routed"
+            assert mine.pop("state") and theirs.pop("state")  # tokens name their sequence
+        named = json.dumps(mine).replace("'direct'", "'?'")
+        assert named == json.dumps(theirs).replace("'routed'", "'?'")
+    assert _route_count(gnet_server, template) - before >= 2 * len(bodies)
+
+
 def test_a_chain_batch_over_its_work_is_refused_before_it_is_parsed(chain_store: Path) -> None:
     """64 instances × 256 one-node keyframes (740 KB): under the object bound of any model,
     over a chain model's work budget (8 units a keyframe). Refused with the message the
@@ -151,14 +186,23 @@ def test_a_chain_batch_over_its_work_is_refused_before_it_is_parsed(chain_store:
         server.stop()
 
 
+@pytest.mark.parametrize("framing", ["declared", "chunked"])
 def test_a_caller_over_its_byte_rate_waits_on_itself(
-    trained_store: Path, tmp_path: Path, frames: list[dict[str, Any]]
+    trained_store: Path, tmp_path: Path, frames: list[dict[str, Any]], framing: str
 ) -> None:
     """200 kB/s, a burst of one largest body (1 MiB): three 300 kB bodies go at once, the
     fourth waits for its bytes (about 0.8 s) and is answered, not refused; with a wait
-    bound below that it is a 429 naming GNET_CALLER_MAX_WAIT_S."""
+    bound below that it is a 429 naming GNET_CALLER_MAX_WAIT_S. One policy whether the
+    body declares its length or comes chunked (read at the caller's rate; before: a
+    chunked body over the rate was refused at once, whatever the wait bound)."""
     text = json.dumps({"keyframes": frames[:6]})
     padded = (text[:-1] + " " * (300_000 - len(text)) + "}").encode()
+
+    def body() -> bytes | Iterator[bytes]:
+        if framing == "declared":
+            return padded
+        return (padded[i : i + 30_000] for i in range(0, len(padded), 30_000))
+
     keys = tmp_path / "keys.json"
     keys.write_text(json.dumps({"clients": [{"client": "rated", "key": KEY}]}))
     headers = {"X-API-Key": KEY, "content-type": "application/json"}
@@ -175,7 +219,7 @@ def test_a_caller_over_its_byte_rate_waits_on_itself(
             with httpx.Client(base_url=server.url, timeout=30, headers=headers) as client:
                 for _ in range(4):
                     started = time.perf_counter()
-                    response = client.post("/v1/models/maniac/predict", content=padded)
+                    response = client.post("/v1/models/maniac/predict", content=body())
                     statuses.append(response.status_code)
                     took.append(time.perf_counter() - started)
             assert statuses == expected, (statuses, response.text)

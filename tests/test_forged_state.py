@@ -25,7 +25,7 @@ import pytest
 from websockets.sync.client import connect
 
 from model_store import ModelStore
-from service.sequences.tokens import StateTokens
+from service.sequences.tokens import StateTokens, pack, unpack
 from tests.service_fixtures import Server, error_of, trained_store
 from tests.temporal_fixtures import publish_temporal, small_temporal
 from training.data.maniac import load_split, maniac_spec
@@ -43,13 +43,20 @@ def _b64(data: bytes) -> str:
 
 
 def forge(document: dict[str, Any]) -> str:
-    """A token of ``document``, sealed exactly as the server seals one under ``KEY``."""
+    """A token of ``document`` (its ``tensor`` base64, or None), sealed exactly as the
+    server seals one under ``KEY``."""
     tokens = StateTokens([KEY.encode()])
     key_id = next(iter(tokens._ciphers))
     nonce = secrets.token_bytes(12)
-    plain = json.dumps(document, separators=(",", ":")).encode()  # NaN stays NaN
+    fields = {k: v for k, v in document.items() if k != "tensor"}
+    tensor = document["tensor"]
+    plain = pack(fields, None if tensor is None else _unb64(tensor))  # NaN stays NaN
     sealed = tokens._ciphers[key_id].encrypt(nonce, zlib.compress(plain), None)
-    return "g2." + _b64(key_id + nonce + sealed)
+    return "g3." + _b64(key_id + nonce + sealed)
+
+
+def _unb64(text: str) -> bytes:
+    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
 
 
 @pytest.fixture(scope="module")
@@ -82,10 +89,10 @@ def _genuine(server: Server, model: str, keyframe: dict[str, Any]) -> dict[str, 
     raw = base64.urlsafe_b64decode(answer.json()["state"][3:] + "==")
     tokens = StateTokens([KEY.encode()])
     cipher = tokens._ciphers[raw[:4]]
-    document: dict[str, Any] = json.loads(
-        zlib.decompress(cipher.decrypt(raw[4:16], raw[16:], None))
-    )
+    document = unpack(zlib.decompress(cipher.decrypt(raw[4:16], raw[16:], None)))
     assert document["caller"] == CALLER
+    if document["tensor"] is not None:
+        document["tensor"] = _b64(document["tensor"])
     return document
 
 

@@ -178,3 +178,56 @@ def test_a_service_without_a_key_warns(tmp_path: Path, caplog: pytest.LogCapture
     with caplog.at_level("WARNING", logger="gnet.service"):
         Service(Settings(store=tmp_path, sequence_key="k" * 32))
     assert not any("GNET_SEQUENCE_KEY" in r.getMessage() for r in caplog.records)
+
+
+def test_a_chain_sized_state_goes_as_bytes_and_round_trips_exactly() -> None:
+    """A state of ~190 kB that is mostly zeros (a chain model's: the pairs never seen) is
+    issued as ``g3.`` with its bytes as they lie, not as base64 inside the JSON, and comes
+    back bit for bit, NaN payloads and negative zeros included."""
+    tokens = StateTokens([NEW])
+    tensor = np.zeros(47_776, dtype=np.float32)
+    tensor[::97] = -1.0
+    tensor[5:40] = np.arange(35, dtype=np.float32) / 7
+    tensor[41] = -0.0
+    state = SequenceState(tensor=tensor, steps=3)
+    token = tokens.sign("maniac", 1, "chain", state, sequence_id="s", caller="c")
+    assert token.startswith("g3.")
+    assert len(token) < 16_000  # base64 inside JSON, at zlib's level 6, was 24 kB
+    back = tokens.verify(token, "maniac", sequence_id="s", caller="c").state.tensor
+    assert back is not None and back.tobytes() == tensor.tobytes()
+
+
+def test_a_token_of_the_json_format_before_still_opens() -> None:
+    """``g2.``: the state as base64 inside the JSON, as issued before; a replica not yet
+    upgraded hands its sequences on."""
+    import json
+    import secrets
+
+    tokens = StateTokens([NEW])
+    key_id = next(iter(tokens._ciphers))
+    document = {
+        "iat": Clock()(),
+        "model": "maniac",
+        "version": 3,
+        "family": "gnet",
+        "caller": "key:robot",
+        "sequence_id": "s-1",
+        "steps": 7,
+        "keyframes": [],
+        "tensor": base64.urlsafe_b64encode(np.arange(4, dtype="<f4").tobytes()).decode(),
+    }
+    nonce = secrets.token_bytes(12)
+    plain = zlib.compress(json.dumps(document).encode())
+    old = (
+        "g2."
+        + base64.urlsafe_b64encode(
+            key_id + nonce + tokens._ciphers[key_id].encrypt(nonce, plain, None)
+        )
+        .rstrip(b"=")
+        .decode()
+    )
+    tokens.clock = Clock()
+    content = tokens.verify(old, "maniac", sequence_id="s-1", caller="key:robot")
+    assert content.state.steps == 7 and content.version == 3
+    assert content.state.tensor is not None
+    assert content.state.tensor.tolist() == [0.0, 1.0, 2.0, 3.0]

@@ -171,31 +171,18 @@ class Callers:
                 retry_after_s=wait,
             )
 
-    def charge_bytes(self, caller: str, size: int) -> None:
-        """``size`` bytes of a model request, within the caller's bytes per second (a token
-        bucket whose burst is a second's worth, and at least one largest body)."""
-        rate = self.quotas(caller).bytes_per_s
-        if rate == 0:  # no byte rate (the default)
-            return
-        burst = max(rate, self.max_body_bytes)
-        wait = _take(self._byte_buckets, caller, min(size, burst), rate, burst, self.clock())
-        if wait is not None:
-            raise QuotaExceeded(
-                f"caller {caller} sends model requests faster than its quota "
-                f"GNET_CALLER_BYTES_PER_S = {rate:g} bytes per second",
-                code="byte_rate_exceeded",
-                field="body",
-                retry_after_s=wait,
-            )
-
-    def bytes_wait(self, caller: str, size: int) -> float:
-        """The seconds ``caller`` waits before a model request of ``size`` declared bytes is
+    def bytes_wait(self, caller: str, size: int, waited: float = 0.0) -> float:
+        """The seconds ``caller`` waits before ``size`` more bytes of a model request are
         read, those bytes taken from its byte rate now (the bucket may go into debt): a
         caller over its rate waits on itself instead of being refused, so a client that
-        retries at once does not spend the server's time on refusals. Past
-        ``GNET_CALLER_MAX_WAIT_S`` of waiting it is refused (:class:`QuotaExceeded`)."""
+        retries at once does not spend the server's time on refusals. The one policy of
+        every transport and framing: a declared length is charged whole before its body is
+        read, a chunked body chunk by chunk (``waited``: what its earlier chunks waited), a
+        WebSocket message or a gRPC request as it comes. Past ``GNET_CALLER_MAX_WAIT_S`` of
+        waiting in all, it is refused (:class:`QuotaExceeded`) and nothing is taken. The
+        burst is a second's worth, and at least one largest body."""
         rate = self.quotas(caller).bytes_per_s
-        if rate == 0:
+        if rate == 0:  # no byte rate (the default)
             return 0.0
         burst = max(rate, self.max_body_bytes)
         now = self.clock()
@@ -203,15 +190,15 @@ class Callers:
         tokens = min(burst, tokens + (now - last) * rate)
         cost = min(size, burst)
         wait = max(0.0, (cost - tokens) / rate)
-        if wait > self.max_wait_s:
+        if waited + wait > self.max_wait_s:
             self._byte_buckets[caller] = (tokens, now)
             raise QuotaExceeded(
                 f"caller {caller} sends model requests faster than its quota "
                 f"GNET_CALLER_BYTES_PER_S = {rate:g} bytes per second: this one would wait "
-                f"{wait:.1f} s, over GNET_CALLER_MAX_WAIT_S = {self.max_wait_s:g}",
+                f"{waited + wait:.1f} s, over GNET_CALLER_MAX_WAIT_S = {self.max_wait_s:g}",
                 code="byte_rate_exceeded",
                 field="body",
-                retry_after_s=wait - self.max_wait_s,
+                retry_after_s=waited + wait - self.max_wait_s,
             )
         self._byte_buckets[caller] = (tokens - cost, now)
         while len(self._byte_buckets) > MAX_BUCKETS:

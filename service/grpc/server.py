@@ -19,6 +19,7 @@ stays open, as Triton does.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import time
@@ -120,7 +121,9 @@ class InferenceServicer:
     ) -> pb.ModelInferResponse:
         service = self.service
         size = request.ByteSize()
-        service.callers.charge_bytes(caller, size)
+        wait = service.callers.bytes_wait(caller, size)
+        if wait > 0:  # over its byte rate: it waits on itself, as over REST
+            await asyncio.sleep(wait)
         version = _version(request.model_version)
         # Admitted (a place, and its turn by cost) before the model is resolved or loaded,
         # as over REST.

@@ -4,8 +4,9 @@ A sequence's state is the featurization's own (the spec's
 :func:`~scene_graph.segment_chain.chain_featurizer`: the chain, or the chains beside
 a segment chain; one float32 vector of fixed size), carried in
 :attr:`SequenceState.tensor` and so in the state token like a temporal model's.
-``prepare`` folds the new keyframe into it and reads the features on the caller's
-thread; ``run`` makes one onnxruntime call for the features of many sequences.
+``prepare`` folds the new keyframe into it on the caller's thread (a bad keyframe fails
+alone there); ``run`` reads the features of many sequences' states in one pass and makes
+one onnxruntime call for them.
 ``predict_sequences`` folds the same update over each whole sequence, so
 ``/predict`` equals the stream's last answer.
 
@@ -87,10 +88,9 @@ class ChainPredictor:
         if self.segments is not None:
             self.segments.check_state(decoder, f"{self.where} state", read=state.steps)
         after = self.featurizer.step(chain, keyframe)
-        features = self.featurizer.features(after)
         if self.segments is not None:
             after = np.concatenate([after, decoder])  # the decoder steps in run()
-        return PreparedStep(graph=None, window=(), before=state, features=features, after=after)
+        return PreparedStep(graph=None, window=(), before=state, after=after)
 
     def predict_features(self, features: np.ndarray) -> Probabilities:
         """Head → [B, C] of B feature rows, ``chunk`` rows per onnxruntime call."""
@@ -110,10 +110,13 @@ class ChainPredictor:
         return {head: out[name] for head, name in zip(self.classes, self._outputs, strict=True)}
 
     def run(self, steps: SequenceOf[PreparedStep]) -> list[StepResult]:
-        rows = [step.features for step in steps if step.features is not None]
-        if len(rows) != len(steps):
-            raise ValueError(f"{self.where}: a chain step without features")
-        probabilities = self.predict_features(np.stack(rows).astype(np.float32, copy=False))
+        states = [step.after[: self._split] for step in steps if step.after is not None]
+        if len(states) != len(steps):
+            raise ValueError(f"{self.where}: a chain step without its state")
+        # The features of every step's state read in one pass (each row as the state alone
+        # gives it), here in the batch rather than one by one on each caller's thread.
+        features = self.featurizer.features_many(np.stack(states))
+        probabilities = self.predict_features(features)
         results = []
         for i, step in enumerate(steps):
             answer = {head: p[i] for head, p in probabilities.items()}

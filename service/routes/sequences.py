@@ -24,6 +24,7 @@ error shape; WebSocket: the same body as a message).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import logging
@@ -274,7 +275,9 @@ async def _serve(ws: WebSocket, stream: _Stream) -> None:
             method, outcome = "message", "ok"
             try:
                 text = _text_of(message)
-                service.callers.charge_bytes(stream.caller, len(text))
+                wait = service.callers.bytes_wait(stream.caller, len(text))
+                if wait > 0:  # over its byte rate: this message waits, the next is unread
+                    await asyncio.sleep(wait)
                 async with service.admission.admit(stream.caller, cost_of_bytes(len(text))):
                     method, reply = await stream.answer(text)
             except (ServiceError, ApiError, FeaturizationError) as error:

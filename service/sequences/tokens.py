@@ -1,12 +1,18 @@
 """State tokens: a live sequence's state, encrypted and bound, so it can move to another replica.
 
 Every step's answer carries ``state``:
-``"g2." base64url(key id [4] | nonce [12] | AES-256-GCM ciphertext and tag)``.
-The plaintext is zlib-compressed compact JSON ``{"iat", "model", "version",
-"family", "caller", "sequence_id", "steps", "keyframes", "tensor"}``
-(``tensor`` the stateful family's state as base64 of little-endian float32, or
-null). AEAD, not a MAC: a token no longer shows the keyframes it carries, and
-nobody without the key can mint or alter one.
+``"g3." base64url(key id [4] | nonce [12] | AES-256-GCM ciphertext and tag)``.
+The plaintext is zlib-compressed (level 1): a 4-byte little-endian length, that
+many bytes of compact JSON ``{"iat", "model", "version", "family", "caller",
+"sequence_id", "steps", "keyframes", "tensor_bytes"}``, then the stateful family's
+state as ``tensor_bytes`` bytes of little-endian float32 (``tensor_bytes`` null:
+none). The state goes in as it lies in memory, not as base64 inside JSON: a chain
+model's state is ~190 kB, mostly the zeros of pairs never seen, which zlib's
+fastest level packs in a fraction of the time base64, JSON and level 6 took.
+``g2.`` tokens (the state as base64 inside the JSON, before) are still opened, so
+a sequence moves across a rolling upgrade; none is issued. AEAD, not a MAC: a
+token does not show the keyframes it carries, and nobody without the key can
+mint or alter one.
 
 * Keys (``GNET_SEQUENCE_KEY``): a list; the first encrypts, every one decrypts,
   so a key is rotated by putting the new one first and dropping the old one
@@ -34,6 +40,7 @@ import hashlib
 import json
 import math
 import secrets
+import struct
 import time
 import zlib
 from collections.abc import Callable, Sequence
@@ -51,7 +58,10 @@ from scene_graph import Keyframe
 from service.failures import InvalidStateToken, LimitExceeded
 from service.predictors import SequenceState
 
-PREFIX = "g2."
+PREFIX = "g3."
+JSON_PREFIX = "g2."  # the state inside the JSON as base64: opened, no longer issued
+LENGTH = struct.Struct("<I")
+COMPRESSION = 1  # zlib's fastest level: a state is mostly zeros
 NONCE = 12
 KEY_ID = 4
 CLOCK_SKEW_S = 60.0  # replicas' clocks may differ this much
@@ -131,7 +141,7 @@ class StateTokens:
         """The token of ``state``; :class:`LimitExceeded` if it would be too large to take back."""
         tensor = None
         if state.tensor is not None:
-            tensor = _b64(np.ascontiguousarray(state.tensor, dtype="<f4").tobytes())
+            tensor = np.ascontiguousarray(state.tensor, dtype="<f4").tobytes()
         document = {
             "iat": round(self.clock(), 3),
             "model": model,
@@ -141,13 +151,13 @@ class StateTokens:
             "sequence_id": sequence_id,
             "steps": state.steps,
             "keyframes": [k.model_dump(mode="json", exclude_none=True) for k in state.keyframes],
-            "tensor": tensor,
         }
-        plain = json.dumps(document, separators=(",", ":")).encode()
+        plain = pack(document, tensor)
         if len(plain) > self.max_document_bytes:
             raise self._too_large(f"a {len(plain)}-byte state document")
         nonce = secrets.token_bytes(NONCE)
-        sealed = self._ciphers[self._signing].encrypt(nonce, zlib.compress(plain, 6), None)
+        packed = zlib.compress(plain, COMPRESSION)
+        sealed = self._ciphers[self._signing].encrypt(nonce, packed, None)
         token = PREFIX + _b64(self._signing + nonce + sealed)
         if len(token) > self.max_token_bytes:
             raise self._too_large(f"a {len(token)}-byte state token")
@@ -197,8 +207,8 @@ class StateTokens:
         return content
 
     def _open(self, token: str) -> dict[str, Any]:
-        if not token.startswith(PREFIX):
-            raise _refused("state is not a state token (g2.base64url)")
+        if not token.startswith((PREFIX, JSON_PREFIX)):
+            raise _refused("state is not a state token (g3.base64url)")
         try:
             raw = _unb64(token[len(PREFIX) :])
         except (binascii.Error, ValueError) as error:
@@ -226,13 +236,9 @@ class StateTokens:
                 f"state token inflates past {self.max_document_bytes} bytes "
                 "(GNET_MAX_SEQUENCE_BYTES)"
             )
-        try:
-            document = json.loads(plain)
-        except (ValueError, RecursionError) as error:
-            raise _refused("state token content is not JSON") from error
-        if not isinstance(document, dict):
-            raise _refused("state token content is not an object")
-        return document
+        if token.startswith(JSON_PREFIX):
+            return _json_document(plain)
+        return unpack(plain)
 
     @staticmethod
     def _content(document: dict[str, Any]) -> TokenContent:
@@ -242,7 +248,7 @@ class StateTokens:
             raise ValueError(f"keyframes: {error.errors()[0]['msg']}") from error
         tensor = None
         if document["tensor"] is not None:
-            raw = _unb64(str(document["tensor"]))
+            raw = document["tensor"]
             if len(raw) % 4:
                 raise ValueError(f"tensor: {len(raw)} bytes are not float32 values")
             tensor = np.frombuffer(raw, dtype="<f4").astype(np.float32)
@@ -261,3 +267,53 @@ class StateTokens:
             issued_at=float(issued),
             state=state,
         )
+
+
+def pack(document: dict[str, Any], tensor: bytes | None) -> bytes:
+    """A token's plaintext: the document's JSON behind its length, then the state's bytes."""
+    head = json.dumps(
+        {**document, "tensor_bytes": None if tensor is None else len(tensor)},
+        separators=(",", ":"),
+    ).encode()
+    return b"".join((LENGTH.pack(len(head)), head, tensor or b""))
+
+
+def unpack(plain: bytes) -> dict[str, Any]:
+    """The document of a plaintext :func:`pack` made, its ``tensor`` the state's bytes or
+    None; :class:`InvalidStateToken` for anything else."""
+    if len(plain) < LENGTH.size:
+        raise _refused("state token content is truncated")
+    (length,) = LENGTH.unpack_from(plain)
+    end = LENGTH.size + length
+    if end > len(plain):
+        raise _refused("state token content is truncated")
+    document = _json_object(plain[LENGTH.size : end])
+    size = document.pop("tensor_bytes", "missing")
+    if size is not None and (type(size) is not int or size != len(plain) - end):
+        raise _refused(f"state token content is malformed: tensor_bytes {size!r}"[:300])
+    if size is None and end != len(plain):
+        raise _refused("state token content is malformed: bytes after its document")
+    document["tensor"] = None if size is None else plain[end:]
+    return document
+
+
+def _json_document(plain: bytes) -> dict[str, Any]:
+    """A ``g2.`` token's document, its base64 state as bytes."""
+    document = _json_object(plain)
+    tensor = document.get("tensor")
+    if tensor is not None:
+        try:
+            document["tensor"] = _unb64(str(tensor))
+        except (binascii.Error, ValueError) as error:
+            raise _refused("state token content is malformed: tensor is not base64") from error
+    return document
+
+
+def _json_object(text: bytes) -> dict[str, Any]:
+    try:
+        document = json.loads(text)
+    except (ValueError, RecursionError) as error:
+        raise _refused("state token content is not JSON") from error
+    if not isinstance(document, dict):
+        raise _refused("state token content is not an object")
+    return document
