@@ -73,10 +73,12 @@ class PeerProcess:
         cpus: str,
         env: dict[str, str] | None = None,
         cwd: Path | None = None,
+        grpc_port: int | None = None,
     ) -> None:
         PEER_WORK.mkdir(parents=True, exist_ok=True)
         self.name = name
         self.url = f"http://127.0.0.1:{port}"
+        self.grpc_port = grpc_port  # its v2 gRPC server, when it serves one
         self.log_path = PEER_WORK / f"{name}.log"
         self._log = self.log_path.open("w")
         self.proc = processes.start(
@@ -132,10 +134,10 @@ def mlserver(
     ``parallel_workers`` as MLServer's setting (None: its default, one inference process)."""
     python = peer_python("mlserver")
     folder = PEER_WORK / f"mlserver-models-{parallel_workers}"
-    port = free_port()
+    port, grpc_port = free_port(), free_port()
     settings: dict[str, object] = {
         "http_port": port,
-        "grpc_port": free_port(),
+        "grpc_port": grpc_port,
         "metrics_port": free_port(),
         "host": "127.0.0.1",
         "load_models_at_startup": True,
@@ -159,16 +161,16 @@ def mlserver(
         [f"/v2/models/{name}/ready" for name in models],
         cpus,
         env={"PYTHONPATH": str(RUNTIMES)},
+        grpc_port=grpc_port,
     )
 
 
 def kserve(models: dict[str, Path], threads: int, cpus: str) -> PeerProcess:
     """``kserve_onnx.py``: ``kserve.ModelServer`` with one ``kserve.Model`` per model."""
     python = peer_python("kserve")
-    port = free_port()
+    port, grpc_port = free_port(), free_port()
     onnx = [f"--onnx={name}={path}" for name, path in models.items()]
     command = [str(python), str(RUNTIMES / "kserve_onnx.py"), *onnx, f"--threads={threads}"]
-    command += [f"--http_port={port}", f"--grpc_port={free_port()}"]
-    return PeerProcess(
-        "kserve", command, port, [f"/v2/models/{name}/ready" for name in models], cpus
-    )
+    command += [f"--http_port={port}", f"--grpc_port={grpc_port}"]
+    ready = [f"/v2/models/{name}/ready" for name in models]
+    return PeerProcess("kserve", command, port, ready, cpus, grpc_port=grpc_port)

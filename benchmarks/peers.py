@@ -74,6 +74,12 @@ def targets(servers: dict[str, Any]) -> list[Target]:
     if servers["gnet"].grpc_port:
         chosen.append(Target("gnet", "v2-grpc", f"127.0.0.1:{servers['gnet'].grpc_port}"))
     chosen += [Target(peer, "v2-json", servers[peer].url + v2) for peer in ("mlserver", "kserve")]
+    if GRPC:  # the peers' own gRPC, for this service's gRPC to be compared with
+        chosen += [
+            Target(peer, "v2-grpc", f"127.0.0.1:{servers[peer].grpc_port}")
+            for peer in ("mlserver", "kserve")
+            if servers[peer].grpc_port
+        ]
     # /predict's criterion: ≥ 50 % of the echo route (the same parse, no model) at c = 8.
     chosen.append(Target("gnet", "v1-echo", f"{gnet}/v1/models/maniac/echo", (8,)))
     # /predict/batch's criterion: 64 windows a request, over HTTP (graphs/s = 64 × req/s).
@@ -173,6 +179,15 @@ def criteria(rows: list[dict[str, Any]]) -> dict[str, Any]:
         if ours is not None:
             out[f"gnet_{form}_over_faster_peer"] = ours["requests_per_s"] / peer["requests_per_s"]
             out[f"gnet_{form}_p99_lower"] = ours["p99_ms"] < peer["p99_ms"]
+    grpc_peers = [at[(p, "v2-grpc", 8)] for p in ("mlserver", "kserve") if (p, "v2-grpc", 8) in at]
+    ours = at.get(("gnet", "v2-grpc", 8))
+    if grpc_peers and ours is not None:  # gRPC against the faster peer's gRPC
+        faster = max(grpc_peers, key=lambda r: r["requests_per_s"])
+        out["faster_grpc_peer"] = faster["server"]
+        out["gnet_v2-grpc_over_faster_grpc_peer"] = (
+            ours["requests_per_s"] / faster["requests_per_s"]
+        )
+        out["gnet_v2-grpc_p99_lower_than_grpc_peer"] = ours["p99_ms"] < faster["p99_ms"]
     predict, echo = at[("gnet", "v1", 8)], at[("gnet", "v1-echo", 8)]
     out["predict_over_echo_c8"] = predict["requests_per_s"] / echo["requests_per_s"]
     out["predict_p99_over_echo_p99_c8"] = predict["p99_ms"] / echo["p99_ms"]
@@ -281,7 +296,8 @@ def main() -> None:
         for name, start in started.items():
             servers[name] = start()
             forms = ["v2-json", "v2-binary", "v1"] if name == "gnet" else ["v2-json"]
-            for form in forms + (["v2-grpc"] if name == "gnet" and GRPC else []):
+            grpc = GRPC and getattr(servers[name], "grpc_port", None)
+            for form in forms + (["v2-grpc"] if grpc else []):
                 url = servers[name].url
                 if form == "v2-grpc":
                     url = f"127.0.0.1:{servers[name].grpc_port}"

@@ -42,21 +42,21 @@ def _b64(data: bytes) -> str:
     return base64.urlsafe_b64encode(data).rstrip(b"=").decode("ascii")
 
 
-def forge(document: dict[str, Any]) -> str:
-    """A token of ``document`` (its ``tensor`` base64, or None), sealed exactly as the
-    server seals one under ``KEY``."""
+def forge(document: dict[str, Any], tail: bytes = b"") -> str:
+    """A token of ``document`` and the tensor bytes ``tail`` after it, sealed exactly as
+    the server seals one under ``KEY``."""
     tokens = StateTokens([KEY.encode()])
     key_id = next(iter(tokens._ciphers))
     nonce = secrets.token_bytes(12)
-    fields = {k: v for k, v in document.items() if k != "tensor"}
-    tensor = document["tensor"]
-    plain = pack(fields, None if tensor is None else _unb64(tensor))  # NaN stays NaN
+    plain = pack(document, tail)  # NaN stays NaN
     sealed = tokens._ciphers[key_id].encrypt(nonce, zlib.compress(plain), None)
     return "g3." + _b64(key_id + nonce + sealed)
 
 
-def _unb64(text: str) -> bytes:
-    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
+def whole(values: np.ndarray | bytes) -> tuple[dict[str, Any], bytes]:
+    """A tensor field carrying these values (or bytes) whole."""
+    raw = values if isinstance(values, bytes) else values.astype("<f4").tobytes()
+    return {"size": len(raw) // 4, "changed": None}, raw
 
 
 @pytest.fixture(scope="module")
@@ -89,29 +89,49 @@ def _genuine(server: Server, model: str, keyframe: dict[str, Any]) -> dict[str, 
     raw = base64.urlsafe_b64decode(answer.json()["state"][3:] + "==")
     tokens = StateTokens([KEY.encode()])
     cipher = tokens._ciphers[raw[:4]]
-    document = unpack(zlib.decompress(cipher.decrypt(raw[4:16], raw[16:], None)))
+    document, tail = unpack(zlib.decompress(cipher.decrypt(raw[4:16], raw[16:], None)))
     assert document["caller"] == CALLER
-    if document["tensor"] is not None:
-        document["tensor"] = _b64(document["tensor"])
-    return document
+    return {**document, "tail": tail}
 
 
-def _forgeries(genuine: dict[str, Any], keyframe: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    size = len(base64.urlsafe_b64decode(genuine["tensor"] + "==")) // 4 if genuine["tensor"] else 8
-    nan = _b64(np.full(size, np.nan, dtype="<f4").tobytes())
+def _forgeries(
+    genuine: dict[str, Any], keyframe: dict[str, Any]
+) -> dict[str, tuple[dict[str, Any], bytes]]:
+    """Each forged document beside its tensor bytes; the genuine one's tensor is its
+    changes from the model's initial state (a chain or temporal model's state)."""
+    fields = {k: v for k, v in genuine.items() if k != "tail"}
+    tail = genuine["tail"]
+    size = fields["tensor"]["size"] if fields["tensor"] else 8
+
+    def tensor(field: Any, raw: bytes) -> tuple[dict[str, Any], bytes]:
+        return {**fields, "tensor": field}, raw
+
+    changes = {"size": size, "changed": 1}
     return {
-        "four floats": {**genuine, "tensor": _b64(np.ones(4, dtype="<f4").tobytes())},
-        "a null tensor": {**genuine, "tensor": None},
-        "a tensor of nothing": {**genuine, "tensor": ""},
-        "a tensor of 3 bytes": {**genuine, "tensor": _b64(b"abc")},
-        "all NaN": {**genuine, "tensor": nan},
-        "steps 999 and 12 keyframes": {**genuine, "steps": 999, "keyframes": [keyframe] * 12},
-        "steps below the keyframes kept": {**genuine, "steps": 0, "keyframes": [keyframe]},
-        "negative steps": {**genuine, "steps": -5},
-        "steps as text": {**genuine, "steps": "999"},
-        "iat NaN": {**genuine, "iat": float("nan")},
-        "iat infinite": {**genuine, "iat": float("inf")},
-        "version 0": {**genuine, "version": 0},
+        "four floats": tensor(*whole(np.ones(4))),
+        "a null tensor": tensor(None, b""),
+        "a tensor of nothing": tensor(*whole(b"")),
+        "a tensor of 3 bytes": tensor(*whole(b"abc")),
+        "all NaN": tensor(*whole(np.full(size, np.nan))),
+        "a change past its end": tensor(changes, np.array([size], "<u4").tobytes() + b"\0" * 4),
+        "a NaN change": tensor(
+            changes, np.array([0], "<u4").tobytes() + np.array([np.nan], "<f4").tobytes()
+        ),
+        "changes out of order": tensor(
+            {"size": size, "changed": 2},
+            np.array([3, 1], "<u4").tobytes() + np.zeros(2, "<f4").tobytes(),
+        ),
+        "a size not the model's": tensor({"size": size + 1, "changed": 0}, b""),
+        "steps 999 and 12 keyframes": (
+            {**fields, "steps": 999, "keyframes": [keyframe] * 12},
+            tail,
+        ),
+        "steps below the keyframes kept": ({**fields, "steps": 0, "keyframes": [keyframe]}, tail),
+        "negative steps": ({**fields, "steps": -5}, tail),
+        "steps as text": ({**fields, "steps": "999"}, tail),
+        "iat NaN": ({**fields, "iat": float("nan")}, tail),
+        "iat infinite": ({**fields, "iat": float("inf")}, tail),
+        "version 0": ({**fields, "version": 0}, tail),
     }
 
 
@@ -122,10 +142,10 @@ def test_7_every_forged_state_is_a_422_naming_state(
     genuine = _genuine(server, model, keyframe)
     url = f"{server.url}/v1/models/{model}/sequences/real"
     statuses = {}
-    for case, document in _forgeries(genuine, keyframe).items():
+    for case, (document, tail) in _forgeries(genuine, keyframe).items():
         if model == "maniac" and case in ("a null tensor", "a tensor of nothing"):
             continue  # a windowed model's state has no tensor: these are its genuine state
-        body = {"keyframes": [keyframe], "start": True, "state": forge(document)}
+        body = {"keyframes": [keyframe], "start": True, "state": forge(document, tail)}
         response = httpx.post(url, json=body, timeout=60)
         statuses[case] = response.status_code
         if response.status_code == 422:
@@ -133,7 +153,8 @@ def test_7_every_forged_state_is_a_422_naming_state(
             assert detail["code"] == "invalid_state" and detail["field"] == "state", detail
     assert set(statuses.values()) == {422}, statuses
     # the genuine document, sealed the same way, still resumes: the forge is faithful
-    body = {"keyframes": [keyframe], "start": True, "state": forge(genuine)}
+    fields = {k: v for k, v in genuine.items() if k != "tail"}
+    body = {"keyframes": [keyframe], "start": True, "state": forge(fields, genuine["tail"])}
     resumed = httpx.post(url, json=body, timeout=60)
     assert resumed.status_code == 200 and resumed.json()["step"] == 2, resumed.text
 
@@ -142,7 +163,9 @@ def test_7_a_forged_state_over_the_websocket_is_an_error_message(
     server: Server, keyframe: dict[str, Any]
 ) -> None:
     genuine = _genuine(server, "temporal", keyframe)
-    forged = forge({**genuine, "tensor": _b64(np.ones(4, dtype="<f4").tobytes())})
+    field, raw = whole(np.ones(4))
+    fields = {k: v for k, v in genuine.items() if k != "tail"}
+    forged = forge({**fields, "tensor": field}, raw)
     with connect(server.url.replace("http://", "ws://") + "/v1/models/temporal/stream") as ws:
         ws.send(json.dumps({"control": "resume", "state": forged}))
         reply = json.loads(ws.recv(timeout=30))

@@ -231,3 +231,25 @@ def test_a_token_of_the_json_format_before_still_opens() -> None:
     assert content.state.steps == 7 and content.version == 3
     assert content.state.tensor is not None
     assert content.state.tensor.tolist() == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_a_token_signed_against_the_initial_state_carries_its_changes() -> None:
+    """With the model's initial state as reference, a token carries only the entries that
+    differ from it (before: the whole tensor), and is laid back over it bit for bit; laid
+    over a state of another size, or with no tensor, it is a state refusal."""
+    tokens = StateTokens([NEW])
+    initial = np.random.default_rng(3).normal(size=47_776).astype(np.float32)  # incompressible
+    tensor = initial.copy()
+    tensor[[7, 900, 47_000]] = [3.5, -0.0, np.float32(1e-30)]
+    state = SequenceState(tensor=tensor, steps=4)
+    token = tokens.sign("maniac", 1, "chain", state, sequence_id="s", caller="c", reference=initial)
+    whole = tokens.sign("maniac", 1, "chain", state, sequence_id="s", caller="c")
+    assert len(token) < 400 and len(whole) > 200_000
+    content = tokens.verify(token, "maniac", sequence_id="s", caller="c")
+    assert content.state.tensor is None  # changes: nothing to read until laid over
+    back = content.state_on(SequenceState(tensor=initial)).tensor
+    assert back is not None and back.tobytes() == tensor.tobytes()
+    for other in (SequenceState(tensor=initial[:-1]), SequenceState()):
+        with pytest.raises(InvalidStateToken, match="malformed: tensor") as caught:
+            content.state_on(other)
+        assert caught.value.field == "state"

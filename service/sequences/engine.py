@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 
@@ -84,6 +85,10 @@ class SequenceEngine:
         self.batcher = batcher
         self.metrics = metrics
         self.tokens = tokens
+        # Each loaded version's initial state tensor: what its tokens carry the changes from.
+        self._references: weakref.WeakKeyDictionary[LoadedModel, np.ndarray | None] = (
+            weakref.WeakKeyDictionary()
+        )
         self.callers = callers
         self.max_keyframes = max_keyframes
         holdings = Holdings(
@@ -132,8 +137,10 @@ class SequenceEngine:
                 field="state",
             )
         kept = max(getattr(model.spec, "window", 1) - 1, 0)
-        check_state(content.state, model.predictor.initial_state(), kept)
-        return model, content.state
+        initial = model.predictor.initial_state()
+        state = content.state_on(initial)
+        check_state(state, initial, kept)
+        return model, state
 
     # -- steps -------------------------------------------------------------------
 
@@ -239,8 +246,14 @@ class SequenceEngine:
             state,
             sequence_id=sequence_id,
             caller=caller,
+            reference=self._reference(model),
         )
         return StepAnswer(model, sequence_id, state.steps, probabilities, state, token, False)
+
+    def _reference(self, model: LoadedModel) -> np.ndarray | None:
+        if model not in self._references:
+            self._references[model] = model.predictor.initial_state().tensor
+        return self._references[model]
 
     def pinned(self, name: str, sequence_id: str, caller: str = LOCAL) -> LoadedModel | None:
         """The version a live sequence runs on (None: not live): a step's tensors are

@@ -4,11 +4,10 @@ Every step's answer carries ``state``:
 ``"g3." base64url(key id [4] | nonce [12] | AES-256-GCM ciphertext and tag)``.
 The plaintext is zlib-compressed (level 1): a 4-byte little-endian length, that
 many bytes of compact JSON ``{"iat", "model", "version", "family", "caller",
-"sequence_id", "steps", "keyframes", "tensor_bytes"}``, then the stateful family's
-state as ``tensor_bytes`` bytes of little-endian float32 (``tensor_bytes`` null:
-none). The state goes in as it lies in memory, not as base64 inside JSON: a chain
-model's state is ~190 kB, mostly the zeros of pairs never seen, which zlib's
-fastest level packs in a fraction of the time base64, JSON and level 6 took.
+"sequence_id", "steps", "keyframes", "tensor"}``, then the stateful family's state
+tensor as :mod:`service.sequences.token_tensors` writes it: the entries that differ
+from the model's initial state, as they lie in memory (a chain model's ~190 kB
+state is almost all as it started), not the whole tensor as base64 inside JSON.
 ``g2.`` tokens (the state as base64 inside the JSON, before) are still opened, so
 a sequence moves across a rolling upgrade; none is issued. AEAD, not a MAC: a
 token does not show the keyframes it carries, and nobody without the key can
@@ -37,10 +36,8 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-import json
 import math
 import secrets
-import struct
 import time
 import zlib
 from collections.abc import Callable, Sequence
@@ -57,10 +54,11 @@ from pydantic import ValidationError
 from scene_graph import Keyframe
 from service.failures import InvalidStateToken, LimitExceeded
 from service.predictors import SequenceState
+from service.sequences.token_plaintext import json_document, pack, unpack
+from service.sequences.token_tensors import CarriedTensor, decode, encode
 
 PREFIX = "g3."
 JSON_PREFIX = "g2."  # the state inside the JSON as base64: opened, no longer issued
-LENGTH = struct.Struct("<I")
 COMPRESSION = 1  # zlib's fastest level: a state is mostly zeros
 NONCE = 12
 KEY_ID = 4
@@ -96,6 +94,19 @@ class TokenContent:
     caller: str
     issued_at: float
     state: SequenceState
+    """The state; its tensor None where the token carried changes (:meth:`state_on`)."""
+    carried: CarriedTensor | None = None
+
+    def state_on(self, initial: SequenceState) -> SequenceState:
+        """The state, its tensor's changes laid over ``initial`` (the model version's own
+        initial state); :class:`InvalidStateToken` if they do not fit it."""
+        if self.carried is None or self.carried.whole is not None:
+            return self.state
+        try:
+            tensor = self.carried.on(initial.tensor)
+        except ValueError as error:
+            raise _refused(f"state token content is malformed: {error}"[:300]) from error
+        return SequenceState(keyframes=self.state.keyframes, tensor=tensor, steps=self.state.steps)
 
 
 def _refused(message: str) -> InvalidStateToken:
@@ -137,11 +148,14 @@ class StateTokens:
         *,
         sequence_id: str,
         caller: str,
+        reference: np.ndarray | None = None,
     ) -> str:
-        """The token of ``state``; :class:`LimitExceeded` if it would be too large to take back."""
-        tensor = None
+        """The token of ``state``; :class:`LimitExceeded` if it would be too large to take
+        back. ``reference``: the model's initial state tensor, which the token then
+        carries only the changes from."""
+        field, tail = None, b""
         if state.tensor is not None:
-            tensor = np.ascontiguousarray(state.tensor, dtype="<f4").tobytes()
+            field, tail = encode(state.tensor, reference)
         document = {
             "iat": round(self.clock(), 3),
             "model": model,
@@ -151,8 +165,9 @@ class StateTokens:
             "sequence_id": sequence_id,
             "steps": state.steps,
             "keyframes": [k.model_dump(mode="json", exclude_none=True) for k in state.keyframes],
+            "tensor": field,
         }
-        plain = pack(document, tensor)
+        plain = pack(document, tail)
         if len(plain) > self.max_document_bytes:
             raise self._too_large(f"a {len(plain)}-byte state document")
         nonce = secrets.token_bytes(NONCE)
@@ -183,9 +198,9 @@ class StateTokens:
                 f"state token of {len(token)} characters is longer than the limit "
                 f"GNET_MAX_STATE_TOKEN_BYTES = {self.max_token_bytes}"
             )
-        document = self._open(token)
+        document, tail = self._open(token)
         try:
-            content = self._content(document)
+            content = self._content(document, tail)
         except (KeyError, TypeError, ValueError) as error:  # only a key holder could get here
             raise _refused(f"state token content is malformed: {error}"[:300]) from error
         if content.model != model:
@@ -206,7 +221,7 @@ class StateTokens:
             raise _refused("state token was issued in the future")
         return content
 
-    def _open(self, token: str) -> dict[str, Any]:
+    def _open(self, token: str) -> tuple[dict[str, Any], bytes]:
         if not token.startswith((PREFIX, JSON_PREFIX)):
             raise _refused("state is not a state token (g3.base64url)")
         try:
@@ -237,21 +252,17 @@ class StateTokens:
                 "(GNET_MAX_SEQUENCE_BYTES)"
             )
         if token.startswith(JSON_PREFIX):
-            return _json_document(plain)
+            return json_document(plain)
         return unpack(plain)
 
     @staticmethod
-    def _content(document: dict[str, Any]) -> TokenContent:
+    def _content(document: dict[str, Any], tail: bytes) -> TokenContent:
         try:
             keyframes = tuple(Keyframe.model_validate(k) for k in document["keyframes"])
         except ValidationError as error:
             raise ValueError(f"keyframes: {error.errors()[0]['msg']}") from error
-        tensor = None
-        if document["tensor"] is not None:
-            raw = document["tensor"]
-            if len(raw) % 4:
-                raise ValueError(f"tensor: {len(raw)} bytes are not float32 values")
-            tensor = np.frombuffer(raw, dtype="<f4").astype(np.float32)
+        carried = decode(document["tensor"], tail)
+        tensor = None if carried is None else carried.whole
         steps, version, issued = document["steps"], document["version"], document["iat"]
         if type(steps) is not int or type(version) is not int or version < 1:
             raise ValueError("steps and version must be whole numbers")
@@ -266,54 +277,5 @@ class StateTokens:
             caller=str(document["caller"]),
             issued_at=float(issued),
             state=state,
+            carried=carried,
         )
-
-
-def pack(document: dict[str, Any], tensor: bytes | None) -> bytes:
-    """A token's plaintext: the document's JSON behind its length, then the state's bytes."""
-    head = json.dumps(
-        {**document, "tensor_bytes": None if tensor is None else len(tensor)},
-        separators=(",", ":"),
-    ).encode()
-    return b"".join((LENGTH.pack(len(head)), head, tensor or b""))
-
-
-def unpack(plain: bytes) -> dict[str, Any]:
-    """The document of a plaintext :func:`pack` made, its ``tensor`` the state's bytes or
-    None; :class:`InvalidStateToken` for anything else."""
-    if len(plain) < LENGTH.size:
-        raise _refused("state token content is truncated")
-    (length,) = LENGTH.unpack_from(plain)
-    end = LENGTH.size + length
-    if end > len(plain):
-        raise _refused("state token content is truncated")
-    document = _json_object(plain[LENGTH.size : end])
-    size = document.pop("tensor_bytes", "missing")
-    if size is not None and (type(size) is not int or size != len(plain) - end):
-        raise _refused(f"state token content is malformed: tensor_bytes {size!r}"[:300])
-    if size is None and end != len(plain):
-        raise _refused("state token content is malformed: bytes after its document")
-    document["tensor"] = None if size is None else plain[end:]
-    return document
-
-
-def _json_document(plain: bytes) -> dict[str, Any]:
-    """A ``g2.`` token's document, its base64 state as bytes."""
-    document = _json_object(plain)
-    tensor = document.get("tensor")
-    if tensor is not None:
-        try:
-            document["tensor"] = _unb64(str(tensor))
-        except (binascii.Error, ValueError) as error:
-            raise _refused("state token content is malformed: tensor is not base64") from error
-    return document
-
-
-def _json_object(text: bytes) -> dict[str, Any]:
-    try:
-        document = json.loads(text)
-    except (ValueError, RecursionError) as error:
-        raise _refused("state token content is not JSON") from error
-    if not isinstance(document, dict):
-        raise _refused("state token content is not an object")
-    return document
