@@ -44,7 +44,9 @@ def _state(edges: int = 3) -> SequenceState:
 
 def _sign(tokens: StateTokens, **bound: str) -> str:
     where = {"sequence_id": "s-1", "caller": "key:robot"} | bound
-    return tokens.sign("maniac", 3, "gnet", _state(), **where)
+    return tokens.sign(
+        "maniac", 3, "gnet", _state(), sequence_id=where["sequence_id"], caller=where["caller"]
+    )
 
 
 def test_a_token_round_trips_and_hides_its_keyframes() -> None:
@@ -240,7 +242,7 @@ def test_a_token_signed_against_the_initial_state_carries_its_changes() -> None:
     tokens = StateTokens([NEW])
     initial = np.random.default_rng(3).normal(size=47_776).astype(np.float32)  # incompressible
     tensor = initial.copy()
-    tensor[[7, 900, 47_000]] = [3.5, -0.0, np.float32(1e-30)]
+    tensor[[7, 900, 47_000]] = np.array([3.5, -0.0, 1e-30], dtype=np.float32)
     state = SequenceState(tensor=tensor, steps=4)
     token = tokens.sign("maniac", 1, "chain", state, sequence_id="s", caller="c", reference=initial)
     whole = tokens.sign("maniac", 1, "chain", state, sequence_id="s", caller="c")
