@@ -13,7 +13,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import os
 
 import anyio.to_thread
 
@@ -81,7 +80,6 @@ class Service:
             model_calls=self.metrics.model_calls,
             admitted=admitted_caller,
             waiting=turn_lent,
-            inline=frozenset({"windows"}) if windows_inline(settings) else frozenset(),
         )
         self.limits = RequestLimits.of(settings)
         self.admission = Admission(
@@ -133,11 +131,3 @@ class Service:
                 await task
         self._tasks = []
         self.batcher.close()
-
-
-def windows_inline(settings: Settings) -> bool:
-    """Whether the windows' micro-batches run on the event loop's thread
-    (``GNET_WINDOW_BATCHES_INLINE``; auto: when this process may use one CPU only)."""
-    if settings.window_batches_inline != "auto":
-        return settings.window_batches_inline == "on"
-    return len(os.sched_getaffinity(0)) == 1

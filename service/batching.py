@@ -115,7 +115,6 @@ class _Queue(Generic[T, R]):
     """The waiting items of one queue, and whether a batch is out."""
 
     run: Runner[T, R]
-    kind: str
     waiting: list[tuple[T, asyncio.Future[R]]] = field(default_factory=list)
     running: bool = False
     timer: asyncio.TimerHandle | None = None
@@ -133,7 +132,6 @@ class MicroBatcher:
         model_calls: Counter | None = None,
         admitted: Callable[[], str | None] = lambda: None,
         waiting: Callable[[], AbstractContextManager[None]] = nullcontext,
-        inline: frozenset[str] = frozenset(),
     ) -> None:
         self.enabled = enabled
         # gnet_model_calls_total{admitted}: every model call is counted by whether it runs
@@ -143,8 +141,6 @@ class MicroBatcher:
         self.admitted = admitted  # the caller of the admitted request running, if any
         self.waiting = waiting  # lends the request's turn while it waits for its batch
         self.max_queue = max_queue
-        # The queues whose batches run on the loop's own thread (one CPU: no handoff).
-        self.inline = inline
         self._calls_waiting = 0
         self.max_batch = max_batch if enabled else 1
         self.wait_s = wait_s
@@ -244,7 +240,7 @@ class MicroBatcher:
             return result
         self._count()
         queues = self._queues.setdefault(model, {})
-        queue: _Queue[T, R] = queues.setdefault(kind, _Queue(run, kind))
+        queue: _Queue[T, R] = queues.setdefault(kind, _Queue(run))
         if len(queue.waiting) >= self.max_queue:
             raise self._shed(kind)
         future: asyncio.Future[R] = asyncio.get_running_loop().create_future()
@@ -276,10 +272,7 @@ class MicroBatcher:
         try:
             loop = asyncio.get_running_loop()
             items = [item for item, _ in batch]
-            if queue.kind in self.inline:
-                rows = queue.run(items)
-            else:
-                rows = await loop.run_in_executor(self._threads, queue.run, items)
+            rows = await loop.run_in_executor(self._threads, queue.run, items)
         except Exception as error:  # the whole call failed: every caller hears of it
             rows = [error] * len(batch)
         finally:

@@ -266,13 +266,6 @@ class Settings(BaseSettings):
         description="How long the first request waits for company when no batch is running "
         "(0: never).",
     )
-    window_batches_inline: Literal["auto", "on", "off"] = Field(
-        default="auto",
-        description="Run the windows' micro-batches (a windowed model's /predict and v2 "
-        "infer) on the event loop's own thread, not a batch thread: on one CPU a thread "
-        "handoff buys no parallelism, only its cost (auto: on when this process may run on "
-        "one CPU only, as a cpuset or taskset leaves it).",
-    )
     bench_echo: bool = Field(
         default=False,
         description="Mount POST /v1/models/{name}/echo: the predict route minus the model "

@@ -4,8 +4,6 @@ batches bounded by GNET_MICRO_BATCH_MAX, a bad window failing only its own reque
 from __future__ import annotations
 
 import asyncio
-import os
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +20,6 @@ from scene_graph import (
     featurize_last_window,
 )
 from scene_graph.contract import HEAD_OUTPUTS
-from service.assembly import windows_inline
 from service.batching import MicroBatcher
 from service.predictors import WindowedPredictor
 from service.runtime import LoadedModel, load_model
@@ -135,47 +132,6 @@ def test_batches_respect_the_limit_and_the_wait(
     assert batch_sizes == [1]  # no wait: a lone request goes at once, alone
     with pytest.raises(FeaturizationError, match="Dog"):
         asyncio.run(run(MicroBatcher(4, 0), [Sequence.model_validate(DOG)]))
-
-
-def test_windows_batches_run_on_the_loops_thread_when_inline(
-    trained_store: Path, offline: dict[str, Any], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """``GNET_WINDOW_BATCHES_INLINE``: the windows' batches run on the event loop's own
-    thread (no handoff; before: always a batch thread), with the same answers; off, on a
-    batch thread; auto, inline exactly when the process may run on one CPU only."""
-    store = ModelStore(trained_store)
-    model = load_model(store, "maniac", store.load("maniac").version, threads=1)
-    sequences = [Sequence.model_validate(window_request(offline, i)) for i in range(6)]
-    threads: list[int] = []
-    original = service.batching.run_together
-
-    def recorded(model: LoadedModel, graphs: Any) -> Any:
-        threads.append(threading.get_ident())
-        return original(model, graphs)
-
-    monkeypatch.setattr(service.batching, "run_together", recorded)
-
-    async def run(batcher: MicroBatcher) -> tuple[int, list[Any]]:
-        try:
-            rows = await asyncio.gather(*(batcher.predict(model, s) for s in sequences))
-            return threading.get_ident(), list(rows)
-        finally:
-            batcher.close()
-
-    loop, inline = asyncio.run(run(MicroBatcher(4, 0, inline=frozenset({"windows"}))))
-    assert threads and set(threads) == {loop}
-    del threads[:]
-    loop, handed = asyncio.run(run(MicroBatcher(4, 0)))
-    assert threads and loop not in threads
-    for one, other in zip(inline, handed, strict=True):
-        assert all(np.array_equal(one[head], other[head]) for head in one)
-    settings = Settings(store=trained_store)
-    for cpus, expected in (({0}, True), ({0, 1}, False)):
-        monkeypatch.setattr(os, "sched_getaffinity", lambda pid, cpus=cpus: cpus)
-        assert windows_inline(settings) is expected
-    assert windows_inline(settings.model_copy(update={"window_batches_inline": "on"}))
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
-    assert not windows_inline(settings.model_copy(update={"window_batches_inline": "off"}))
 
 
 def test_large_batches_run_in_chunks_with_the_same_results(
