@@ -23,8 +23,8 @@ from fastapi import Depends, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
-from scene_graph import Sequence
-from service.dataplane.scan import check_objects, object_bound, shallow_work
+from scene_graph import FeaturizationError, Sequence
+from service.dataplane.scan import Shallow, check_objects, object_bound, shallow_read
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
 if TYPE_CHECKING:
@@ -98,17 +98,37 @@ async def counted_then_parsed(
     # Work ≤ objects × a keyframe's units (each keyframe, node and edge is an object): a
     # body that may be over its model's budget is counted by the C scanner, and one that
     # is over refused before pydantic makes objects of it.
-    may_exceed = model is not None and objects * model.keyframe_work > settings.max_request_work
+    may_exceed = model is not None and (
+        objects * model.keyframe_work > settings.max_request_work
+        or model.max_keyframe_nodes is not None
+    )
     if len(raw) >= OFF_LOOP_BYTES and may_exceed and model_type is not StepRequest:
         assert model is not None
-        counts = shallow_work(raw)
-        if counts is not None:
+        found = shallow_read(raw)
+        if found is not None:
             batch = model_type is BatchRequest
-            service.limits.counted(counts, model.keyframe_work, batch)
+            service.limits.counted(found.counts, model.keyframe_work, batch)
+            refuse_wide_keyframes(found, model.max_keyframe_nodes, batch)
     service.metrics.bodies_parsed.labels(model_type.__name__).inc()
     if len(raw) < OFF_LOOP_BYTES:
         return parse_body(raw, content_type, model_type)
     return await anyio.to_thread.run_sync(parse_body, raw, content_type, model_type)
+
+
+def refuse_wide_keyframes(found: Shallow, most: int | None, batch: bool) -> None:
+    """The first sequence's widest keyframe with more nodes than the model holds tracks
+    (``most``), refused before the parse, as the featurization would refuse it after it
+    (node ids are unique in a keyframe, so each node is a track)."""
+    if most is None:
+        return
+    for i, (keyframe, nodes) in enumerate(found.widest):
+        if nodes > most:
+            prefix = f"instances[{i}]." if batch else ""
+            raise FeaturizationError(
+                f"{prefix}keyframes[{keyframe}].nodes",
+                f"{nodes} nodes in one keyframe, more than the {most} tracks this model "
+                "holds at once (max_tracks); refused before the body was parsed",
+            )
 
 
 async def sequence_body(request: Request) -> Sequence:

@@ -34,8 +34,8 @@ from service.bodies import MODEL_SCOPE_KEY, OFF_LOOP_BYTES, counted_then_parsed
 from service.dataplane.recording import note_model
 from service.errors import ApiError, error_response, http_error_of
 from service.middleware import header
-from service.routes.sequences import step_response
 from service.schemas import BatchRequest, StepRequest
+from service.step_responses import step_response
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")  # deps.NAME_PATTERN, max_length 128
 _VERSION = re.compile(r"[1-9][0-9]{0,9}")

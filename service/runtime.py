@@ -80,6 +80,11 @@ class LoadedModel:
         return self.predictor.keyframe_work
 
     @property
+    def max_keyframe_nodes(self) -> int | None:
+        """The most nodes a keyframe may hold for this version (None: no bound of its own)."""
+        return self.predictor.max_keyframe_nodes
+
+    @property
     def graph_spec(self) -> InputSpec:
         """The spec of a graph family (gnet, temporal); TypeError for a chain model."""
         if not isinstance(self.spec, InputSpec):

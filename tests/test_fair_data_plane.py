@@ -186,6 +186,41 @@ def test_a_chain_batch_over_its_work_is_refused_before_it_is_parsed(chain_store:
         server.stop()
 
 
+def test_keyframes_wider_than_a_chain_models_tracks_are_refused_before_the_parse(
+    chain_store: Path, frames: list[dict[str, Any]]
+) -> None:
+    """The noisy neighbour's heaviest body against a chain model: 16 keyframes of 33 nodes
+    and 1,024 edges (~1 MB), within the work budget, but no keyframe of it can be served
+    (32 slots). Refused naming the first such keyframe's nodes and max_tracks, the full
+    parse never run (before: an 85 ms parse, then the featurization's refusal); in a
+    batch, naming its instance; a small body of it still gets the featurization's words."""
+    nodes = [{**frames[0]["nodes"][i % len(frames[0]["nodes"])], "id": 1000 + i} for i in range(33)]
+    pairs = [(a, b) for a in range(33) for b in range(33) if a != b][:1024]
+    edges = [{"source": 1000 + a, "target": 1000 + b, "relation": "touching"} for a, b in pairs]
+    wide = {"nodes": nodes, "edges": edges}
+    server = Server(chain_store, models="maniac")
+    try:
+        base = f"{server.url}/v1/models/maniac"
+        parsed = _counted(server, "gnet_bodies_parsed_total{")
+        cases = (
+            ("predict", {"keyframes": [frames[0], *[wide] * 15]}, "keyframes[1].nodes"),
+            ("predict/batch", {"instances": [{"keyframes": [wide] * 8}] * 2}, "instances[0]."),
+        )
+        for route, body, field in cases:
+            refused = httpx.post(f"{base}/{route}", json=body, timeout=30)
+            assert refused.status_code == 422, refused.text[:300]
+            detail = error_of(refused)
+            assert detail["field"].startswith(field), detail
+            assert "33 nodes in one keyframe" in detail["message"], detail
+            assert "max_tracks" in detail["message"], detail
+        assert _counted(server, "gnet_bodies_parsed_total{") == parsed
+        small = httpx.post(f"{base}/predict", json={"keyframes": [wide]}, timeout=30)
+        assert small.status_code == 422 and "max_tracks" in error_of(small)["message"]
+        assert _counted(server, "gnet_bodies_parsed_total{") == parsed + 1
+    finally:
+        server.stop()
+
+
 @pytest.mark.parametrize("framing", ["declared", "chunked"])
 def test_a_caller_over_its_byte_rate_waits_on_itself(
     trained_store: Path, tmp_path: Path, frames: list[dict[str, Any]], framing: str

@@ -16,13 +16,17 @@ The objects alone do not see a family's own cost per keyframe (a chain step cost
 so a large body is also read by the C JSON scanner (:func:`shallow_work`) and held
 to the cost limits before pydantic makes an object of it: 64 × 256 one-node chain
 keyframes (740 KB) are refused in milliseconds, not after a 0.2 s parse that holds
-the interpreter and 18 MB.
+the interpreter and 18 MB. A model that holds a bounded number of tracks at once (a
+chain model's slots) refuses a keyframe of more nodes from the same read
+(:func:`shallow_read`): 16 keyframes of 33 nodes and 1,024 edges (1 MB) took an 85 ms
+parse to be refused by the featurization.
 """
 
 from __future__ import annotations
 
 import json
 import re
+from dataclasses import dataclass
 
 from service.failures import LimitExceeded
 
@@ -57,12 +61,29 @@ def check_objects(raw: bytes, bound: int, setting_limit: int) -> int:
     return found
 
 
+@dataclass(frozen=True)
+class Shallow:
+    """What the C JSON scanner read of a ``/v1`` body, per sequence (the body itself, or
+    each of its ``instances``)."""
+
+    counts: list[tuple[int, int, int]]  # (keyframes, nodes, edges)
+    widest: list[tuple[int, int]]  # (the keyframe with the most nodes, its nodes)
+
+
 def shallow_work(raw: bytes) -> list[tuple[int, int, int]] | None:
     """(keyframes, nodes, edges) of each sequence of a ``/v1`` body (the body itself, or
     each of its ``instances``), read by the C JSON scanner alone (no pydantic object
     made): the counts the cost limits need, for a large body before its full parse.
     None for a body not of the expected shape, which the full parse then refuses with
     its own words."""
+    found = shallow_read(raw)
+    return None if found is None else found.counts
+
+
+def shallow_read(raw: bytes) -> Shallow | None:
+    """:func:`shallow_work`'s counts, and each sequence's widest keyframe (the first with
+    the most nodes): what a model that holds a bounded number of tracks a keyframe can
+    refuse before the parse."""
     try:
         document = json.loads(raw)
     except (ValueError, RecursionError):
@@ -73,16 +94,22 @@ def shallow_work(raw: bytes) -> list[tuple[int, int, int]] | None:
     if not isinstance(instances, list):
         return None
     counts: list[tuple[int, int, int]] = []
+    widest: list[tuple[int, int]] = []
     for instance in instances:
         frames = instance.get("keyframes") if isinstance(instance, dict) else None
         if not isinstance(frames, list):
             return None
         nodes = edges = 0
-        for frame in frames:
+        wide = (0, -1)
+        for index, frame in enumerate(frames):
             if not isinstance(frame, dict):
                 return None
             found_nodes, found_edges = frame.get("nodes", ()), frame.get("edges", ())
-            nodes += len(found_nodes) if isinstance(found_nodes, list) else 0
+            here = len(found_nodes) if isinstance(found_nodes, list) else 0
+            nodes += here
             edges += len(found_edges) if isinstance(found_edges, list) else 0
+            if here > wide[1]:
+                wide = (index, here)
         counts.append((len(frames), nodes, edges))
-    return counts
+        widest.append(wide)
+    return Shallow(counts, widest)

@@ -106,6 +106,9 @@ class Predictor(Protocol):
     # (service/predictors/__init__.py) tests a family's name:
     keyframe_work: int
     """Work units one keyframe costs beyond its nodes and edges (the cost limits)."""
+    max_keyframe_nodes: int | None
+    """The most nodes (tracks) one keyframe may hold, None for no bound of the family's
+    own: a larger keyframe is refused before its body is parsed."""
     joins_window_batch: bool
     """A single window's answer is one row of a stateless graph call: concurrent
     windows (``/predict``, v2 infer) meet in the micro-batcher."""

@@ -66,6 +66,7 @@ class ChainPredictor:
         self.chunk = chunk
         self.where = where
         self.featurizer = chain_featurizer(spec)
+        self.max_keyframe_nodes: int | None = spec.max_tracks  # a track a node, a slot a track
         self._outputs = head_outputs(classes)
         self.segments = (
             SegmentDecoder(spec.segments, len(classes["recognition"]))

@@ -36,6 +36,7 @@ from service.predictors.base import (
 class TemporalPredictor:
     family = "temporal"
     keyframe_work = KEYFRAME_WORK
+    max_keyframe_nodes: int | None = None
     joins_window_batch = False
     steps_read_keyframes = False
     segments: SegmentDecoder | None = None

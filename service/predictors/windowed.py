@@ -31,6 +31,7 @@ from service.predictors.base import (
 class WindowedPredictor:
     family = "gnet"
     keyframe_work = KEYFRAME_WORK
+    max_keyframe_nodes: int | None = None
     joins_window_batch = True
     steps_read_keyframes = False
     segments: SegmentDecoder | None = None

@@ -49,9 +49,9 @@ from service.errors import ApiError, api_error_of, error_body, responses
 from service.failures import InvalidInput, ServiceError
 from service.fields import invalid_input_of
 from service.runtime import LoadedModel
-from service.schemas import SequenceEnded, StepRequest, StepResponse, answer_fields
-from service.sequences.steps import StepAnswer
+from service.schemas import SequenceEnded, StepRequest, StepResponse
 from service.settings import Settings
+from service.step_responses import step_response
 
 router = APIRouter(prefix="/v1/models", tags=["sequences"])
 log = logging.getLogger("gnet.service")
@@ -86,20 +86,6 @@ async def require_served(name: ModelName, state: StateDep) -> None:
 
 
 ServedDep = Annotated[None, Depends(require_served)]
-
-
-def step_response(answer: StepAnswer) -> StepResponse:
-    model = answer.model
-    heads = answer_fields(model.classes, answer.probabilities)
-    return StepResponse(
-        model=model.name,
-        version=model.version,
-        sequence_id=answer.sequence_id,
-        step=answer.step,
-        state=answer.token,
-        ended=answer.ended,
-        **heads,
-    )
 
 
 @router.post(
