@@ -8,6 +8,7 @@ the featurization and the streams agree with sklearn, which needs no accuracy.
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,9 +18,11 @@ import numpy as np
 import pytest
 
 from model_store import ModelStore
-from scene_graph import Sequence
+from scene_graph import FeaturizationError, Sequence
 from scene_graph.chain import ChainFeaturizer
 from scene_graph.contract import chain_contract
+from service.batching import MicroBatcher
+from service.runtime import load_model
 from tests.sequence_transports import (
     keyframes_of,
     max_difference,
@@ -262,3 +265,45 @@ def test_v2_infers_on_features_and_refuses_bad_ones(
     }
     refused = client.post("/v2/models/chain/infer", json=step)
     assert refused.status_code == 422 and error_of(refused)["field"].startswith("inputs[0].data")
+
+
+def test_concurrent_whole_sequences_run_as_one_call_and_fail_alone(
+    setup: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Five concurrent ``/predict`` sequences of a chain model meet in one predictor call
+    (before: one call each, on as many batch threads, fighting over the GIL), and each
+    answer is its sequence's alone; a sixth with a keyframe the model refuses fails alone,
+    naming its own field, and the others are answered from the call rerun one by one."""
+    store = setup["store"]
+    model = load_model(store, "chain", store.load("chain").version, threads=1)
+    demos = [d.sequence for d in setup["test"][:5]]
+    bad = Sequence.model_validate({"keyframes": [{"nodes": [{"id": 1, "label": "Dog"}]}]})
+    calls: list[int] = []
+    original = model.predictor.predict_sequences
+
+    def counted(sequences: Any, batch: bool = False) -> Any:
+        calls.append(len(sequences))
+        return original(sequences, batch)
+
+    monkeypatch.setattr(model.predictor, "predict_sequences", counted)
+
+    async def run(chosen: list[Sequence]) -> list[Any]:
+        batcher = MicroBatcher(max_batch=8, wait_s=0.05)
+        try:
+            asks = (batcher.predict_sequences(model, [s], batch=False) for s in chosen)
+            return list(await asyncio.gather(*asks, return_exceptions=True))
+        finally:
+            batcher.close()
+
+    together = asyncio.run(run(demos))
+    assert calls == [5]
+    for demo, answer in zip(demos, together, strict=True):
+        alone = original([demo])
+        assert all(np.array_equal(answer[head], alone[head]) for head in alone)
+    del calls[:]
+    mixed = asyncio.run(run([*demos[:2], bad, *demos[2:]]))
+    assert calls == [6, 1, 1, 1, 1, 1, 1]  # the failed call, then each alone
+    assert isinstance(mixed[2], FeaturizationError) and "Dog" in str(mixed[2])
+    assert mixed[2].field == "keyframes[0].nodes[0].label"
+    for answer, right in zip([*mixed[:2], *mixed[3:]], together, strict=True):
+        assert all(np.array_equal(answer[head], right[head]) for head in right)
