@@ -103,16 +103,22 @@ def main() -> None:
             (result,) = predictor.run(prepared[-1:])
             state = result.state
     outputs = contract.output_names
-    feeds = [{CHAIN_INPUT: np.asarray(p.features)[np.newaxis]} for p in prepared]
+    size = featurizer.state_size  # a step's state: the featurization's, then the decoder's
+
+    def features(step: PreparedStep) -> np.ndarray:
+        assert step.after is not None
+        return featurizer.features(step.after[:size])
+
+    feeds = [{CHAIN_INPUT: features(p)[np.newaxis]} for p in prepared]
     position = [0]
 
     def advance(items: Sequence[object]) -> int:
         position[0] = (position[0] + 1) % len(items)
         return position[0]
 
-    def featurize() -> object:
+    def featurize() -> object:  # the state update and the feature read-out (run reads it)
         state, keyframe = keyframes[advance(keyframes)]
-        return predictor.prepare(state, keyframe)
+        return features(predictor.prepare(state, keyframe))
 
     def onnx_alone() -> object:
         return session.run(outputs, feeds[advance(feeds)])

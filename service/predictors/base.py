@@ -76,8 +76,6 @@ class PreparedStep:
     """The newest window: the last W keyframes, this one last (graph families)."""
     window: tuple[Keyframe, ...]
     before: SequenceState
-    features: np.ndarray | None = field(default=None, repr=False)
-    """The event features [F] after this keyframe (family ``chain``)."""
     after: np.ndarray | None = field(default=None, repr=False)
     """The featurization's state after this keyframe (family ``chain``)."""
 
