@@ -35,7 +35,7 @@ from service.dataplane.recording import note_model
 from service.errors import ApiError, error_response, http_error_of
 from service.middleware import header
 from service.schemas import BatchRequest, StepRequest
-from service.step_responses import step_response
+from service.step_responses import rest_step
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")  # deps.NAME_PATTERN, max_length 128
 _VERSION = re.compile(r"[1-9][0-9]{0,9}")
@@ -177,21 +177,11 @@ async def _step_response(
     body = await counted_then_parsed(
         service, raw, header(scope, b"content-type"), StepRequest, None
     )
-    service.limits.keyframes(body.keyframes)
     assert route.sequence_id is not None
-    answer = await service.sequences.step(
-        route.name,
-        route.sequence_id,
-        body.keyframes,
-        start=body.start,
-        end=body.end,
-        token=body.state,
-        version=route.version,
-        alias=route.alias,
-        caller=caller,
+    answer = await rest_step(
+        service, route.name, route.sequence_id, body, route.version, route.alias, caller
     )
-    note_model(answer.model.name, answer.model.version)
-    return Response(step_response(answer).model_dump_json().encode(), media_type="application/json")
+    return Response(answer.model_dump_json().encode(), media_type="application/json")
 
 
 async def _v1_response(service: Service, route: DirectRoute, raw: bytes, scope: Scope) -> Response:

@@ -51,7 +51,7 @@ from service.fields import invalid_input_of
 from service.runtime import LoadedModel
 from service.schemas import SequenceEnded, StepRequest, StepResponse
 from service.settings import Settings
-from service.step_responses import step_response
+from service.step_responses import rest_step, step_response
 
 router = APIRouter(prefix="/v1/models", tags=["sequences"])
 log = logging.getLogger("gnet.service")
@@ -105,20 +105,7 @@ async def step(
     version: VersionQuery = None,
     alias: AliasQuery = None,
 ) -> StepResponse:
-    state.limits.keyframes(body.keyframes)
-    answer = await state.sequences.step(
-        name,
-        sequence_id,
-        body.keyframes,
-        start=body.start,
-        end=body.end,
-        token=body.state,
-        version=version,
-        alias=alias,
-        caller=caller,
-    )
-    note_model(answer.model.name, answer.model.version)
-    return step_response(answer)
+    return await rest_step(state, name, sequence_id, body, version, alias, caller)
 
 
 @router.delete(
