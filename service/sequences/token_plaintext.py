@@ -15,11 +15,12 @@ from service.failures import InvalidStateToken
 LENGTH = struct.Struct("<I")
 
 
-def _refused(message: str) -> InvalidStateToken:
+def refused(message: str) -> InvalidStateToken:
+    """The one refusal of a token: an invalid state, naming ``state``."""
     return InvalidStateToken(message, field="state")
 
 
-def _unb64(text: str) -> bytes:
+def unb64(text: str) -> bytes:
     return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
 
 
@@ -33,11 +34,11 @@ def unpack(plain: bytes) -> tuple[dict[str, Any], bytes]:
     """The document of a plaintext :func:`pack` made, and the bytes after it;
     :class:`InvalidStateToken` for anything else."""
     if len(plain) < LENGTH.size:
-        raise _refused("state token content is truncated")
+        raise refused("state token content is truncated")
     (length,) = LENGTH.unpack_from(plain)
     end = LENGTH.size + length
     if end > len(plain):
-        raise _refused("state token content is truncated")
+        raise refused("state token content is truncated")
     return _json_object(plain[LENGTH.size : end]), plain[end:]
 
 
@@ -48,9 +49,9 @@ def json_document(plain: bytes) -> tuple[dict[str, Any], bytes]:
     if tensor is None:
         return document, b""
     try:
-        raw = _unb64(str(tensor))
+        raw = unb64(str(tensor))
     except (binascii.Error, ValueError) as error:
-        raise _refused("state token content is malformed: tensor is not base64") from error
+        raise refused("state token content is malformed: tensor is not base64") from error
     return {**document, "tensor": {"size": len(raw) // 4, "changed": None}}, raw
 
 
@@ -58,7 +59,7 @@ def _json_object(text: bytes) -> dict[str, Any]:
     try:
         document = json.loads(text)
     except (ValueError, RecursionError) as error:
-        raise _refused("state token content is not JSON") from error
+        raise refused("state token content is not JSON") from error
     if not isinstance(document, dict):
-        raise _refused("state token content is not an object")
+        raise refused("state token content is not an object")
     return document

@@ -52,9 +52,9 @@ from cryptography.hazmat.primitives.kdf.hkdf import HKDF
 from pydantic import ValidationError
 
 from scene_graph import Keyframe
-from service.failures import InvalidStateToken, LimitExceeded
+from service.failures import LimitExceeded
 from service.predictors import SequenceState
-from service.sequences.token_plaintext import json_document, pack, unpack
+from service.sequences.token_plaintext import json_document, pack, refused, unb64, unpack
 from service.sequences.token_tensors import CarriedTensor, decode, encode
 
 PREFIX = "g3."
@@ -72,10 +72,6 @@ def new_key() -> bytes:
 
 def _b64(data: bytes) -> str:
     return base64.urlsafe_b64encode(data).rstrip(b"=").decode("ascii")
-
-
-def _unb64(text: str) -> bytes:
-    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
 
 
 def _aes_key(secret: bytes) -> bytes:
@@ -105,12 +101,8 @@ class TokenContent:
         try:
             tensor = self.carried.on(initial.tensor)
         except ValueError as error:
-            raise _refused(f"state token content is malformed: {error}"[:300]) from error
+            raise refused(f"state token content is malformed: {error}"[:300]) from error
         return SequenceState(keyframes=self.state.keyframes, tensor=tensor, steps=self.state.steps)
-
-
-def _refused(message: str) -> InvalidStateToken:
-    return InvalidStateToken(message, field="state")
 
 
 class StateTokens:
@@ -194,7 +186,7 @@ class StateTokens:
         """The token's content, if it is ours, unexpired, and ``model``'s, ``caller``'s and
         ``sequence_id``'s (None: any of the caller's sequences, which the WebSocket adopts)."""
         if len(token) > self.max_token_bytes:
-            raise _refused(
+            raise refused(
                 f"state token of {len(token)} characters is longer than the limit "
                 f"GNET_MAX_STATE_TOKEN_BYTES = {self.max_token_bytes}"
             )
@@ -202,37 +194,37 @@ class StateTokens:
         try:
             content = self._content(document, tail)
         except (KeyError, TypeError, ValueError) as error:  # only a key holder could get here
-            raise _refused(f"state token content is malformed: {error}"[:300]) from error
+            raise refused(f"state token content is malformed: {error}"[:300]) from error
         if content.model != model:
-            raise _refused(f"state token was made by model {content.model!r}, not {model!r}")
+            raise refused(f"state token was made by model {content.model!r}, not {model!r}")
         if content.caller != caller:
-            raise _refused("state token was issued to another caller")
+            raise refused("state token was issued to another caller")
         if sequence_id is not None and content.sequence_id != sequence_id:
-            raise _refused(
+            raise refused(
                 f"state token belongs to sequence {content.sequence_id!r}, not {sequence_id!r}"
             )
         age = self.clock() - content.issued_at
         if age > self.ttl_s:
-            raise _refused(
+            raise refused(
                 f"state token expired: issued {age:.0f} s ago, past the limit "
                 f"GNET_SEQUENCE_TOKEN_TTL_S = {self.ttl_s:g}"
             )
         if age < -CLOCK_SKEW_S:
-            raise _refused("state token was issued in the future")
+            raise refused("state token was issued in the future")
         return content
 
     def _open(self, token: str) -> tuple[dict[str, Any], bytes]:
         if not token.startswith((PREFIX, JSON_PREFIX)):
-            raise _refused("state is not a state token (g3.base64url)")
+            raise refused("state is not a state token (g3.base64url)")
         try:
-            raw = _unb64(token[len(PREFIX) :])
+            raw = unb64(token[len(PREFIX) :])
         except (binascii.Error, ValueError) as error:
-            raise _refused("state token does not verify: not base64url (truncated?)") from error
+            raise refused("state token does not verify: not base64url (truncated?)") from error
         if len(raw) < KEY_ID + NONCE + 16:
-            raise _refused("state token does not verify: truncated")
+            raise refused("state token does not verify: truncated")
         cipher = self._ciphers.get(raw[:KEY_ID])
         if cipher is None:
-            raise _refused(
+            raise refused(
                 "state token was issued under a key this server does not hold "
                 "(GNET_SEQUENCE_KEY differs, or the key was rotated out)"
             )
@@ -240,14 +232,14 @@ class StateTokens:
         try:
             packed = cipher.decrypt(nonce, sealed, None)
         except InvalidTag as error:
-            raise _refused("state token does not verify: forged, truncated, or altered") from error
+            raise refused("state token does not verify: forged, truncated, or altered") from error
         inflater = zlib.decompressobj()
         try:
             plain = inflater.decompress(packed, self.max_document_bytes)
         except zlib.error as error:
-            raise _refused(f"state token does not inflate: {error}") from error
+            raise refused(f"state token does not inflate: {error}") from error
         if not inflater.eof:
-            raise _refused(
+            raise refused(
                 f"state token inflates past {self.max_document_bytes} bytes "
                 "(GNET_MAX_SEQUENCE_BYTES)"
             )
