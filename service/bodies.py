@@ -97,11 +97,9 @@ async def counted_then_parsed(
     objects = check_objects(raw, bound, settings.max_request_work)
     # Work ≤ objects × a keyframe's units (each keyframe, node and edge is an object): a
     # body that may be over its model's budget is counted by the C scanner, and one that
-    # is over refused before pydantic makes objects of it.
-    may_exceed = model is not None and (
-        objects * model.keyframe_work > settings.max_request_work
-        or model.max_keyframe_nodes is not None
-    )
+    # is over refused before pydantic makes objects of it; so is one with a keyframe wider
+    # than its model's tracks (a body of few objects is cheap to parse: it is not read).
+    may_exceed = model is not None and objects * model.keyframe_work > settings.max_request_work
     if len(raw) >= OFF_LOOP_BYTES and may_exceed and model_type is not StepRequest:
         assert model is not None
         found = shallow_read(raw)

@@ -13,13 +13,13 @@ is not an object), so a valid body is never refused by it.
 
 The objects alone do not see a family's own cost per keyframe (a chain step costs
 :data:`~service.dataplane.limits.CHAIN_KEYFRAME_WORK` units with one node or none),
-so a large body is also read by the C JSON scanner (:func:`shallow_work`) and held
+so a large body is also read by the C JSON scanner (:func:`shallow_read`) and held
 to the cost limits before pydantic makes an object of it: 64 × 256 one-node chain
 keyframes (740 KB) are refused in milliseconds, not after a 0.2 s parse that holds
 the interpreter and 18 MB. A model that holds a bounded number of tracks at once (a
-chain model's slots) refuses a keyframe of more nodes from the same read
-(:func:`shallow_read`): 16 keyframes of 33 nodes and 1,024 edges (1 MB) took an 85 ms
-parse to be refused by the featurization.
+chain model's slots) refuses a keyframe of more nodes from the same read: 16 keyframes
+of 33 nodes and 1,024 edges (1 MB) took an 85 ms parse to be refused by the
+featurization.
 """
 
 from __future__ import annotations
@@ -70,20 +70,13 @@ class Shallow:
     widest: list[tuple[int, int]]  # (the keyframe with the most nodes, its nodes)
 
 
-def shallow_work(raw: bytes) -> list[tuple[int, int, int]] | None:
-    """(keyframes, nodes, edges) of each sequence of a ``/v1`` body (the body itself, or
-    each of its ``instances``), read by the C JSON scanner alone (no pydantic object
-    made): the counts the cost limits need, for a large body before its full parse.
-    None for a body not of the expected shape, which the full parse then refuses with
-    its own words."""
-    found = shallow_read(raw)
-    return None if found is None else found.counts
-
-
 def shallow_read(raw: bytes) -> Shallow | None:
-    """:func:`shallow_work`'s counts, and each sequence's widest keyframe (the first with
-    the most nodes): what a model that holds a bounded number of tracks a keyframe can
-    refuse before the parse."""
+    """(keyframes, nodes, edges) of each sequence of a ``/v1`` body (the body itself, or
+    each of its ``instances``), and each one's widest keyframe (the first with the most
+    nodes), read by the C JSON scanner alone (no pydantic object made): what the cost
+    limits, and a model that holds a bounded number of tracks a keyframe, can refuse
+    before a large body's full parse. None for a body not of the expected shape, which
+    the full parse then refuses with its own words."""
     try:
         document = json.loads(raw)
     except (ValueError, RecursionError):
