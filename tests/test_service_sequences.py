@@ -499,7 +499,11 @@ def test_bad_input_over_grpc(
             infer(b"\xff\xff\xff", metadata=[("x-request-id", "grpc-bad-1")])
         assert caught.value.code() == grpc.StatusCode.INVALID_ARGUMENT
         assert "malformed protobuf ModelInferRequest" in caught.value.details()
-        assert ("x-request-id", "grpc-bad-1") in caught.value.initial_metadata()
+        # With the status, as trailing metadata: no operation of its own before the answer.
+        assert ("x-request-id", "grpc-bad-1") in caught.value.trailing_metadata()
+        ready = channel.unary_unary("/inference.GRPCInferenceService/ServerReady")
+        _, call = ready.with_call(b"", metadata=[("x-request-id", "grpc-ok-1")])
+        assert ("x-request-id", "grpc-ok-1") in call.trailing_metadata()
         ours = pb.ModelInferRequest(model_name="maniac")
         with pytest.raises(grpc.RpcError) as caught:
             infer(ours.SerializeToString())

@@ -9,8 +9,9 @@ handlers are registered by hand (a generic handler over the generated
 messages), so nothing depends on generated service stubs.
 
 Every call, and every message of a stream, gets a request id (the
-``x-request-id`` metadata if sane, else a fresh one, sent back as initial
-metadata), a JSON access line and ``gnet_stream_messages_total`` /
+``x-request-id`` metadata if sane, else a fresh one, sent back as trailing
+metadata of a unary call, with its status, and as initial metadata of a
+stream), a JSON access line and ``gnet_stream_messages_total`` /
 ``gnet_stream_message_duration_seconds`` with ``transport="grpc"``. A
 failure aborts a unary call with the status of :func:`convert.status_of`;
 on a stream it is sent as that message's ``error_message`` and the stream
@@ -215,7 +216,10 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
     def unary(method: str, function: Any, request_type: Any, response_type: Any) -> Any:
         async def handle(raw: bytes, context: aio.ServicerContext) -> Any:
             call = _Call(service, method, context)
-            await context.send_initial_metadata((("x-request-id", call.request_id),))
+            # With the status, not as initial metadata: sending that first is an operation
+            # of its own, ~10 % of a small call's time (v2 gRPC at c=8, benchmarks.grpc_ab).
+            request_id = (("x-request-id", call.request_id),)
+            context.set_trailing_metadata(request_id)
 
             async def work() -> Any:
                 request = parse(request_type, raw)
@@ -228,7 +232,7 @@ def _handlers(service: Service) -> grpc.GenericRpcHandler:
             result, failure = await call.run(work)
             if failure is not None:
                 code, message, _ = status_of(failure)
-                await context.abort(code, message)
+                await context.abort(code, message, request_id)
             return result
 
         # Bytes in, parsed in the handler: grpcio answers a request it cannot
