@@ -48,8 +48,12 @@ class Oracle:
     def __init__(self, rule: Any) -> None:
         self.rule, self.at = rule, False
 
-    def counts_hold(self, new: int, gone: int) -> bool:
-        return self.at or self.rule.counts_hold(new, gone)
+    def counts_hold(self, new: int, gone: int, hand_seen: bool = True) -> bool:
+        return self.at or self.rule.counts_hold(new, gone, hand_seen)
+
+    @property
+    def reads_hands(self) -> bool:
+        return bool(self.rule.reads_hands)
 
 
 def states_of(featurizer: Any, seq: Any, oracle: bool) -> np.ndarray:
@@ -205,6 +209,9 @@ def main() -> None:
     parser.add_argument("--settles", default="0:0", help="margin rule: keyframes:cost, ...")
     parser.add_argument("--floors", default="0", help="margin rule: reliability floors, ...")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--per-seed", action="store_true", help="also each seed's row (for paired comparisons)"
+    )
     args = parser.parse_args()
     variant = json.loads(args.variant)
     units = [(f, int(s)) for s in args.seeds.split(",") for f in map(int, args.folds.split(","))]
@@ -238,6 +245,14 @@ def main() -> None:
             spread = f"±{np.std(per_seed, ddof=1):.1f}" if len(per_seed) > 1 else ""
             cells.append(f"{np.mean(per_seed):.1f}{spread}")
         print("| " + " | ".join(f"{x:g}" for x in how) + " | " + " | ".join(cells) + " |")
+        if args.per_seed:
+            for s in sorted({s for _, s in units}):
+                mine = [f for f, u in zip(figs, units, strict=True) if u[1] == s]
+                row = [
+                    (1 if key == "delay" else 100) * np.mean([f[b][key] for f in mine])
+                    for b, key in ROWS
+                ]
+                print(f"|   seed {s} | | | | | | | " + " | ".join(f"{x:.1f}" for x in row) + " |")
 
 
 if __name__ == "__main__":
