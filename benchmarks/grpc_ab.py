@@ -12,31 +12,19 @@ are printed and saved.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 from benchmarks.common import build_store, guard, load_inputs, save
-from benchmarks.peers import LOAD_CPU, SERVER_CPU, write_files
+from benchmarks.peers import SERVER_CPU, grpc_rate, write_files
 from benchmarks.server import Server
 from benchmarks.v2_bodies import windows
 
 
 def measure(port: int, requests: Path, connections: int, seconds: int) -> dict[str, Any]:
-    command = [sys.executable, "-m", "benchmarks.grpc_load", "--target", f"127.0.0.1:{port}"]
-    command += ["--requests", str(requests), f"--connections={connections}"]
-    done = subprocess.run(
-        ["taskset", "-c", LOAD_CPU, *command, f"--seconds={seconds}"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    line = next(x for x in done.stdout.splitlines() if x.startswith("GRPC_JSON "))
-    return dict(json.loads(line.removeprefix("GRPC_JSON ")))
+    return grpc_rate(f"127.0.0.1:{port}", requests, connections, seconds)
 
 
 def main() -> None:

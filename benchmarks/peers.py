@@ -93,8 +93,13 @@ def targets(servers: dict[str, Any]) -> list[Target]:
 def measure(target: Target, files: dict[str, Path], connections: int, seconds: int) -> dict:
     if target.form != "v2-grpc":
         return wrk(target.url, files[target.form], connections, seconds, RECORDS, LOAD_CPU)
-    command = [sys.executable, "-m", "benchmarks.grpc_load", "--target", target.url]
-    command += ["--requests", str(files["v2-grpc"]), f"--connections={connections}"]
+    return grpc_rate(target.url, files["v2-grpc"], connections, seconds)
+
+
+def grpc_rate(address: str, requests: Path, connections: int, seconds: int) -> dict[str, Any]:
+    """``benchmarks.grpc_load`` on the load CPU against ``address`` (host:port): its figures."""
+    command = [sys.executable, "-m", "benchmarks.grpc_load", "--target", address]
+    command += ["--requests", str(requests), f"--connections={connections}"]
     done = subprocess.run(
         ["taskset", "-c", LOAD_CPU, *command, f"--seconds={seconds}"],
         capture_output=True,
