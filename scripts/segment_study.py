@@ -233,25 +233,27 @@ def main() -> None:
         for settle in args.settles.split(",")
         for floor in map(float, args.floors.split(","))
     ]
+    seeds = sorted({s for _, s in units})
     for how in grid:
         figs = [score(k, fd, *how) for k, fd in zip(kept, fds, strict=True)]
-        cells = []
-        for b, key in ROWS:
-            scale = 1 if key == "delay" else 100
-            per_seed = [
-                scale * np.mean([f[b][key] for f, u in zip(figs, units, strict=True) if u[1] == s])
-                for s in sorted({s for _, s in units})
-            ]
-            spread = f"±{np.std(per_seed, ddof=1):.1f}" if len(per_seed) > 1 else ""
-            cells.append(f"{np.mean(per_seed):.1f}{spread}")
-        print("| " + " | ".join(f"{x:g}" for x in how) + " | " + " | ".join(cells) + " |")
-        if args.per_seed:
-            for s in sorted({s for _, s in units}):
-                mine = [f for f, u in zip(figs, units, strict=True) if u[1] == s]
-                row = [
-                    (1 if key == "delay" else 100) * np.mean([f[b][key] for f in mine])
+        # [seed, row]: each seed's mean over its folds, once for the cells and the seed rows
+        per_seed = np.array(
+            [
+                [
+                    (1 if key == "delay" else 100)
+                    * np.mean([f[b][key] for f, u in zip(figs, units, strict=True) if u[1] == s])
                     for b, key in ROWS
                 ]
+                for s in seeds
+            ]
+        )
+        cells = [
+            f"{np.mean(column):.1f}" + (f"±{np.std(column, ddof=1):.1f}" if len(seeds) > 1 else "")
+            for column in per_seed.T
+        ]
+        print("| " + " | ".join(f"{x:g}" for x in how) + " | " + " | ".join(cells) + " |")
+        if args.per_seed:
+            for s, row in zip(seeds, per_seed, strict=True):
                 print(f"|   seed {s} | | | | | | | " + " | ".join(f"{x:.1f}" for x in row) + " |")
 
 
