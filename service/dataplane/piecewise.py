@@ -1,0 +1,89 @@
+"""A large ``/v1`` sequence body parsed keyframe by keyframe, so that no one call holds the
+interpreter for the whole body.
+
+pydantic-core validates a body in one call that keeps the GIL: the noisy neighbour's
+heaviest admitted ``/predict`` (16 keyframes of 33 nodes and 1,024 edges, 1 MB) held it
+for 25-85 ms in the worker thread that parses large bodies, and every other request of
+the server waited that long for its turn on the event loop (``benchmarks/noisy_neighbour``:
+the good clients' p99 ×2.4). Here each keyframe is validated from its own bytes by the
+same parser (JSON mode: the same rules, about the same time in all): between two such
+calls, a millisecond or two each, the worker thread lets the loop run.
+
+The keyframes are found in the bytes with numpy: outside strings (a body with no
+backslash has no escaped quote, so quotes pair up), the nesting depth at every byte;
+an object opened at depth 3 is a keyframe of the ``keyframes`` array. What lies
+around them (the envelope, each keyframe written ``{}``) is then validated whole as
+the sequence, which checks that it is the plain two-member object this reading
+assumes and runs the sequence's own checks on the right number of keyframes.
+
+It is a faster path, never a different answer: a body it is not sure of (a
+backslash, an object where no keyframe can be, any validation error) makes it
+return None, and the caller parses the body whole, which accepts or refuses it in its
+own words (``tests/test_piecewise_body.py`` compares the two).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import TypeAdapter, ValidationError
+
+from scene_graph import Keyframe, Sequence
+
+_KEYFRAME: TypeAdapter[Keyframe] = TypeAdapter(Keyframe)
+_SEQUENCE: TypeAdapter[Sequence] = TypeAdapter(Sequence)
+_KEYFRAME_DEPTH = 3  # the body's object, its keyframes array, a keyframe
+_QUOTE, _BRACE, _CLOSING_BRACE = ord('"'), ord("{"), ord("}")
+
+
+def _table(characters: bytes) -> np.ndarray:
+    table = np.zeros(256, dtype=bool)
+    table[list(characters)] = True
+    return table
+
+
+_OPENS, _CLOSES = _table(b"{["), _table(b"}]")
+_STRUCTURAL = _table(b'"{}[]')
+
+
+def keyframe_spans(raw: bytes) -> list[tuple[int, int]] | None:
+    """Where each object opened at the keyframes' depth begins and ends (end exclusive),
+    in order; None for a body with a backslash (its quotes need not pair up)."""
+    if b"\\" in raw:
+        return None
+    data = np.frombuffer(raw, dtype=np.uint8)
+    at = np.flatnonzero(_STRUCTURAL[data])  # only quotes and brackets matter
+    chars = data[at]
+    quote = chars == _QUOTE
+    outside = ((np.cumsum(quote) & 1) == 0) & ~quote  # a closing quote counts as inside
+    opens = _OPENS[chars] & outside
+    closes = _CLOSES[chars] & outside
+    depth = np.cumsum(opens.astype(np.int32) - closes.astype(np.int32))  # after each one
+    brace = chars == _BRACE
+    starts = at[opens & brace & (depth == _KEYFRAME_DEPTH)]
+    ends = at[closes & (chars == _CLOSING_BRACE) & (depth == _KEYFRAME_DEPTH - 1)]
+    if len(starts) != len(ends) or np.any(ends[: len(starts)] < starts):
+        return None
+    return list(zip(starts.tolist(), (ends + 1).tolist(), strict=True))
+
+
+def sequence_in_pieces(raw: bytes) -> Sequence | None:
+    """The sequence body ``raw`` parsed a keyframe at a time; None where only the
+    whole-body parse can say (see the module docstring)."""
+    spans = keyframe_spans(raw)
+    if not spans:
+        return None
+    pieces, at = [], 0
+    for start, end in spans:
+        pieces += [raw[at:start], b"{}"]
+        at = end
+    pieces.append(raw[at:])
+    try:
+        # The envelope: every keyframe empty, so the sequence's checks (ids and segments
+        # per keyframe) run on the right count, and anything unexpected refuses it.
+        envelope = _SEQUENCE.validate_json(b"".join(pieces))
+        if len(envelope.keyframes) != len(spans):
+            return None
+        keyframes = [_KEYFRAME.validate_json(raw[start:end]) for start, end in spans]
+    except ValidationError:
+        return None
+    return envelope.model_copy(update={"keyframes": keyframes})
