@@ -15,6 +15,7 @@ a 404 whatever the body.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from email.message import Message
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar, cast
 
@@ -24,7 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import FeaturizationError, Sequence
-from service.dataplane.piecewise import sequence_in_pieces
+from service.dataplane.piecewise import batch_in_pieces, sequence_in_pieces
 from service.dataplane.scan import Shallow, check_objects, object_bound, shallow_read
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
@@ -116,14 +117,21 @@ async def counted_then_parsed(
 
 def parse_large_body(raw: bytes, content_type: str | None, model_type: type[T]) -> T:
     """:func:`parse_body` for a body of :data:`OFF_LOOP_BYTES` or more, in a worker thread:
-    a sequence is validated a keyframe at a time where it can be
+    a sequence or a batch is validated a keyframe at a time where it can be
     (:mod:`service.dataplane.piecewise`), so the event loop runs between the pieces
     instead of waiting out one long parse; the answer is the whole-body parse's."""
-    if model_type is Sequence and _is_json(content_type):
-        found = sequence_in_pieces(raw)
+    pieces = _IN_PIECES.get(model_type)
+    if pieces is not None and _is_json(content_type):
+        found = pieces(raw)
         if found is not None:
             return cast(T, found)
     return parse_body(raw, content_type, model_type)
+
+
+_IN_PIECES: dict[type[BaseModel], Callable[[bytes], BaseModel | None]] = {
+    Sequence: sequence_in_pieces,
+    BatchRequest: batch_in_pieces,
+}
 
 
 def refuse_wide_keyframes(found: Shallow, most: int | None, batch: bool) -> None:

@@ -15,10 +15,12 @@ from scene_graph import Sequence
 from service import bodies
 from service.bodies import OFF_LOOP_BYTES, parse_body, parse_large_body
 from service.dataplane import piecewise
-from service.dataplane.piecewise import keyframe_spans, sequence_in_pieces
+from service.dataplane.piecewise import batch_in_pieces, keyframe_spans, sequence_in_pieces
+from service.schemas import BatchRequest
 from training.data.maniac import load_maniac
 
 WHOLE: TypeAdapter[Sequence] = TypeAdapter(Sequence)
+WHOLE_BATCH: TypeAdapter[BatchRequest] = TypeAdapter(BatchRequest)
 
 
 def whole(raw: bytes) -> Sequence | None:
@@ -37,6 +39,17 @@ def test_every_maniac_demo_reads_as_the_whole_parse(data_root: Path) -> None:
             json.dumps(demo.model_dump(), indent=2).encode(),
         ):
             assert sequence_in_pieces(raw) == WHOLE.validate_json(raw)
+
+
+def test_batches_of_maniac_demos_read_as_the_whole_parse(data_root: Path) -> None:
+    demos = [d.sequence.model_dump() for d in load_maniac(data_root)["test"]]
+    for size in (1, 3, 8):
+        raw = json.dumps({"instances": demos[:size]}).encode()
+        found = batch_in_pieces(raw)
+        assert found is not None and found == WHOLE_BATCH.validate_json(raw)
+        assert [len(s.keyframes) for s in found.instances] == [
+            len(d["keyframes"]) for d in demos[:size]
+        ]
 
 
 def heavy(keyframes: int = 16, nodes: int = 33, edges: int = 1024) -> dict[str, Any]:
@@ -141,7 +154,7 @@ def test_a_large_body_goes_through_the_pieces_and_answers_as_before(
         calls.append(len(data))
         return read(data)
 
-    monkeypatch.setattr(bodies, "sequence_in_pieces", counted)
+    monkeypatch.setitem(bodies._IN_PIECES, Sequence, counted)
     assert parse_large_body(raw, "application/json", Sequence) == parse_body(
         raw, "application/json", Sequence
     )
@@ -159,3 +172,22 @@ def test_a_large_body_goes_through_the_pieces_and_answers_as_before(
     ]
     assert said[0] == said[1]
     assert said[0][0][1][:3] == ("body", "keyframes", 2)
+
+
+def test_a_large_batch_answers_as_the_whole_parse_and_its_errors_too() -> None:
+    body = heavy(keyframes=3, edges=300)
+    for frame in body["keyframes"]:
+        frame["edges"] = [e for e in frame["edges"] if e["source"] != e["target"]]
+    short = {"keyframes": body["keyframes"][:1]}
+    batch = {"instances": [body, short, json.loads(json.dumps(body))]}
+    raw = json.dumps(batch).encode()
+    assert len(raw) > OFF_LOOP_BYTES
+    found = batch_in_pieces(raw)
+    assert found is not None and found == WHOLE_BATCH.validate_json(raw)
+    assert parse_large_body(raw, None, BatchRequest) == found
+    batch["instances"][2]["keyframes"][1]["nodes"][0]["label"] = ""
+    bad = json.dumps(batch).encode()
+    assert batch_in_pieces(bad) is None
+    with pytest.raises(RequestValidationError) as caught:
+        parse_large_body(bad, None, BatchRequest)
+    assert caught.value.errors()[0]["loc"][:5] == ("body", "instances", 2, "keyframes", 1)

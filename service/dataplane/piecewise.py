@@ -1,4 +1,4 @@
-"""A large ``/v1`` sequence body parsed keyframe by keyframe, so that no one call holds the
+"""A large ``/v1`` sequence or batch body parsed keyframe by keyframe, so that no one call holds the
 interpreter for the whole body.
 
 pydantic-core validates a body in one call that keeps the GIL: the noisy neighbour's
@@ -28,9 +28,11 @@ import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
 from scene_graph import Keyframe, Sequence
+from service.schemas import BatchRequest
 
 _KEYFRAME: TypeAdapter[Keyframe] = TypeAdapter(Keyframe)
 _SEQUENCE: TypeAdapter[Sequence] = TypeAdapter(Sequence)
+_BATCH: TypeAdapter[BatchRequest] = TypeAdapter(BatchRequest)
 _KEYFRAME_DEPTH = 3  # the body's object, its keyframes array, a keyframe
 _QUOTE, _BRACE, _CLOSING_BRACE = ord('"'), ord("{"), ord("}")
 
@@ -45,9 +47,9 @@ _OPENS, _CLOSES = _table(b"{["), _table(b"}]")
 _STRUCTURAL = _table(b'"{}[]')
 
 
-def keyframe_spans(raw: bytes) -> list[tuple[int, int]] | None:
-    """Where each object opened at the keyframes' depth begins and ends (end exclusive),
-    in order; None for a body with a backslash (its quotes need not pair up)."""
+def keyframe_spans(raw: bytes, depth: int = _KEYFRAME_DEPTH) -> list[tuple[int, int]] | None:
+    """Where each object opened at ``depth`` begins and ends (end exclusive), in order;
+    None for a body with a backslash (its quotes need not pair up)."""
     if b"\\" in raw:
         return None
     data = np.frombuffer(raw, dtype=np.uint8)
@@ -57,13 +59,22 @@ def keyframe_spans(raw: bytes) -> list[tuple[int, int]] | None:
     outside = ((np.cumsum(quote) & 1) == 0) & ~quote  # a closing quote counts as inside
     opens = _OPENS[chars] & outside
     closes = _CLOSES[chars] & outside
-    depth = np.cumsum(opens.astype(np.int32) - closes.astype(np.int32))  # after each one
-    brace = chars == _BRACE
-    starts = at[opens & brace & (depth == _KEYFRAME_DEPTH)]
-    ends = at[closes & (chars == _CLOSING_BRACE) & (depth == _KEYFRAME_DEPTH - 1)]
-    if len(starts) != len(ends) or np.any(ends[: len(starts)] < starts):
+    level = np.cumsum(opens.astype(np.int32) - closes.astype(np.int32))  # after each one
+    starts = at[opens & (chars == _BRACE) & (level == depth)]
+    ends = at[closes & (chars == _CLOSING_BRACE) & (level == depth - 1)]
+    if len(starts) != len(ends) or np.any(ends < starts):
         return None
     return list(zip(starts.tolist(), (ends + 1).tolist(), strict=True))
+
+
+def _envelope(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
+    """``raw`` with every span written ``{}``."""
+    pieces, at = [], 0
+    for start, end in spans:
+        pieces += [raw[at:start], b"{}"]
+        at = end
+    pieces.append(raw[at:])
+    return b"".join(pieces)
 
 
 def sequence_in_pieces(raw: bytes) -> Sequence | None:
@@ -72,18 +83,33 @@ def sequence_in_pieces(raw: bytes) -> Sequence | None:
     spans = keyframe_spans(raw)
     if not spans:
         return None
-    pieces, at = [], 0
-    for start, end in spans:
-        pieces += [raw[at:start], b"{}"]
-        at = end
-    pieces.append(raw[at:])
     try:
         # The envelope: every keyframe empty, so the sequence's checks (ids and segments
         # per keyframe) run on the right count, and anything unexpected refuses it.
-        envelope = _SEQUENCE.validate_json(b"".join(pieces))
+        envelope = _SEQUENCE.validate_json(_envelope(raw, spans))
         if len(envelope.keyframes) != len(spans):
             return None
         keyframes = [_KEYFRAME.validate_json(raw[start:end]) for start, end in spans]
     except ValidationError:
         return None
     return envelope.model_copy(update={"keyframes": keyframes})
+
+
+def batch_in_pieces(raw: bytes) -> BatchRequest | None:
+    """A ``/predict/batch`` body read the same way: its instances' keyframes, in order,
+    are the objects two levels deeper than a sequence's."""
+    spans = keyframe_spans(raw, _KEYFRAME_DEPTH + 2)  # instances array, an instance
+    if not spans:
+        return None
+    try:
+        envelope = _BATCH.validate_json(_envelope(raw, spans))
+        if sum(len(s.keyframes) for s in envelope.instances) != len(spans):
+            return None
+        keyframes = iter([_KEYFRAME.validate_json(raw[start:end]) for start, end in spans])
+    except ValidationError:
+        return None
+    instances = [
+        s.model_copy(update={"keyframes": [next(keyframes) for _ in s.keyframes]})
+        for s in envelope.instances
+    ]
+    return envelope.model_copy(update={"instances": instances})
