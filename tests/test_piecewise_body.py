@@ -4,12 +4,13 @@ answers exactly what the whole-body parse answers, or leaves the body to it."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.exceptions import RequestValidationError
-from pydantic import TypeAdapter, ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Sequence
 from service import bodies
@@ -154,7 +155,8 @@ def test_a_large_body_goes_through_the_pieces_and_answers_as_before(
         calls.append(len(data))
         return read(data)
 
-    monkeypatch.setitem(bodies._IN_PIECES, Sequence, counted)
+    table: dict[type[BaseModel], Callable[[bytes], BaseModel | None]] = bodies._IN_PIECES
+    monkeypatch.setitem(table, Sequence, counted)
     assert parse_large_body(raw, "application/json", Sequence) == parse_body(
         raw, "application/json", Sequence
     )
