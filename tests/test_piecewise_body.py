@@ -156,7 +156,8 @@ def test_a_large_body_goes_through_the_pieces_and_answers_as_before(
         return read(data)
 
     table: dict[type[BaseModel], Callable[[bytes], BaseModel | None]] = bodies._IN_PIECES
-    monkeypatch.setitem(table, Sequence, counted)
+    key: type[BaseModel] = Sequence
+    monkeypatch.setitem(table, key, counted)
     assert parse_large_body(raw, "application/json", Sequence) == parse_body(
         raw, "application/json", Sequence
     )
