@@ -15,6 +15,7 @@ spares each answer a system call.
 from __future__ import annotations
 
 import asyncio
+import weakref
 from typing import Any
 
 
@@ -60,8 +61,21 @@ class HeadWithBody:
 
 
 def hold_heads(cycle: Any) -> None:
-    """Give uvicorn's request cycle a :class:`HeadWithBody` in place of its transport."""
-    writer = HeadWithBody(cycle.transport, lambda: cycle.response_started)
+    """Give uvicorn's request cycle a :class:`HeadWithBody` in place of its transport.
+
+    The writer reads the cycle through a weak reference: a strong one would make the
+    cycle, its writer and the writer's callback a reference cycle, so that every
+    request's cycle (its scope, its body, up to a megabyte) outlived its answer until
+    the cyclic garbage collector found it, and each collection walked more live
+    objects for it (10 objects a request; full collections of 5-22 ms under the noisy
+    neighbour's heavy bodies)."""
+    own = weakref.ref(cycle)
+
+    def started() -> bool:
+        alive = own()
+        return alive is not None and bool(alive.response_started)
+
+    writer = HeadWithBody(cycle.transport, started)
     cycle.transport = writer
     completed = cycle.on_response
 
