@@ -11,6 +11,8 @@ test's killed replica lost one request that way.
 from __future__ import annotations
 
 import asyncio
+import gc
+import weakref
 from typing import Any
 
 from uvicorn.config import Config
@@ -142,3 +144,30 @@ def test_an_answer_cut_after_its_head_leaves_nothing_so_a_proxy_can_replay_it() 
         assert transport.writes == []  # not a head that promises 10 bytes: nothing, replayable
 
     asyncio.run(asyncio.wait_for(scenario(), 10))
+
+
+def test_a_request_cycle_is_freed_with_its_answer_not_left_to_the_collector() -> None:
+    """The held head's writer once held its request cycle (a reference cycle), so every
+    request's cycle, scope and body waited for the cyclic garbage collector."""
+
+    async def scenario() -> None:
+        config = Config(_app(b"{}"), log_config=None, lifespan="off")
+        config.load()
+        protocol = guarded_protocol(LIMITS)(config=config, server_state=ServerState(), app_state={})  # type: ignore[call-arg]
+        transport = RecordingTransport()
+        protocol.connection_made(transport)
+        protocol.data_received(GET)
+        await asyncio.sleep(0.05)
+        first = weakref.ref(protocol.cycle)
+        protocol.data_received(GET)  # keep-alive: the next request takes the connection
+        await asyncio.sleep(0.05)
+        assert len(transport.writes) == 2
+        assert first() is None  # freed by its last reference: the collector is off
+
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        asyncio.run(asyncio.wait_for(scenario(), 10))
+    finally:
+        if enabled:
+            gc.enable()
