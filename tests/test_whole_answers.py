@@ -158,7 +158,7 @@ def test_a_request_cycle_is_freed_with_its_answer_not_left_to_the_collector() ->
         protocol.connection_made(transport)
         protocol.data_received(GET)
         await asyncio.sleep(0.05)
-        first = weakref.ref(protocol.cycle)
+        first = weakref.ref(protocol.cycle)  # type: ignore[attr-defined]
         protocol.data_received(GET)  # keep-alive: the next request takes the connection
         await asyncio.sleep(0.05)
         assert len(transport.writes) == 2
