@@ -80,10 +80,35 @@ class FoldData:
     streams: dict[str, list[LabelledSequence]]  # boundary -> validation streams
 
 
-def load_fold(fold: int, seed: int) -> FoldData:
+INNER_FOLDS = 6  # of a fold's 96 non-test demos: 16 validation demos (2 per action) each
+
+
+def inner_split(
+    demos: list[LabelledSequence], fold: int, inner: int
+) -> tuple[list[LabelledSequence], list[LabelledSequence]]:
+    """Inner fold ``inner`` of a fold's non-test demos (training + validation): each action's
+    demos dealt in a fixed shuffled order into :data:`INNER_FOLDS` parts; part ``inner``
+    validates, the rest trains. Across the parts every non-test demo validates once, so a
+    design is scored on all 96 demos of the fold instead of one draw of 16."""
+    rng = np.random.default_rng([4242, fold])
+    chosen: set[int] = set()
+    for action in sorted({d.label for d in demos}):
+        members = [i for i, d in enumerate(demos) if d.label == action]
+        order = rng.permutation(len(members))
+        chosen.update(members[j] for j in order if j % INNER_FOLDS == inner)
+    training = [d for i, d in enumerate(demos) if i not in chosen]
+    return training, [d for i, d in enumerate(demos) if i in chosen]
+
+
+def load_fold(fold: int, seed: int, inner: int | None = None) -> FoldData:
+    """Fold ``fold``'s data; with ``inner``, its inner fold (:func:`inner_split`) instead of
+    its one validation draw. Test demos are never read either way."""
     dataset = maniac_dataset(Path(os.environ.get("GNET_DATA_DIR", "/work/shared/datasets")))
     folds = dataset_folds(dataset, 5)
     f = folds[fold]
+    if inner is not None:
+        training, validation = inner_split(f.training + f.validation, fold, inner)
+        f = type(f)(index=f.index, training=training, validation=validation, test=[])
     recipe = ChainRecipe(**STREAM_OPTIONS)
     spec = chain_spec_for(dataset.vocabulary, recipe)
     hands = spec.hand_labels
@@ -92,9 +117,10 @@ def load_fold(fold: int, seed: int) -> FoldData:
     rng = np.random.default_rng(seed + 1000)
     for boundary in BOUNDARIES:
         train_seqs += make_streams(f.training, boundary, recipe.training_streams, rng, hands)
+    stream_key = [77, fold] if inner is None else [77, fold, 100 + inner]
     streams = {
         b: make_streams(
-            f.validation, b, EVAL_STREAMS, np.random.default_rng([77, fold, seed, k]), hands
+            f.validation, b, EVAL_STREAMS, np.random.default_rng([*stream_key, seed, k]), hands
         )
         for k, b in enumerate(BOUNDARIES)
     }

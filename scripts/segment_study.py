@@ -91,18 +91,21 @@ def answers_of(trained: Any, seqs: list[Any], oracle: bool = False) -> list[dict
     return out
 
 
-def fold_answers(name: str, variant: dict[str, Any], fold: int, seed: int) -> Path:
-    path = CACHE / f"{name}-f{fold}s{seed}.pkl"
+def fold_answers(
+    name: str, variant: dict[str, Any], fold: int, seed: int, inner: int | None = None
+) -> Path:
+    part = "" if inner is None else f"i{inner}"
+    path = CACHE / f"{name}-f{fold}{part}s{seed}.pkl"
     if path.exists():
         return path
-    fd = sd.load_fold(fold, seed)
+    fd = sd.load_fold(fold, seed, inner)
     oracle = bool(variant.get("oracle", False))  # not a recipe field: the study's own
     recipe = ChainRecipe(
         **{**SEGMENT_OPTIONS, **{k: x for k, x in variant.items() if k != "oracle"}}
     )
     spec = chain_spec_for(maniac_vocabulary(), recipe)
     trained = fit(recipe, spec, fd.classes, fd.training, seed)
-    rng = np.random.default_rng([91, fold, seed])
+    rng = np.random.default_rng([91, fold, seed, *([] if inner is None else [100 + inner])])
     spurious = [
         add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in fd.single
     ]
@@ -210,16 +213,30 @@ def main() -> None:
     parser.add_argument("--floors", default="0", help="margin rule: reliability floors, ...")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument(
+        "--inner",
+        action="store_true",
+        help=f"score on every fold's {sd.INNER_FOLDS} inner folds of its non-test demos",
+    )
+    parser.add_argument(
         "--per-seed", action="store_true", help="also each seed's row (for paired comparisons)"
     )
     args = parser.parse_args()
     variant = json.loads(args.variant)
-    units = [(f, int(s)) for s in args.seeds.split(",") for f in map(int, args.folds.split(","))]
+    inners: list[int | None] = list(range(sd.INNER_FOLDS)) if args.inner else [None]
+    cells_of = [
+        (f, int(s), i)
+        for s in args.seeds.split(",")
+        for f in map(int, args.folds.split(","))
+        for i in inners
+    ]
     with ProcessPoolExecutor(args.jobs) as pool:
-        n = len(units)
-        folds, seeds = [f for f, _ in units], [s for _, s in units]
-        paths = list(pool.map(fold_answers, [args.name] * n, [variant] * n, folds, seeds))
-    fds = [sd.load_fold(f, s) for f, s in units]
+        n = len(cells_of)
+        folds, seeds_of, inner_of = zip(*cells_of, strict=True)
+        paths = list(
+            pool.map(fold_answers, [args.name] * n, [variant] * n, folds, seeds_of, inner_of)
+        )
+    units = [(f, s) for f, s, _ in cells_of]
+    fds = [sd.load_fold(f, s, i) for f, s, i in cells_of]
     kept = [pickle.loads(p.read_bytes()) for p in paths]
     print(f"{args.name} {variant}, seeds {args.seeds}: the mean of the folds, then ± over seeds")
     heads = " | ".join(f"{b[:5]} {k}" for b, k in ROWS)
