@@ -84,30 +84,31 @@ INNER_FOLDS = 6  # of a fold's 96 non-test demos: 16 validation demos (2 per act
 
 
 def inner_split(
-    demos: list[LabelledSequence], fold: int, inner: int
+    demos: list[LabelledSequence], fold: int, inner: int, parts: int = INNER_FOLDS
 ) -> tuple[list[LabelledSequence], list[LabelledSequence]]:
     """Inner fold ``inner`` of a fold's non-test demos (training + validation): each action's
-    demos dealt in a fixed shuffled order into :data:`INNER_FOLDS` parts; part ``inner``
-    validates, the rest trains. Across the parts every non-test demo validates once, so a
-    design is scored on all 96 demos of the fold instead of one draw of 16."""
+    demos dealt in a fixed shuffled order into ``parts`` parts; part ``inner`` validates,
+    the rest trains. Across the parts every non-test demo validates once, so a design is
+    scored on all 96 demos of the fold instead of one draw of 16 (3 parts: fits of 64
+    demos, for a learning curve against the 80 of 6)."""
     rng = np.random.default_rng([4242, fold])
     chosen: set[int] = set()
     for action in sorted({d.label for d in demos}):
         members = [i for i, d in enumerate(demos) if d.label == action]
         order = rng.permutation(len(members))
-        chosen.update(members[j] for j in order if j % INNER_FOLDS == inner)
+        chosen.update(members[j] for j in order if j % parts == inner)
     training = [d for i, d in enumerate(demos) if i not in chosen]
     return training, [d for i, d in enumerate(demos) if i in chosen]
 
 
-def load_fold(fold: int, seed: int, inner: int | None = None) -> FoldData:
+def load_fold(fold: int, seed: int, inner: int | None = None, parts: int = INNER_FOLDS) -> FoldData:
     """Fold ``fold``'s data; with ``inner``, its inner fold (:func:`inner_split`) instead of
     its one validation draw. Test demos are never read either way."""
     dataset = maniac_dataset(Path(os.environ.get("GNET_DATA_DIR", "/work/shared/datasets")))
     folds = dataset_folds(dataset, 5)
     f = folds[fold]
     if inner is not None:
-        training, validation = inner_split(f.training + f.validation, fold, inner)
+        training, validation = inner_split(f.training + f.validation, fold, inner, parts)
         f = type(f)(index=f.index, training=training, validation=validation, test=[])
     recipe = ChainRecipe(**STREAM_OPTIONS)
     spec = chain_spec_for(dataset.vocabulary, recipe)
@@ -117,7 +118,7 @@ def load_fold(fold: int, seed: int, inner: int | None = None) -> FoldData:
     rng = np.random.default_rng(seed + 1000)
     for boundary in BOUNDARIES:
         train_seqs += make_streams(f.training, boundary, recipe.training_streams, rng, hands)
-    stream_key = [77, fold] if inner is None else [77, fold, 100 + inner]
+    stream_key = [77, fold] if inner is None else [77, fold, 100 * parts // INNER_FOLDS + inner]
     streams = {
         b: make_streams(
             f.validation, b, EVAL_STREAMS, np.random.default_rng([*stream_key, seed, k]), hands

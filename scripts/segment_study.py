@@ -92,20 +92,26 @@ def answers_of(trained: Any, seqs: list[Any], oracle: bool = False) -> list[dict
 
 
 def fold_answers(
-    name: str, variant: dict[str, Any], fold: int, seed: int, inner: int | None = None
+    name: str,
+    variant: dict[str, Any],
+    fold: int,
+    seed: int,
+    inner: int | None = None,
+    parts: int = sd.INNER_FOLDS,
 ) -> Path:
-    part = "" if inner is None else f"i{inner}"
+    part = "" if inner is None else f"i{inner}" + ("" if parts == sd.INNER_FOLDS else f"of{parts}")
     path = CACHE / f"{name}-f{fold}{part}s{seed}.pkl"
     if path.exists():
         return path
-    fd = sd.load_fold(fold, seed, inner)
+    fd = sd.load_fold(fold, seed, inner, parts)
     oracle = bool(variant.get("oracle", False))  # not a recipe field: the study's own
     recipe = ChainRecipe(
         **{**SEGMENT_OPTIONS, **{k: x for k, x in variant.items() if k != "oracle"}}
     )
     spec = chain_spec_for(maniac_vocabulary(), recipe)
     trained = fit(recipe, spec, fd.classes, fd.training, seed)
-    rng = np.random.default_rng([91, fold, seed, *([] if inner is None else [100 + inner])])
+    extra = [] if inner is None else [100 * parts // sd.INNER_FOLDS + inner]
+    rng = np.random.default_rng([91, fold, seed, *extra])
     spurious = [
         add_spurious_object(d, rng, spec.object_labels, spec.relations[0]) for d in fd.single
     ]
@@ -218,11 +224,18 @@ def main() -> None:
         help=f"score on every fold's {sd.INNER_FOLDS} inner folds of its non-test demos",
     )
     parser.add_argument(
+        "--inner-parts",
+        type=int,
+        default=sd.INNER_FOLDS,
+        help="with --inner: how many parts (3: fits of 64 demos, 6: of 80)",
+    )
+    parser.add_argument(
         "--per-seed", action="store_true", help="also each seed's row (for paired comparisons)"
     )
     args = parser.parse_args()
     variant = json.loads(args.variant)
-    inners: list[int | None] = list(range(sd.INNER_FOLDS)) if args.inner else [None]
+    parts = args.inner_parts
+    inners: list[int | None] = list(range(parts)) if args.inner else [None]
     cells_of = [
         (f, int(s), i)
         for s in args.seeds.split(",")
@@ -233,10 +246,12 @@ def main() -> None:
         n = len(cells_of)
         folds, seeds_of, inner_of = zip(*cells_of, strict=True)
         paths = list(
-            pool.map(fold_answers, [args.name] * n, [variant] * n, folds, seeds_of, inner_of)
+            pool.map(
+                fold_answers, [args.name] * n, [variant] * n, folds, seeds_of, inner_of, [parts] * n
+            )
         )
     units = [(f, s) for f, s, _ in cells_of]
-    fds = [sd.load_fold(f, s, i) for f, s, i in cells_of]
+    fds = [sd.load_fold(f, s, i, parts) for f, s, i in cells_of]
     kept = [pickle.loads(p.read_bytes()) for p in paths]
     print(f"{args.name} {variant}, seeds {args.seeds}: the mean of the folds, then ± over seeds")
     heads = " | ".join(f"{b[:5]} {k}" for b, k in ROWS)
