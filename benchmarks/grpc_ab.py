@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,18 +24,34 @@ from benchmarks.server import Server
 from benchmarks.v2_bodies import windows
 
 
-def measure(port: int, requests: Path, connections: int, seconds: int) -> dict[str, Any]:
-    return grpc_rate(f"127.0.0.1:{port}", requests, connections, seconds)
+def round_arguments(parser: argparse.ArgumentParser, rounds: int, name: str) -> None:
+    """The options of a benchmark of alternating gRPC rounds (this one, ``grpc_floor``)."""
+    parser.add_argument("--rounds", type=int, default=rounds)
+    parser.add_argument("--seconds", type=int, default=8)
+    parser.add_argument("--connections", type=int, default=8)
+    parser.add_argument("--name", default=name, help="results/<name>.json")
+    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
+
+
+def alternating_rounds(
+    ports: dict[str, int], requests: Path, connections: int, seconds: int, rounds: int
+) -> Iterator[dict[str, dict[str, Any]]]:
+    """Each round's figures, server by server, after a warm-up of each; the order of the
+    servers is reversed every other round, so that they share whatever the machine does."""
+    for port in ports.values():  # warm-up: connections, caches, lazy imports
+        grpc_rate(f"127.0.0.1:{port}", requests, connections, 2)
+    for k in range(rounds):
+        order = list(ports) if k % 2 == 0 else list(reversed(ports))
+        yield {
+            who: grpc_rate(f"127.0.0.1:{ports[who]}", requests, connections, seconds)
+            for who in order
+        }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline-tree", type=Path, required=True)
-    parser.add_argument("--rounds", type=int, default=4)
-    parser.add_argument("--seconds", type=int, default=8)
-    parser.add_argument("--connections", type=int, default=8)
-    parser.add_argument("--name", default="grpc_ab", help="results/<name>.json")
-    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
+    round_arguments(parser, rounds=4, name="grpc_ab")
     args = parser.parse_args()
     at_start = guard(args.force)
     store = build_store()
@@ -51,15 +68,10 @@ def main() -> None:
             if this.grpc_port is None or base.grpc_port is None:
                 raise SystemExit(f"a server without gRPC: {this.grpc_port}, {base.grpc_port}")
             ports = {"this": this.grpc_port, "baseline": base.grpc_port}
-            for port in ports.values():  # warm-up: connections, caches, lazy imports
-                measure(port, requests, args.connections, 2)
             rounds: list[dict[str, Any]] = []
-            for k in range(args.rounds):
-                order = ("this", "baseline") if k % 2 == 0 else ("baseline", "this")
-                got: dict[str, Any] = {
-                    who: measure(ports[who], requests, args.connections, args.seconds)
-                    for who in order
-                }
+            each = alternating_rounds(ports, requests, args.connections, args.seconds, args.rounds)
+            for k, figures in enumerate(each):
+                got: dict[str, Any] = dict(figures)
                 got["ratio"] = got["this"]["requests_per_s"] / got["baseline"]["requests_per_s"]
                 rounds.append(got)
                 print(

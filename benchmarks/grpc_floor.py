@@ -24,7 +24,8 @@ import grpc
 
 from benchmarks import peer_servers, processes
 from benchmarks.common import build_store, guard, load_inputs, save
-from benchmarks.peers import SERVER_CPU, THREADS, grpc_rate, onnx_files, write_files
+from benchmarks.grpc_ab import alternating_rounds, round_arguments
+from benchmarks.peers import SERVER_CPU, THREADS, onnx_files, write_files
 from benchmarks.server import Server
 from benchmarks.v2_bodies import windows
 
@@ -47,11 +48,7 @@ def wait_ready(address: str, process: Any, seconds: float = 60) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--seconds", type=int, default=8)
-    parser.add_argument("--connections", type=int, default=8)
-    parser.add_argument("--name", default="grpc_floor", help="results/<name>.json")
-    parser.add_argument("--force", action="store_true", help="save even on a loaded machine")
+    round_arguments(parser, rounds=3, name="grpc_floor")
     args = parser.parse_args()
     at_start = guard(args.force)
     store = build_store()
@@ -73,17 +70,10 @@ def main() -> None:
             if gnet.grpc_port is None or kserve.grpc_port is None:
                 raise SystemExit("a server without gRPC")
             ports = {"gnet": gnet.grpc_port, "kserve": kserve.grpc_port, "bare": port}
-            for each in ports.values():  # warm-up: connections, caches, lazy imports
-                grpc_rate(f"127.0.0.1:{each}", requests, args.connections, 2)
             rounds: list[dict[str, Any]] = []
-            for k in range(args.rounds):
-                order = list(ports) if k % 2 == 0 else list(reversed(ports))
-                got: dict[str, Any] = {
-                    who: grpc_rate(
-                        f"127.0.0.1:{ports[who]}", requests, args.connections, args.seconds
-                    )
-                    for who in order
-                }
+            each = alternating_rounds(ports, requests, args.connections, args.seconds, args.rounds)
+            for k, figures in enumerate(each):
+                got: dict[str, Any] = dict(figures)
                 rate = {who: got[who]["requests_per_s"] for who in ports}
                 got["gnet_over_kserve"] = rate["gnet"] / rate["kserve"]
                 got["gnet_over_bare"] = rate["gnet"] / rate["bare"]
