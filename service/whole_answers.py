@@ -66,9 +66,8 @@ def hold_heads(cycle: Any) -> None:
     The writer reads the cycle through a weak reference: a strong one would make the
     cycle, its writer and the writer's callback a reference cycle, so that every
     request's cycle (its scope, its body, up to a megabyte) outlived its answer until
-    the cyclic garbage collector found it, and each collection walked more live
-    objects for it (10 objects a request; full collections of 5-22 ms under the noisy
-    neighbour's heavy bodies)."""
+    the cyclic garbage collector found it (10 objects a request, each one more for every
+    collection to walk)."""
     own = weakref.ref(cycle)
 
     def started() -> bool:

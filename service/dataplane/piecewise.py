@@ -1,13 +1,13 @@
-"""A large ``/v1`` sequence or batch body parsed keyframe by keyframe, so that no one call holds the
-interpreter for the whole body.
+"""A large ``/v1`` sequence or batch body parsed keyframe by keyframe, so that no one call
+holds the interpreter for the whole body.
 
 pydantic-core validates a body in one call that keeps the GIL: the noisy neighbour's
 heaviest admitted ``/predict`` (16 keyframes of 33 nodes and 1,024 edges, 1 MB) held it
-for 25-85 ms in the worker thread that parses large bodies, and every other request of
-the server waited that long for its turn on the event loop (``benchmarks/noisy_neighbour``:
-the good clients' p99 ×2.4). Here each keyframe is validated from its own bytes by the
-same parser (JSON mode: the same rules, about the same time in all): between two such
-calls, a millisecond or two each, the worker thread lets the loop run.
+for 24 ms (63 ms on a loaded machine) in the worker thread that parses large bodies, and
+the event loop could not run meanwhile. Here each keyframe is validated from its own bytes
+by the same parser (JSON mode: the same rules, about the same time in all): between two
+such calls, about 1.5 ms each, the worker thread lets the loop run. (It did not, by
+itself, bring the noisy neighbour's p99 down: ``benchmarks/results/request-path.md``.)
 
 The keyframes are found in the bytes with numpy: outside strings (a body with no
 backslash has no escaped quote, so quotes pair up), the nesting depth at every byte;
@@ -24,8 +24,11 @@ own words (``tests/test_piecewise_body.py`` compares the two).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TypeVar
+
 import numpy as np
-from pydantic import TypeAdapter, ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import Keyframe, Sequence
 from service.schemas import BatchRequest
@@ -33,6 +36,7 @@ from service.schemas import BatchRequest
 _KEYFRAME: TypeAdapter[Keyframe] = TypeAdapter(Keyframe)
 _SEQUENCE: TypeAdapter[Sequence] = TypeAdapter(Sequence)
 _BATCH: TypeAdapter[BatchRequest] = TypeAdapter(BatchRequest)
+E = TypeVar("E", bound=BaseModel)
 _KEYFRAME_DEPTH = 3  # the body's object, its keyframes array, a keyframe
 _QUOTE, _BRACE, _CLOSING_BRACE = ord('"'), ord("{"), ord("}")
 
@@ -77,39 +81,47 @@ def _envelope(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
     return b"".join(pieces)
 
 
-def sequence_in_pieces(raw: bytes) -> Sequence | None:
-    """The sequence body ``raw`` parsed a keyframe at a time; None where only the
-    whole-body parse can say (see the module docstring)."""
-    spans = keyframe_spans(raw)
+def _pieces(
+    raw: bytes, depth: int, envelope_of: TypeAdapter[E], keyframes_in: Callable[[E], int]
+) -> tuple[E, list[Keyframe]] | None:
+    """The envelope (every keyframe written ``{}``, validated whole, so the body's own
+    checks run on the right count of keyframes and anything unexpected refuses it) and
+    each keyframe at ``depth`` validated from its own bytes; None if any step fails."""
+    spans = keyframe_spans(raw, depth)
     if not spans:
         return None
     try:
-        # The envelope: every keyframe empty, so the sequence's checks (ids and segments
-        # per keyframe) run on the right count, and anything unexpected refuses it.
-        envelope = _SEQUENCE.validate_json(_envelope(raw, spans))
-        if len(envelope.keyframes) != len(spans):
+        envelope = envelope_of.validate_json(_envelope(raw, spans))
+        if keyframes_in(envelope) != len(spans):
             return None
-        keyframes = [_KEYFRAME.validate_json(raw[start:end]) for start, end in spans]
+        return envelope, [_KEYFRAME.validate_json(raw[start:end]) for start, end in spans]
     except ValidationError:
         return None
+
+
+def sequence_in_pieces(raw: bytes) -> Sequence | None:
+    """The sequence body ``raw`` parsed a keyframe at a time; None where only the
+    whole-body parse can say (see the module docstring)."""
+    found = _pieces(raw, _KEYFRAME_DEPTH, _SEQUENCE, lambda s: len(s.keyframes))
+    if found is None:
+        return None
+    envelope, keyframes = found
     return envelope.model_copy(update={"keyframes": keyframes})
 
 
 def batch_in_pieces(raw: bytes) -> BatchRequest | None:
     """A ``/predict/batch`` body read the same way: its instances' keyframes, in order,
-    are the objects two levels deeper than a sequence's."""
-    spans = keyframe_spans(raw, _KEYFRAME_DEPTH + 2)  # instances array, an instance
-    if not spans:
+    are the objects two levels deeper than a sequence's (the instances array, an
+    instance)."""
+    found = _pieces(
+        raw, _KEYFRAME_DEPTH + 2, _BATCH, lambda b: sum(len(s.keyframes) for s in b.instances)
+    )
+    if found is None:
         return None
-    try:
-        envelope = _BATCH.validate_json(_envelope(raw, spans))
-        if sum(len(s.keyframes) for s in envelope.instances) != len(spans):
-            return None
-        keyframes = iter([_KEYFRAME.validate_json(raw[start:end]) for start, end in spans])
-    except ValidationError:
-        return None
+    envelope, keyframes = found
+    given = iter(keyframes)
     instances = [
-        s.model_copy(update={"keyframes": [next(keyframes) for _ in s.keyframes]})
+        s.model_copy(update={"keyframes": [next(given) for _ in s.keyframes]})
         for s in envelope.instances
     ]
     return envelope.model_copy(update={"instances": instances})
