@@ -86,9 +86,8 @@ SMALL = {"nodes": [{"id": 1, "label": "hand"}, {"id": 2, "label": "knife"}], "ed
 @pytest.mark.parametrize(
     "body",
     [
-        # read in pieces, the same as the whole parse
         {"keyframes": [SMALL, SMALL]},
-        {"keyframes": [{"nodes": [{"id": 1, "label": 'a{b]c"d'[:3]}]}]},
+        {"keyframes": [{"nodes": [{"id": 1, "label": "a{b]"}]}]},
         {"keyframes": [SMALL], "source": {"dataset": "d", "demo": "x", "keyframe_ids": [7]}},
         {
             "keyframes": [SMALL, SMALL, SMALL],
@@ -103,7 +102,18 @@ SMALL = {"nodes": [{"id": 1, "label": "hand"}, {"id": 2, "label": "knife"}], "ed
         },
         {"keyframes": [{"nodes": [{"id": 1.0, "label": "hand", "position": [1, 2, 3]}]}]},
         {"keyframes": [{}, {"edges": []}]},
-        # left to the whole parse, which refuses them or reads them its own way
+    ],
+)
+def test_a_plain_body_is_read_in_pieces_as_the_whole_parse_reads_it(body: Any) -> None:
+    raw = json.dumps(body).encode()
+    found = sequence_in_pieces(raw)
+    assert found is not None and found == WHOLE.validate_json(raw)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        # refused by the whole parse, or read in its own way
         {"keyframes": [SMALL], "source": {"dataset": "d", "demo": "x", "keyframe_ids": [1, 2]}},
         {"keyframes": [SMALL], "extra": {"a": [{"b": 1}]}},
         {"keyframes": [SMALL], "source": {"dataset": "d", "demo": "x", "note": {"k": 1}}},
@@ -115,7 +125,7 @@ SMALL = {"nodes": [{"id": 1, "label": "hand"}, {"id": 2, "label": "knife"}], "ed
         [SMALL],
     ],
 )
-def test_a_body_is_read_as_the_whole_parse_or_left_to_it(body: Any) -> None:
+def test_any_other_body_is_left_to_the_whole_parse(body: Any) -> None:
     raw = json.dumps(body).encode()
     found = sequence_in_pieces(raw)
     expected = whole(raw)
