@@ -25,7 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from scene_graph import FeaturizationError, Sequence
-from service.dataplane.piecewise import batch_in_pieces, sequence_in_pieces
+from service.dataplane.piecewise import Between, Courtesy, batch_in_pieces, sequence_in_pieces
 from service.dataplane.scan import Shallow, check_objects, object_bound, shallow_read
 from service.schemas import AliasUpdate, BatchRequest, StepRequest
 
@@ -112,23 +112,28 @@ async def counted_then_parsed(
     service.metrics.bodies_parsed.labels(model_type.__name__).inc()
     if len(raw) < OFF_LOOP_BYTES:
         return parse_body(raw, content_type, model_type)
-    return await anyio.to_thread.run_sync(parse_large_body, raw, content_type, model_type)
+    # Courteous while another request is in progress (this one is counted in inflight).
+    courtesy = Courtesy(lambda: service.admission.inflight > 1)
+    return await anyio.to_thread.run_sync(parse_large_body, raw, content_type, model_type, courtesy)
 
 
-def parse_large_body(raw: bytes, content_type: str | None, model_type: type[T]) -> T:
+def parse_large_body(
+    raw: bytes, content_type: str | None, model_type: type[T], between: Between | None = None
+) -> T:
     """:func:`parse_body` for a body of :data:`OFF_LOOP_BYTES` or more, in a worker thread:
     a sequence or a batch is validated a keyframe at a time where it can be
-    (:mod:`service.dataplane.piecewise`), so the event loop runs between the pieces
-    instead of waiting out one long parse; the answer is the whole-body parse's."""
+    (:mod:`service.dataplane.piecewise`), ``between`` called between two keyframes (a
+    :class:`~service.dataplane.piecewise.Courtesy`), so the event loop runs between the
+    pieces instead of waiting out one long parse; the answer is the whole-body parse's."""
     pieces = _IN_PIECES.get(model_type)
     if pieces is not None and _is_json(content_type):
-        found = pieces(raw)
+        found = pieces(raw, between)
         if found is not None:
             return cast(T, found)
     return parse_body(raw, content_type, model_type)
 
 
-_IN_PIECES: dict[type[BaseModel], Callable[[bytes], BaseModel | None]] = {
+_IN_PIECES: dict[type[BaseModel], Callable[[bytes, Between | None], BaseModel | None]] = {
     Sequence: sequence_in_pieces,
     BatchRequest: batch_in_pieces,
 }

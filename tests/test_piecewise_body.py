@@ -3,6 +3,7 @@ answers exactly what the whole-body parse answers, or leaves the body to it."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -161,11 +162,12 @@ def test_a_large_body_goes_through_the_pieces_and_answers_as_before(
     calls: list[int] = []
     read = piecewise.sequence_in_pieces
 
-    def counted(data: bytes) -> Sequence | None:
+    def counted(data: bytes, between: piecewise.Between | None) -> Sequence | None:
         calls.append(len(data))
-        return read(data)
+        return read(data, between)
 
-    table: dict[type[BaseModel], Callable[[bytes], BaseModel | None]] = bodies._IN_PIECES
+    table: dict[type[BaseModel], Callable[[bytes, piecewise.Between | None], BaseModel | None]]
+    table = bodies._IN_PIECES
     key: type[BaseModel] = Sequence
     monkeypatch.setitem(table, key, counted)
     assert parse_large_body(raw, "application/json", Sequence) == parse_body(
@@ -204,3 +206,60 @@ def test_a_large_batch_answers_as_the_whole_parse_and_its_errors_too() -> None:
     with pytest.raises(RequestValidationError) as caught:
         parse_large_body(bad, None, BatchRequest)
     assert caught.value.errors()[0]["loc"][:5] == ("body", "instances", 2, "keyframes", 1)
+
+
+# -- courtesy: the interpreter left to the requests beside a large parse ----------------
+
+
+def test_between_is_called_between_every_two_keyframes_and_the_answer_is_the_same() -> None:
+    raw = json.dumps(heavy(keyframes=5, edges=200)).encode()
+    spent: list[float] = []
+    found = sequence_in_pieces(raw, spent.append)
+    assert found is not None and found == WHOLE.validate_json(raw)
+    assert len(spent) == 4 and all(s > 0 for s in spent)
+    batch = {"instances": [heavy(keyframes=2, edges=50), heavy(keyframes=3, edges=50)]}
+    spent.clear()
+    assert batch_in_pieces(json.dumps(batch).encode(), spent.append) is not None
+    assert len(spent) == 4
+
+
+def test_courtesy_sleeps_twice_the_keyframes_time_capped_only_while_others_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    slept: list[float] = []
+    monkeypatch.setattr(piecewise.time, "sleep", slept.append)
+    others = [True]
+    courtesy = piecewise.Courtesy(lambda: others[0])
+    courtesy(0.001)
+    courtesy(0.02)
+    others[0] = False
+    courtesy(0.001)
+    assert slept == [pytest.approx(0.002), 0.005]
+
+
+def test_a_large_body_is_courteous_while_another_request_is_in_progress(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``counted_then_parsed`` hands the large parse a courtesy that reads the admission's
+    requests in progress: this one alone (1) is not courteous, one more (2) is."""
+    from service.assembly import Service
+    from service.settings import Settings
+
+    service = Service(Settings(store=tmp_path))
+    given: list[piecewise.Between | None] = []
+
+    def parse(raw: bytes, kind: str | None, model: type[BaseModel], between: Any) -> Any:
+        given.append(between)
+        return parse_body(raw, kind, model)
+
+    monkeypatch.setattr(bodies, "parse_large_body", parse)
+    raw = json.dumps(heavy(keyframes=4, edges=400)).encode()
+    assert len(raw) >= OFF_LOOP_BYTES
+    parsed = asyncio.run(bodies.counted_then_parsed(service, raw, None, Sequence, None))
+    assert parsed == WHOLE.validate_json(raw)
+    (courtesy,) = given
+    assert isinstance(courtesy, piecewise.Courtesy)
+    service.admission.inflight = 1
+    assert not courtesy.others()
+    service.admission.inflight = 2
+    assert courtesy.others()

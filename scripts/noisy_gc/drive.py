@@ -67,7 +67,11 @@ with tempfile.TemporaryDirectory() as scratch:
             spyp.wait()
         time.sleep(2.5)
         pid = server.pid
-    g = json.loads(Path(os.environ["GCLOG"] + f".{pid}").read_text())
+    g = (
+        json.loads(Path(os.environ.get("GCLOG", "/nonexistent") + f".{pid}").read_text())
+        if Path(os.environ.get("GCLOG", "/nonexistent") + f".{pid}").exists()
+        else {"log": [], "objects": None, "threshold": None}
+    )
 
     def summ(lo, hi):
         out = {}

@@ -20,10 +20,19 @@ It is a faster path, never a different answer: a body it is not sure of (a
 backslash, an object where no keyframe can be, any validation error) makes it
 return None, and the caller parses the body whole, which accepts or refuses it in its
 own words (``tests/test_piecewise_body.py`` compares the two).
+
+Between two keyframes the parse is also *courteous* (:class:`Courtesy`): while other
+requests are in progress it sleeps for twice as long as its last keyframe took (at most
+5 ms), so a large body takes at most about a third of the interpreter from the requests
+beside it instead of half of it in the interpreter's 5 ms turns; with none beside it, it
+goes straight on. Beside the noisy neighbour's abuser (three such bodies a second) the good
+clients' p99 was ×1.58–×1.99 of their p99 alone in four alternating pairs against ×1.75–×2.97
+without it (``benchmarks/results/noisy-courtesy-ab-s17.json``, ``request-path.md``).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -81,12 +90,37 @@ def _envelope(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
     return b"".join(pieces)
 
 
+Between = Callable[[float], None]  # called between two keyframes with the last one's seconds
+
+
+class Courtesy:
+    """Between two keyframes, the interpreter left to the other requests in progress
+    (``others()``) for ``share`` times as long as the last keyframe took, at most
+    ``most_s``; with none in progress, nothing."""
+
+    def __init__(
+        self, others: Callable[[], bool], share: float = 2.0, most_s: float = 0.005
+    ) -> None:
+        self.others = others
+        self.share = share
+        self.most_s = most_s
+
+    def __call__(self, spent_s: float) -> None:
+        if self.others():
+            time.sleep(min(self.share * spent_s, self.most_s))
+
+
 def _pieces(
-    raw: bytes, depth: int, envelope_of: TypeAdapter[E], keyframes_in: Callable[[E], int]
+    raw: bytes,
+    depth: int,
+    envelope_of: TypeAdapter[E],
+    keyframes_in: Callable[[E], int],
+    between: Between | None,
 ) -> tuple[E, list[Keyframe]] | None:
     """The envelope (every keyframe written ``{}``, validated whole, so the body's own
     checks run on the right count of keyframes and anything unexpected refuses it) and
-    each keyframe at ``depth`` validated from its own bytes; None if any step fails."""
+    each keyframe at ``depth`` validated from its own bytes, ``between`` called after
+    each but the last; None if any step fails."""
     spans = keyframe_spans(raw, depth)
     if not spans:
         return None
@@ -94,27 +128,38 @@ def _pieces(
         envelope = envelope_of.validate_json(_envelope(raw, spans))
         if keyframes_in(envelope) != len(spans):
             return None
-        return envelope, [_KEYFRAME.validate_json(raw[start:end]) for start, end in spans]
+        keyframes = []
+        for i, (start, end) in enumerate(spans):
+            began = time.perf_counter()
+            keyframes.append(_KEYFRAME.validate_json(raw[start:end]))
+            if between is not None and i + 1 < len(spans):
+                between(time.perf_counter() - began)
+        return envelope, keyframes
     except ValidationError:
         return None
 
 
-def sequence_in_pieces(raw: bytes) -> Sequence | None:
-    """The sequence body ``raw`` parsed a keyframe at a time; None where only the
-    whole-body parse can say (see the module docstring)."""
-    found = _pieces(raw, _KEYFRAME_DEPTH, _SEQUENCE, lambda s: len(s.keyframes))
+def sequence_in_pieces(raw: bytes, between: Between | None = None) -> Sequence | None:
+    """The sequence body ``raw`` parsed a keyframe at a time (``between`` called between
+    two of them: a :class:`Courtesy`); None where only the whole-body parse can say (see
+    the module docstring)."""
+    found = _pieces(raw, _KEYFRAME_DEPTH, _SEQUENCE, lambda s: len(s.keyframes), between)
     if found is None:
         return None
     envelope, keyframes = found
     return envelope.model_copy(update={"keyframes": keyframes})
 
 
-def batch_in_pieces(raw: bytes) -> BatchRequest | None:
+def batch_in_pieces(raw: bytes, between: Between | None = None) -> BatchRequest | None:
     """A ``/predict/batch`` body read the same way: its instances' keyframes, in order,
     are the objects two levels deeper than a sequence's (the instances array, an
     instance)."""
     found = _pieces(
-        raw, _KEYFRAME_DEPTH + 2, _BATCH, lambda b: sum(len(s.keyframes) for s in b.instances)
+        raw,
+        _KEYFRAME_DEPTH + 2,
+        _BATCH,
+        lambda b: sum(len(s.keyframes) for s in b.instances),
+        between,
     )
     if found is None:
         return None
