@@ -1,6 +1,6 @@
 """The noisy neighbour's two phases once each (issue 37), with the server's collections
 logged (``sitecustomize.py``) and, with ``spy``, py-spy's GIL samples of the abuser phase
-in ``/tmp/noisy-spy.txt``:
+in ``/tmp/noisy-spy.txt``; with ``PAIRS_JSON=FILE`` each run appends its record there:
 
     env PYTHONPATH=scripts/noisy_gc:. GCLOG=/tmp/gc [GCOFF=1 | GCTHRESH=700,10,100000] \
         .venv/bin/python scripts/noisy_gc/drive.py SECONDS [spy]
@@ -21,6 +21,7 @@ from benchmarks.server import UNBOUNDED, Server
 from service.settings import Settings
 
 secs = float(sys.argv[1]) if len(sys.argv) > 1 else 10
+load_at_start = float(Path("/proc/loadavg").read_text().split()[0])
 spy = len(sys.argv) > 2 and sys.argv[2] == "spy"
 store = build_store()
 inputs = load_inputs()
@@ -67,11 +68,9 @@ with tempfile.TemporaryDirectory() as scratch:
             spyp.wait()
         time.sleep(2.5)
         pid = server.pid
-    g = (
-        json.loads(Path(os.environ.get("GCLOG", "/nonexistent") + f".{pid}").read_text())
-        if Path(os.environ.get("GCLOG", "/nonexistent") + f".{pid}").exists()
-        else {"log": [], "objects": None, "threshold": None}
-    )
+    logged = Path(os.environ.get("GCLOG", "/nonexistent") + f".{pid}")
+    none: dict = {"log": [], "objects": None, "threshold": None}
+    g = json.loads(logged.read_text()) if logged.exists() else none
 
     def summ(lo, hi):
         out = {}
@@ -98,3 +97,14 @@ with tempfile.TemporaryDirectory() as scratch:
         "gc:",
         summ(t1, t2),
     )
+
+if os.environ.get("PAIRS_JSON"):  # one record a run appended: the tree, the load, both phases
+    record = {
+        "tree": os.environ.get("GNET_BENCH_SERVE_TREE", "this"),
+        "load_at_start": load_at_start,
+    }
+    record.update(alone=a, with_abuser=b)
+    record["kept"] = b["requests_per_s"] / a["requests_per_s"]
+    record["p99_ratio"] = b["p99_ms"] / a["p99_ms"]
+    with open(os.environ["PAIRS_JSON"], "a") as out:
+        out.write(json.dumps(record) + "\n")

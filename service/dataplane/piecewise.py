@@ -26,7 +26,7 @@ requests are in progress it sleeps for twice as long as its last keyframe took (
 5 ms), so a large body takes at most about a third of the interpreter from the requests
 beside it instead of half of it in the interpreter's 5 ms turns; with none beside it, it
 goes straight on. Beside the noisy neighbour's abuser (three such bodies a second) the good
-clients' p99 was ×1.58–×1.99 of their p99 alone in four alternating pairs against ×1.75–×2.97
+clients' p99 was ×1.74–×2.41 of their p99 alone in four alternating pairs against ×2.18–×2.99
 without it (``benchmarks/results/noisy-courtesy-ab-s17.json``, ``request-path.md``).
 """
 
