@@ -53,12 +53,29 @@ def keys_file(folder: Path) -> tuple[Path, list[str], str]:
     return path, good, abuser
 
 
-def heaviest_body(window: dict[str, Any], max_edges: int, max_body: int) -> dict[str, Any]:
+def served_node_cap(store: Path, model: str = "maniac") -> int | None:
+    """The most nodes a keyframe may hold for the version the service will serve
+    (``max_tracks`` of a chain family's spec), or None when its family has no cap."""
+    from model_store import open_store
+
+    opened = open_store(str(store))
+    found = opened.load(model)
+    spec = json.loads(opened.read_bytes(found, "model.json")).get("spec", {})
+    cap = spec.get("max_tracks")
+    return int(cap) if cap is not None else None
+
+
+def heaviest_body(
+    window: dict[str, Any], max_edges: int, max_body: int, max_nodes: int | None = None
+) -> dict[str, Any]:
     """Keyframes of ``max_edges`` distinct edges each (nodes copied from a real keyframe),
-    as many as fit in the body limit: the most work one request may carry."""
+    as many as fit in the body limit: the most work one request may carry. With
+    ``max_nodes`` (the model's track cap), no more nodes than the model admits, and as
+    many edges as those nodes can have, so the body is parsed and run rather than refused
+    before its parse."""
     real = window["keyframes"][-1]
     nodes = 1
-    while nodes * (nodes - 1) < max_edges:
+    while nodes * (nodes - 1) < max_edges and (max_nodes is None or nodes < max_nodes):
         nodes += 1
     made = [{**real["nodes"][i % len(real["nodes"])], "id": 1000 + i} for i in range(nodes)]
     pairs = [(a, b) for a in range(nodes) for b in range(nodes) if a != b][:max_edges]
@@ -177,7 +194,12 @@ def main() -> None:
         # The shipped limits and quotas, not the benchmarks' lifted ones (UNBOUNDED).
         limits: dict[str, Any] = {name: str(getattr(shipped, name)) for name in UNBOUNDED}
         limits["caller_bytes_per_s"] = str(args.bytes_per_s)
-        heavy = heaviest_body(inputs.maniac_bodies[0], shipped.max_edges, shipped.max_body_bytes)
+        heavy = heaviest_body(
+            inputs.maniac_bodies[0],
+            shipped.max_edges,
+            shipped.max_body_bytes,
+            served_node_cap(store),
+        )
         body = json.dumps(heavy).encode()
         abuser = (abuser_key, body, args.abuser_concurrency)
         runs: dict[str, list[dict[str, Any]]] = {"alone": [], "with_abuser": []}

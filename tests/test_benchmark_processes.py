@@ -59,6 +59,10 @@ def _wait_gone(pids: list[int], within_s: float = 30) -> list[int]:
     return left
 
 
+def _interruptible() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("ending", ["return", "raise", "sigterm", "sigint", "sigkill"])
 def test_a_benchmarks_processes_end_with_it(tmp_path: Path, ending: str) -> None:
     out = tmp_path / "pids"
@@ -66,6 +70,9 @@ def test_a_benchmarks_processes_end_with_it(tmp_path: Path, ending: str) -> None
         [sys.executable, "-c", BENCHMARK, str(out), ending],
         cwd=REPO,
         env={**os.environ, "PYTHONPATH": str(REPO)},
+        # A shell without job control starts a background job with SIGINT ignored, and
+        # children inherit that: the benchmark must meet SIGINT as a terminal would send it.
+        preexec_fn=_interruptible,
     )
     try:
         deadline = time.monotonic() + 30

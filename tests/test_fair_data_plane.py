@@ -15,6 +15,7 @@ from typing import Any
 import httpx
 import pytest
 
+from benchmarks.noisy_neighbour import heaviest_body, served_node_cap
 from model_store import ModelStore, copy_version
 from scene_graph import InputSpec, Sequence, featurize_last_window
 from service import v2
@@ -318,3 +319,28 @@ def test_a_v2_sequence_step_is_decoded_and_run_on_its_pinned_version(
             await scenario(client)
 
     asyncio.run(run())
+
+
+def test_the_noisy_neighbours_heaviest_body_is_one_a_chain_model_runs(
+    chain_store: Path, frames: list[dict[str, Any]]
+) -> None:
+    """The benchmark's abuser must send the heaviest body the served model admits: against
+    a chain model, keyframes of its ``max_tracks`` nodes, not 33 (refused before the parse,
+    which measured a refusal instead of a heavy request)."""
+    shipped = Settings(store=str(chain_store))
+    cap = served_node_cap(chain_store)
+    assert cap == 32
+    heavy = heaviest_body({"keyframes": frames}, shipped.max_edges, shipped.max_body_bytes, cap)
+    assert all(len(k["nodes"]) == cap for k in heavy["keyframes"])
+    assert all(len(k["edges"]) == cap * (cap - 1) for k in heavy["keyframes"])
+    assert len(json.dumps(heavy)) > shipped.max_body_bytes // 2
+    assert len(heaviest_body({"keyframes": frames}, 1024, 2**20)["keyframes"][0]["nodes"]) == 33
+
+    async def run() -> int:
+        settings = Settings(store=chain_store, models=["maniac"])
+        async with in_process_client(settings) as client:
+            answer = await client.post("/v1/models/maniac/predict", json=heavy, timeout=60)
+            assert answer.status_code == 200, answer.text[:300]
+            return int(answer.json()["keyframes"])
+
+    assert asyncio.run(run()) == len(heavy["keyframes"])

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from benchmarks.common import build_store, load_inputs
-from benchmarks.noisy_neighbour import heaviest_body, keys_file, phase
+from benchmarks.noisy_neighbour import heaviest_body, keys_file, phase, served_node_cap
 from benchmarks.server import UNBOUNDED, Server
 from service.settings import Settings
 
@@ -30,7 +30,9 @@ with tempfile.TemporaryDirectory() as scratch:
     keys, good, abuser_key = keys_file(Path(scratch))
     limits = {n: str(getattr(shipped, n)) for n in UNBOUNDED}
     limits["caller_bytes_per_s"] = str(2 * 2**20)
-    heavy = heaviest_body(inputs.maniac_bodies[0], shipped.max_edges, shipped.max_body_bytes)
+    heavy = heaviest_body(
+        inputs.maniac_bodies[0], shipped.max_edges, shipped.max_body_bytes, served_node_cap(store)
+    )
     body = json.dumps(heavy).encode()
     with Server(
         store, log_name="server-prof", api_keys_file=str(keys), models="maniac", **limits
