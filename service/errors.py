@@ -37,7 +37,7 @@ from service.failures import (
     Unauthenticated,
     Unavailable,
 )
-from service.fields import field_from_loc
+from service.fields import field_from_loc, message_of
 from service.logs import current_request_id
 
 log = logging.getLogger("gnet.service")
@@ -178,7 +178,7 @@ def _validation_error(exc: RequestValidationError) -> ApiError:
     errors = exc.errors()
     first: dict[str, Any] = dict(errors[0]) if errors else {"loc": ("body",), "msg": "invalid"}
     field = field_from_loc(first.get("loc", ("body",)))
-    message = str(first.get("msg", "invalid request")).removeprefix("Value error, ")
+    message = message_of(first) if errors else "invalid request"
     # The schema's keyframe checks report at the keyframe; point at the edge or the nodes.
     if (sub := _SUBFIELD.match(message)) is not None:
         field = f"{field}.{sub.group(1)}"

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -23,9 +24,19 @@ def field_from_loc(loc: Sequence[int | str]) -> str:
     return text or "body"
 
 
+def message_of(problem: Mapping[str, Any]) -> str:
+    """A validation problem in the words every error uses: a field a node or an edge does
+    not have (slotted dataclasses, which pydantic words as a keyword argument) is worded
+    as the models word one."""
+    if problem.get("type") == "unexpected_keyword_argument":
+        return "Extra inputs are not permitted"
+    return str(problem.get("msg", "invalid")).removeprefix("Value error, ")
+
+
 def invalid_input_of(error: ValidationError) -> InvalidInput:
     """A client's document refused by its schema, as the one domain error (422 over HTTP),
     naming the first problem and where it is."""
     first = error.errors(include_url=False)[0]
-    message = str(first.get("msg", "invalid")).removeprefix("Value error, ")
-    return InvalidInput(message, field=field_from_loc(first["loc"]), code="invalid_request")
+    return InvalidInput(
+        message_of(first), field=field_from_loc(first["loc"]), code="invalid_request"
+    )

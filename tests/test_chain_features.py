@@ -3,6 +3,7 @@ from-scratch reading of every prefix, its invariances, and its refusals."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -128,14 +129,13 @@ def _as_pixels(demo: LabelledSequence) -> LabelledSequence:
     frames = [
         Keyframe(
             nodes=[
-                n.model_copy(
-                    update={
-                        "position": (
-                            525.0 * _xyz(n)[0] / depth + 319.5,
-                            525.0 * _xyz(n)[1] / depth + 239.5,
-                            0.0,
-                        )
-                    }
+                replace(
+                    n,
+                    position=(
+                        525.0 * _xyz(n)[0] / depth + 319.5,
+                        525.0 * _xyz(n)[1] / depth + 239.5,
+                        0.0,
+                    ),
                 )
                 for n in k.nodes
             ],

@@ -1,7 +1,10 @@
 """The pydantic scene-graph schema: what a keyframe and a sequence accept and reject."""
 
+import json
+from typing import Any
+
 import pytest
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 
 from scene_graph import Edge, Keyframe, Node, Sequence
 
@@ -101,8 +104,10 @@ def test_missing_keyframes_field_is_rejected():
     ],
 )
 def test_extra_fields_are_rejected(model, data):
-    with pytest.raises(ValidationError, match=r"[Ee]xtra"):
-        model.model_validate(data)
+    # (nodes and edges are slotted dataclasses: pydantic words their extras as keywords;
+    # the service words both alike, test_service_words_an_extra_field_of_a_node_as_a_models)
+    with pytest.raises(ValidationError, match=r"[Ee]xtra|[Uu]nexpected keyword"):
+        TypeAdapter(model).validate_python(data)
 
 
 @pytest.mark.parametrize(
@@ -115,7 +120,7 @@ def test_extra_fields_are_rejected(model, data):
 )
 def test_negative_ids_are_rejected(model, data):
     with pytest.raises(ValidationError, match="greater than or equal to 0"):
-        model.model_validate(data)
+        TypeAdapter(model).validate_python(data)
 
 
 def test_zero_id_and_empty_keyframe_are_accepted():
@@ -127,3 +132,39 @@ def test_zero_id_and_empty_keyframe_are_accepted():
 def test_empty_label_is_rejected():
     with pytest.raises(ValidationError):
         Node(id=1, label="")
+
+
+@pytest.mark.parametrize(
+    ("keyframe", "field"),
+    [
+        ({"nodes": [{"id": 1, "label": "Hand", "pos_X": 0.5}]}, "keyframes[0].nodes[0].pos_X"),
+        (
+            {
+                "nodes": [{"id": 1, "label": "Hand"}, {"id": 2, "label": "Cup"}],
+                "edges": [{"source": 1, "target": 2, "relation": "touching", "weight": 1}],
+            },
+            "keyframes[0].edges[0].weight",
+        ),
+    ],
+)
+def test_service_words_an_extra_field_of_a_node_as_a_models(
+    keyframe: dict[str, Any], field: str
+) -> None:
+    """A node's or an edge's unknown field is answered as any other model's (HTTP, and the
+    transports that word a document through ``invalid_input_of``), naming the field."""
+    from fastapi.exceptions import RequestValidationError
+
+    from service.bodies import parse_body
+    from service.errors import http_error_of
+    from service.fields import invalid_input_of
+
+    body = json.dumps({"keyframes": [keyframe]}).encode()
+    with pytest.raises(RequestValidationError) as refused:
+        parse_body(body, "application/json", Sequence)
+    answer = http_error_of(refused.value)
+    assert answer is not None and answer.status == 422
+    assert (answer.message, answer.field) == ("Extra inputs are not permitted", field)
+    with pytest.raises(ValidationError) as raw:
+        Sequence.model_validate_json(body)
+    words = invalid_input_of(raw.value)
+    assert (words.message, words.field) == ("Extra inputs are not permitted", field)

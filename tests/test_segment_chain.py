@@ -202,7 +202,7 @@ def test_a_track_back_after_its_chains_let_it_go_is_new_and_kept_by_the_segment(
     # with a cup as the hand leaves: two new tracks and one gone, a turnover
     frames = [Keyframe(nodes=[hand, bowl], edges=touch)]
     # (the hand moves: a keyframe that repeats the one before moves no chain)
-    moving = [Node(id=0, label="Hand", position=[float(t), 0.0, 0.0]) for t in range(4)]
+    moving = [Node(id=0, label="Hand", position=(float(t), 0.0, 0.0)) for t in range(4)]
     frames += [Keyframe(nodes=[node], edges=[]) for node in moving]
     frames += [Keyframe(nodes=[bowl, cup], edges=[])]
     state, before = featurizer.initial_state(), []

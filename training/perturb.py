@@ -8,6 +8,7 @@ per-keyframe labels follow their keyframes.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -76,11 +77,8 @@ def renumber_tracks(demo: LabelledSequence, rng: np.random.Generator) -> Labelle
     new = dict(zip(ids, (int(i) for i in rng.choice(2**20, len(ids), replace=False)), strict=True))
     keyframes = [
         Keyframe(
-            nodes=[n.model_copy(update={"id": new[n.id]}) for n in k.nodes],
-            edges=[
-                e.model_copy(update={"source": new[e.source], "target": new[e.target]})
-                for e in k.edges
-            ],
+            nodes=[replace(n, id=new[n.id]) for n in k.nodes],
+            edges=[replace(e, source=new[e.source], target=new[e.target]) for e in k.edges],
         )
         for k in demo.sequence.keyframes
     ]
@@ -102,7 +100,7 @@ def shuffle_lists(demo: LabelledSequence, rng: np.random.Generator) -> LabelledS
 def without_positions(demo: LabelledSequence) -> LabelledSequence:
     """The demo as a perception pipeline without depth or tracking boxes would send it."""
     keyframes = [
-        Keyframe(nodes=[n.model_copy(update={"position": None}) for n in k.nodes], edges=k.edges)
+        Keyframe(nodes=[replace(n, position=None) for n in k.nodes], edges=k.edges)
         for k in demo.sequence.keyframes
     ]
     return rebuild(demo, keyframes, list(demo.labels))
@@ -113,11 +111,9 @@ def rescaled(demo: LabelledSequence, factor: float, shift: float = 0.0) -> Label
     keyframes = [
         Keyframe(
             nodes=[
-                n.model_copy(
-                    update={"position": tuple(factor * c + shift for c in n.position)}
-                    if n.position is not None
-                    else {}
-                )
+                replace(n, position=_moved(n.position, factor, shift))
+                if n.position is not None
+                else n
                 for n in k.nodes
             ],
             edges=k.edges,
@@ -154,3 +150,10 @@ def miss_detections(
         edges = [e for e in keyframe.edges if e.source in kept and e.target in kept]
         keyframes.append(Keyframe(nodes=nodes, edges=edges))
     return rebuild(demo, keyframes, list(demo.labels))
+
+
+def _moved(
+    position: tuple[float, float, float], factor: float, shift: float
+) -> tuple[float, float, float]:
+    x, y, z = position
+    return (factor * x + shift, factor * y + shift, factor * z + shift)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -137,7 +138,7 @@ def _fill_positions(keyframes: list[Keyframe]) -> list[Keyframe]:
             if position is not None and position[2] <= 0:
                 track = measured.get(node.id)
                 position = min(track, key=lambda m: abs(m[0] - k))[1] if track else fallback
-            nodes.append(node.model_copy(update={"position": position}))
+            nodes.append(replace(node, position=position))
         filled.append(keyframe.model_copy(update={"nodes": nodes}))
     return filled
 

@@ -79,7 +79,9 @@ def _relabelled(keyframe: Keyframe, ids: dict[int, int], factor: float) -> Keyfr
         Node(
             id=ids[n.id],
             label=n.label,
-            position=None if n.position is None else tuple(factor * c for c in n.position),
+            position=None
+            if n.position is None
+            else (factor * n.position[0], factor * n.position[1], factor * n.position[2]),
         )
         for n in keyframe.nodes
     ]
