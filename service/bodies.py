@@ -102,12 +102,9 @@ async def counted_then_parsed(
     # is over refused before pydantic makes objects of it; so is one with a keyframe wider
     # than its model's tracks (a body of few objects is cheap to parse: it is not read).
     may_exceed = model is not None and objects * model.keyframe_work > settings.max_request_work
-    # Courteous while another request is in progress (this one is counted in inflight).
-    courtesy = Courtesy(lambda: service.admission.inflight > 1)
     if len(raw) >= OFF_LOOP_BYTES and may_exceed and model_type is not StepRequest:
         assert model is not None
-        # (off the loop, a keyframe at a time: read whole, 1 MB held the loop for 7 ms)
-        found = await anyio.to_thread.run_sync(shallow_read, raw, courtesy)
+        found = shallow_read(raw)
         if found is not None:
             batch = model_type is BatchRequest
             service.limits.counted(found.counts, model.keyframe_work, batch)
@@ -115,6 +112,8 @@ async def counted_then_parsed(
     service.metrics.bodies_parsed.labels(model_type.__name__).inc()
     if len(raw) < OFF_LOOP_BYTES:
         return parse_body(raw, content_type, model_type)
+    # Courteous while another request is in progress (this one is counted in inflight).
+    courtesy = Courtesy(lambda: service.admission.inflight > 1)
     return await anyio.to_thread.run_sync(parse_large_body, raw, content_type, model_type, courtesy)
 
 

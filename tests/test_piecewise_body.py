@@ -16,7 +16,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 from scene_graph import Sequence
 from service import bodies
 from service.bodies import OFF_LOOP_BYTES, parse_body, parse_large_body
-from service.dataplane import piecewise, scan
+from service.dataplane import piecewise
 from service.dataplane.piecewise import batch_in_pieces, keyframe_spans, sequence_in_pieces
 from service.schemas import BatchRequest
 from training.data.maniac import load_maniac
@@ -263,103 +263,3 @@ def test_a_large_body_is_courteous_while_another_request_is_in_progress(
     assert not courtesy.others()
     service.admission.inflight = 2
     assert courtesy.others()
-
-
-def _counts_read_whole(raw: bytes) -> Any:
-    """The shallow read's answer from ``json.loads`` of the whole body: an oracle."""
-    document = json.loads(raw)
-    instances = document.get("instances", [document])
-    counts, widest = [], []
-    for instance in instances:
-        frames = instance["keyframes"]
-        sizes = [len(f.get("nodes", ())) for f in frames]
-        counts.append((len(frames), sum(sizes), sum(len(f.get("edges", ())) for f in frames)))
-        widest.append((sizes.index(max(sizes)), max(sizes)) if sizes else (0, -1))
-    return scan.Shallow(counts, widest)
-
-
-def test_the_shallow_read_in_pieces_counts_what_the_whole_read_counts(data_root: Path) -> None:
-    """Every MANIAC demo as a body (compact and indented), batches of them, the heaviest
-    body and bodies with a source's segments: read a keyframe at a time (never the whole
-    read, which a broken piece reader would fall back to), the same counts and widest
-    keyframes as the whole body read at once."""
-    demos = [d.sequence.model_dump(mode="json") for s in load_maniac(data_root).values() for d in s]
-    assert len(demos) == 120
-    bodies_ = [json.dumps(d).encode() for d in demos]
-    bodies_ += [json.dumps(demos[0], indent=2).encode(), json.dumps(heavy()).encode()]
-    bodies_ += [
-        json.dumps({"instances": demos[i : i + n]}).encode() for i, n in ((0, 1), (5, 3), (9, 8))
-    ]
-    segmented = {
-        "keyframes": [SMALL, SMALL, SMALL],
-        "source": {
-            "dataset": "d",
-            "demo": "x",
-            "segments": [
-                {"start": 0, "end": 2, "action": "cutting"},
-                {"start": 2, "end": 3, "action": "x"},
-            ],
-        },
-    }
-    bodies_.append(json.dumps(segmented).encode())
-    for raw in bodies_:
-        found = scan._read_in_pieces(raw, None)
-        assert found is not None, raw[:120]
-        assert found == _counts_read_whole(raw) == scan.shallow_read(raw)
-
-
-@pytest.mark.parametrize(
-    "raw",
-    [
-        b'{"keyframes": [{"nodes": [{"id": 1, "label": "a\\"b"}]}]}',  # a backslash
-        b'{"keyframes": [[{"nodes": []}]]}',  # a keyframe that is no object
-        b'{"keyframes": [{"nodes": []}], "other": [{"nodes": [1, 2]}]}',  # an array beside
-        b'{"instances": [{"keyframes": [{}]}, 3]}',
-        b'{"keyframes": [{"nodes": [}]}',
-        b'{"keyframes": []}',
-    ],
-)
-def test_a_body_the_pieces_are_not_sure_of_is_read_whole(raw: bytes) -> None:
-    assert scan._read_in_pieces(raw, None) is None
-    try:
-        expected = _counts_read_whole(raw)
-    except (ValueError, KeyError, TypeError, AttributeError):
-        expected = None
-    found = scan.shallow_read(raw)
-    assert found is None or expected is None or found == expected
-
-
-def test_the_shallow_read_is_courteous_between_keyframes() -> None:
-    raw = json.dumps(heavy(keyframes=5, edges=50)).encode()
-    calls: list[float] = []
-    assert scan.shallow_read(raw, calls.append) == _counts_read_whole(raw)
-    assert len(calls) == 4 and all(c >= 0 for c in calls)
-
-
-def test_a_large_chain_body_is_read_shallow_off_the_event_loop(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """``counted_then_parsed`` reads a large body that may be over its model's work in a
-    worker thread (1 MB read on the loop held every other request for 7 ms), courteously."""
-    import threading
-
-    from service.assembly import Service
-    from service.settings import Settings
-
-    service = Service(Settings(store=tmp_path))
-    loop_thread = threading.get_ident()
-    seen: list[tuple[bool, Any]] = []
-
-    def read(raw: bytes, between: Any = None) -> Any:
-        seen.append((threading.get_ident() != loop_thread, between))
-        return None
-
-    class Model:
-        keyframe_work, max_keyframe_nodes = 10**6, 32
-
-    monkeypatch.setattr(bodies, "shallow_read", read)
-    raw = json.dumps(heavy(keyframes=4, edges=400, nodes=32)).encode()
-    parsed = asyncio.run(bodies.counted_then_parsed(service, raw, None, Sequence, Model()))  # type: ignore[arg-type]
-    assert parsed == WHOLE.validate_json(raw)
-    ((off_loop, courtesy),) = seen
-    assert off_loop and isinstance(courtesy, piecewise.Courtesy)

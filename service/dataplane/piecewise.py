@@ -46,7 +46,7 @@ _KEYFRAME: TypeAdapter[Keyframe] = TypeAdapter(Keyframe)
 _SEQUENCE: TypeAdapter[Sequence] = TypeAdapter(Sequence)
 _BATCH: TypeAdapter[BatchRequest] = TypeAdapter(BatchRequest)
 E = TypeVar("E", bound=BaseModel)
-KEYFRAME_DEPTH = 3  # the body's object, its keyframes array, a keyframe
+_KEYFRAME_DEPTH = 3  # the body's object, its keyframes array, a keyframe
 _QUOTE, _BRACE, _CLOSING_BRACE = ord('"'), ord("{"), ord("}")
 
 
@@ -60,7 +60,7 @@ _OPENS, _CLOSES = _table(b"{["), _table(b"}]")
 _STRUCTURAL = _table(b'"{}[]')
 
 
-def keyframe_spans(raw: bytes, depth: int = KEYFRAME_DEPTH) -> list[tuple[int, int]] | None:
+def keyframe_spans(raw: bytes, depth: int = _KEYFRAME_DEPTH) -> list[tuple[int, int]] | None:
     """Where each object opened at ``depth`` begins and ends (end exclusive), in order;
     None for a body with a backslash (its quotes need not pair up)."""
     if b"\\" in raw:
@@ -80,7 +80,7 @@ def keyframe_spans(raw: bytes, depth: int = KEYFRAME_DEPTH) -> list[tuple[int, i
     return list(zip(starts.tolist(), (ends + 1).tolist(), strict=True))
 
 
-def envelope_bytes(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
+def _envelope(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
     """``raw`` with every span written ``{}``."""
     pieces, at = [], 0
     for start, end in spans:
@@ -125,7 +125,7 @@ def _pieces(
     if not spans:
         return None
     try:
-        envelope = envelope_of.validate_json(envelope_bytes(raw, spans))
+        envelope = envelope_of.validate_json(_envelope(raw, spans))
         if keyframes_in(envelope) != len(spans):
             return None
         keyframes = []
@@ -143,7 +143,7 @@ def sequence_in_pieces(raw: bytes, between: Between | None = None) -> Sequence |
     """The sequence body ``raw`` parsed a keyframe at a time (``between`` called between
     two of them: a :class:`Courtesy`); None where only the whole-body parse can say (see
     the module docstring)."""
-    found = _pieces(raw, KEYFRAME_DEPTH, _SEQUENCE, lambda s: len(s.keyframes), between)
+    found = _pieces(raw, _KEYFRAME_DEPTH, _SEQUENCE, lambda s: len(s.keyframes), between)
     if found is None:
         return None
     envelope, keyframes = found
@@ -156,7 +156,7 @@ def batch_in_pieces(raw: bytes, between: Between | None = None) -> BatchRequest 
     instance)."""
     found = _pieces(
         raw,
-        KEYFRAME_DEPTH + 2,
+        _KEYFRAME_DEPTH + 2,
         _BATCH,
         lambda b: sum(len(s.keyframes) for s in b.instances),
         between,

@@ -26,11 +26,8 @@ from __future__ import annotations
 
 import json
 import re
-import time
 from dataclasses import dataclass
-from typing import Any
 
-from service.dataplane.piecewise import KEYFRAME_DEPTH, Between, envelope_bytes, keyframe_spans
 from service.failures import LimitExceeded
 
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
@@ -73,21 +70,13 @@ class Shallow:
     widest: list[tuple[int, int]]  # (the keyframe with the most nodes, its nodes)
 
 
-def shallow_read(raw: bytes, between: Between | None = None) -> Shallow | None:
+def shallow_read(raw: bytes) -> Shallow | None:
     """(keyframes, nodes, edges) of each sequence of a ``/v1`` body (the body itself, or
     each of its ``instances``), and each one's widest keyframe (the first with the most
     nodes), read by the C JSON scanner alone (no pydantic object made): what the cost
     limits, and a model that holds a bounded number of tracks a keyframe, can refuse
     before a large body's full parse. None for a body not of the expected shape, which
-    the full parse then refuses with its own words.
-
-    A body whose keyframes :func:`keyframe_spans` finds is read a keyframe at a time
-    (``between`` called between two: a :class:`Courtesy`), so that no one call holds the
-    interpreter for the whole body (1 MB of chain keyframes: 7.3 ms in one call); the
-    counts are the same as the whole read's."""
-    found = _read_in_pieces(raw, between)
-    if found is not None:
-        return found
+    the full parse then refuses with its own words."""
     try:
         document = json.loads(raw)
     except (ValueError, RecursionError):
@@ -97,19 +86,12 @@ def shallow_read(raw: bytes, between: Between | None = None) -> Shallow | None:
     instances = document.get("instances", [document])
     if not isinstance(instances, list):
         return None
-    frames_of = []
+    counts: list[tuple[int, int, int]] = []
+    widest: list[tuple[int, int]] = []
     for instance in instances:
         frames = instance.get("keyframes") if isinstance(instance, dict) else None
         if not isinstance(frames, list):
             return None
-        frames_of.append(frames)
-    return _counted(frames_of)
-
-
-def _counted(frames_of: list[list[Any]]) -> Shallow | None:
-    counts: list[tuple[int, int, int]] = []
-    widest: list[tuple[int, int]] = []
-    for frames in frames_of:
         nodes = edges = 0
         wide = (0, -1)
         for index, frame in enumerate(frames):
@@ -124,43 +106,3 @@ def _counted(frames_of: list[list[Any]]) -> Shallow | None:
         counts.append((len(frames), nodes, edges))
         widest.append(wide)
     return Shallow(counts, widest)
-
-
-def _read_in_pieces(raw: bytes, between: Between | None) -> Shallow | None:
-    """:func:`shallow_read` from each keyframe's own bytes: the keyframes of a sequence
-    body (objects at depth 3) or of a batch's instances (depth 5), found by
-    :func:`keyframe_spans`; the envelope (each keyframe written ``{}``) read whole must
-    hold exactly those keyframes, else None (the whole read decides)."""
-    for depth, batch in ((KEYFRAME_DEPTH, False), (KEYFRAME_DEPTH + 2, True)):
-        spans = keyframe_spans(raw, depth)
-        if not spans:
-            return None
-        try:
-            envelope = json.loads(envelope_bytes(raw, spans))
-        except (ValueError, RecursionError):
-            return None
-        if not isinstance(envelope, dict) or ("instances" in envelope) != batch:
-            continue
-        instances = envelope["instances"] if batch else [envelope]
-        if not isinstance(instances, list):
-            return None
-        sizes = []
-        for instance in instances:
-            frames = instance.get("keyframes") if isinstance(instance, dict) else None
-            if not isinstance(frames, list) or any(frame != {} for frame in frames):
-                return None
-            sizes.append(len(frames))
-        if sum(sizes) != len(spans):
-            return None
-        frames = []
-        for i, (start, end) in enumerate(spans):
-            began = time.perf_counter()
-            try:
-                frames.append(json.loads(raw[start:end]))
-            except (ValueError, RecursionError):
-                return None
-            if between is not None and i + 1 < len(spans):
-                between(time.perf_counter() - began)
-        given = iter(frames)
-        return _counted([[next(given) for _ in range(size)] for size in sizes])
-    return None
