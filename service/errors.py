@@ -178,7 +178,7 @@ def _validation_error(exc: RequestValidationError) -> ApiError:
     errors = exc.errors()
     first: dict[str, Any] = dict(errors[0]) if errors else {"loc": ("body",), "msg": "invalid"}
     field = field_from_loc(first.get("loc", ("body",)))
-    message = message_of(first) if errors else "invalid request"
+    message = message_of(first)
     # The schema's keyframe checks report at the keyframe; point at the edge or the nodes.
     if (sub := _SUBFIELD.match(message)) is not None:
         field = f"{field}.{sub.group(1)}"

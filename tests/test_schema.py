@@ -93,20 +93,24 @@ def test_missing_keyframes_field_is_rejected():
         Sequence.model_validate({})
 
 
+# Nodes and edges are slotted dataclasses, whose extras pydantic words as keyword
+# arguments; models word theirs as extra inputs. The service words both alike
+# (test_service_words_an_extra_field_of_a_node_as_a_models).
+KEYWORD, EXTRA = r"(colour|weight|pos_X)\s+Unexpected keyword argument", r"Extra inputs"
+
+
 @pytest.mark.parametrize(
-    ("model", "data"),
+    ("model", "data", "words"),
     [
-        (Node, {"id": 1, "label": "Hand", "colour": "red"}),
-        (Edge, {"source": 1, "target": 2, "relation": "touching", "weight": 1.0}),
-        (Keyframe, {"nodes": [], "edges": [], "timestamp": 3}),
-        (Sequence, {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}]}], "scene": "x"}),
-        (Keyframe, {"nodes": [{"id": 1, "label": "Hand", "pos_X": 0.5}]}),
+        (Node, {"id": 1, "label": "Hand", "colour": "red"}, KEYWORD),
+        (Edge, {"source": 1, "target": 2, "relation": "touching", "weight": 1.0}, KEYWORD),
+        (Keyframe, {"nodes": [], "edges": [], "timestamp": 3}, EXTRA),
+        (Sequence, {"keyframes": [{"nodes": [{"id": 1, "label": "Hand"}]}], "scene": "x"}, EXTRA),
+        (Keyframe, {"nodes": [{"id": 1, "label": "Hand", "pos_X": 0.5}]}, KEYWORD),
     ],
 )
-def test_extra_fields_are_rejected(model, data):
-    # (nodes and edges are slotted dataclasses: pydantic words their extras as keywords;
-    # the service words both alike, test_service_words_an_extra_field_of_a_node_as_a_models)
-    with pytest.raises(ValidationError, match=r"[Ee]xtra|[Uu]nexpected keyword"):
+def test_extra_fields_are_rejected(model, data, words):
+    with pytest.raises(ValidationError, match=words):
         TypeAdapter(model).validate_python(data)
 
 
